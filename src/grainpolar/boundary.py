@@ -1,0 +1,443 @@
+"""Supports and loads: box sides, the surface envelope, particle selections."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.ndimage import minimum_filter1d
+
+from .errors import ParameterError
+from .packing import Packing
+
+__all__ = [
+    "SIDES",
+    "side_axis",
+    "dof_names",
+    "load_names",
+    "side_particles",
+    "surface_envelope",
+    "Support",
+    "PressureLoad",
+    "PointLoad",
+    "constraints",
+    "load_vector",
+]
+
+#: side name -> (axis, +1 for the upper side / -1 for the lower side)
+SIDES = {
+    "left": (0, -1),
+    "right": (0, +1),
+    "bottom": (1, -1),
+    "top": (1, +1),
+    "back": (2, -1),
+    "front": (2, +1),
+}
+
+
+def side_axis(side: str, dim: int) -> tuple[int, int, tuple[int, ...]]:
+    """Normal axis, orientation and tangential axes of a box side.
+
+    Returns
+    -------
+    axis : int
+    sign : int
+        +1 on the upper side (outward normal +axis), -1 on the lower side.
+    tangential : tuple of int
+        The other axes, in increasing order (the first is the one that the
+        ``from``/``to`` interval of a pressure refers to).
+    """
+    if side not in SIDES or SIDES[side][0] >= dim:
+        valid = [s for s, (a, _) in SIDES.items() if a < dim]
+        msg = f"unknown side {side!r} for a {dim}D packing; expected one of {valid}"
+        raise ParameterError(msg)
+    axis, sign = SIDES[side]
+    return axis, sign, tuple(a for a in range(dim) if a != axis)
+
+
+def dof_names(dim: int) -> tuple[str, ...]:
+    """Names of a particle's DOFs: ``ux uy rot`` (2D), ``ux uy uz rx ry rz`` (3D)."""
+    return ("ux", "uy", "rot") if dim == 2 else ("ux", "uy", "uz", "rx", "ry", "rz")
+
+
+def load_names(dim: int) -> tuple[str, ...]:
+    """Names of point-load components: ``fx fy m`` (2D), ``fx fy fz mx my mz`` (3D)."""
+    return ("fx", "fy", "m") if dim == 2 else ("fx", "fy", "fz", "mx", "my", "mz")
+
+
+def side_particles(packing: Packing, side: str, tol: float) -> np.ndarray:
+    """Rows of the particles lying on a side of the box.
+
+    A particle lies on a side when its gap to that side is ``<= tol`` times
+    its diameter.
+
+    Returns
+    -------
+    ndarray of int, shape (k,)
+    """
+    axis, sign, _ = side_axis(side, packing.dim)
+    ext = packing.extent
+    x, r = packing.centres[:, axis], packing.radii
+    if sign > 0:
+        gap = ext[packing.dim + axis] - (x + r)
+    else:
+        gap = (x - r) - ext[axis]
+    return np.flatnonzero(gap <= tol * 2.0 * r)
+
+
+def _heights(packing: Packing, axis: int, sign: int, tangential, points: np.ndarray, cand: np.ndarray):
+    """Outward height of each candidate particle's surface above each point.
+
+    Returns an array (P, K) with -inf where the point is outside the particle's
+    projection.
+    """
+    c = packing.centres[cand]
+    r = packing.radii[cand]
+    dt = points[:, None, :] - c[None, :, list(tangential)]
+    rho2 = r[None, :] ** 2 - np.einsum("pkt,pkt->pk", dt, dt)
+    h = sign * c[None, :, axis] + np.sqrt(np.where(rho2 >= 0, rho2, 0.0))
+    return np.where(rho2 >= 0, h, -np.inf)
+
+
+def _candidates(packing: Packing, axis: int, sign: int, tangential) -> np.ndarray:
+    """Particles that may form the outer envelope on a side (a superset, cheap).
+
+    In columns of width ``r_min`` along the first tangential axis, any
+    particle centred in a column covers it at least to its centre height, so
+    the envelope there is at least the highest centre.  A particle whose top
+    is below that bound over all columns it spans cannot reach the envelope.
+    """
+    if len(tangential) == 2:
+        return _candidates_3d(packing, axis, sign, tangential)
+    x = packing.centres
+    r = packing.radii
+    h_top = sign * x[:, axis] + r
+    h_c = sign * x[:, axis]
+    t = x[:, tangential[0]]
+    w = r.min()
+    t0 = t.min() - r.max()
+    col = ((t - t0) / w).astype(np.int64)
+    ncol = int(col.max()) + 2
+    bound = np.full(ncol, -np.inf)
+    np.maximum.at(bound, col, h_c)
+    span = int(np.ceil(2 * r.max() / w)) + 1
+    # an empty column bounds nothing (-inf), so particles spanning it stay candidates
+    low = minimum_filter1d(bound, size=2 * span + 1, mode="nearest")
+    return np.flatnonzero(h_top >= low[col] - 1e-9 * r.max())
+
+
+def _candidates_3d(packing: Packing, axis: int, sign: int, tangential) -> np.ndarray:
+    from scipy.ndimage import minimum_filter
+
+    x = packing.centres
+    r = packing.radii
+    h_top = sign * x[:, axis] + r
+    h_c = sign * x[:, axis]
+    w = r.min() / np.sqrt(2.0)  # a cell of side r/sqrt2 lies inside the disk of radius r
+    t = x[:, list(tangential)]
+    t0 = t.min(axis=0) - r.max()
+    cell = ((t - t0) / w).astype(np.int64)
+    shape = tuple(cell.max(axis=0) + 2)
+    bound = np.full(shape, -np.inf)
+    np.maximum.at(bound, (cell[:, 0], cell[:, 1]), h_c)
+    span = int(np.ceil(2 * r.max() / w)) + 1
+    low = minimum_filter(bound, size=2 * span + 1, mode="nearest")
+    lo = low[cell[:, 0], cell[:, 1]]
+    return np.flatnonzero(h_top >= lo - 1e-9 * r.max())
+
+
+def surface_envelope(packing: Packing, side: str, interval=None, interval2=None, resolution: int = 64):
+    """The particles forming the outer envelope of a side, and their shares of it.
+
+    The envelope is the surface a flexible membrane laid on the side would
+    touch: for the top, the particle whose upper surface is the highest at
+    each x.  Surface particles need not touch the box.
+
+    Parameters
+    ----------
+    packing : Packing
+    side : str
+        ``left right bottom top`` (and ``back front`` in 3D).
+    interval : (float, float), optional
+        Range along the side's first tangential axis (default: the extent).
+    interval2 : (float, float), optional
+        3D only: range along the second tangential axis (default: the extent).
+    resolution : int
+        Sample points per smallest radius.  In 2D the lengths are then refined
+        to the exact crossing points of neighbouring arcs.
+
+    Returns
+    -------
+    particles : ndarray of int, shape (k,)
+        Rows of the particles forming the envelope within the interval.
+    measure : ndarray, shape (k,)
+        Length (2D) or area (3D) of the interval over which each forms it;
+        they sum to the interval's length or area exactly.
+    """
+    axis, sign, tang = side_axis(side, packing.dim)
+    ext = packing.extent
+    d = packing.dim
+    ranges = []
+    for k, iv in zip(tang, (interval, interval2)):
+        lo, hi = (ext[k], ext[d + k]) if iv is None else (float(iv[0]), float(iv[1]))
+        if not hi > lo:
+            msg = f"interval on side {side!r}: 'to' ({hi}) must exceed 'from' ({lo})"
+            raise ParameterError(msg)
+        ranges.append((lo, hi))
+    cand = _candidates(packing, axis, sign, tang)
+    h = packing.radii.min() / resolution
+    if d == 2:
+        return _envelope_2d(packing, axis, sign, tang, cand, ranges[0], h)
+    return _envelope_3d(packing, axis, sign, tang, cand, ranges, h)
+
+
+def _top_at(packing, axis, sign, tang, cand, pts, chunk=4096):
+    """Index into ``cand`` of the highest particle at each point, shape (P,)."""
+    # restrict candidates per chunk of points by their tangential range
+    out = np.empty(pts.shape[0], dtype=np.int64)
+    c_t = packing.centres[cand][:, list(tang)]
+    r = packing.radii[cand]
+    order = np.argsort(c_t[:, 0])
+    c_sorted = c_t[order, 0]
+    rmax = r.max()
+    for s in range(0, pts.shape[0], chunk):
+        p = pts[s : s + chunk]
+        lo = np.searchsorted(c_sorted, p[:, 0].min() - rmax, "left")
+        hi = np.searchsorted(c_sorted, p[:, 0].max() + rmax, "right")
+        sub = cand[order[lo:hi]]
+        H = _heights(packing, axis, sign, tang, p, sub)
+        best = np.argmax(H, axis=1)
+        miss = ~np.isfinite(H[np.arange(p.shape[0]), best])
+        if miss.any():
+            # no particle covers the point (a gap in the projection): nearest in the plane
+            dt = p[miss][:, None, :] - packing.centres[sub][None][:, :, list(tang)]
+            best[miss] = np.argmin(np.einsum("pkt,pkt->pk", dt, dt) - packing.radii[sub] ** 2, axis=1)
+        out[s : s + chunk] = order[lo:hi][best]
+    return out
+
+
+def _envelope_2d(packing, axis, sign, tang, cand, rng, h):
+    a, b = rng
+    n = max(int(np.ceil((b - a) / h)), 1)
+    xs = np.linspace(a, b, n + 1)
+    top = _top_at(packing, axis, sign, tang, cand, xs[:, None])
+    change = np.flatnonzero(top[1:] != top[:-1])
+    # refine each change of top particle by bisection between the samples
+    lo, hi = xs[change].copy(), xs[change + 1].copy()
+    pa, pb = cand[top[change]], cand[top[change + 1]]
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        ha = _arc(packing, axis, sign, tang, pa, mid)
+        hb = _arc(packing, axis, sign, tang, pb, mid)
+        left = ha >= hb
+        lo = np.where(left, mid, lo)
+        hi = np.where(left, hi, mid)
+    cuts = np.concatenate([[a], 0.5 * (lo + hi), [b]])
+    owners = cand[top[np.concatenate([[0], change + 1])]]
+    lengths = np.diff(cuts)
+    uniq, inv = np.unique(owners, return_inverse=True)
+    return uniq, np.bincount(inv, weights=lengths)
+
+
+def _arc(packing, axis, sign, tang, p, x):
+    c = packing.centres[p]
+    r = packing.radii[p]
+    rho2 = r**2 - (x - c[:, tang[0]]) ** 2
+    return np.where(rho2 >= 0, sign * c[:, axis] + np.sqrt(np.maximum(rho2, 0)), -np.inf)
+
+
+def _envelope_3d(packing, axis, sign, tang, cand, ranges, h):
+    (a0, b0), (a1, b1) = ranges
+    n0 = max(int(np.ceil((b0 - a0) / h)), 1)
+    n1 = max(int(np.ceil((b1 - a1) / h)), 1)
+    # cell-centred samples; each cell's area is exact, so the areas sum exactly
+    e0 = np.linspace(a0, b0, n0 + 1)
+    e1 = np.linspace(a1, b1, n1 + 1)
+    c0, c1 = 0.5 * (e0[1:] + e0[:-1]), 0.5 * (e1[1:] + e1[:-1])
+    area = np.outer(np.diff(e0), np.diff(e1)).ravel()
+    pts = np.stack(np.meshgrid(c0, c1, indexing="ij"), axis=-1).reshape(-1, 2)
+    top = _top_at(packing, axis, sign, tang, cand, pts)
+    owners = cand[top]
+    uniq, inv = np.unique(owners, return_inverse=True)
+    return uniq, np.bincount(inv, weights=area)
+
+
+# --------------------------------------------------------------------- specs
+@dataclass
+class Support:
+    """Prescribed DOFs on a side's particles or on given particle rows.
+
+    Parameters
+    ----------
+    values : dict
+        DOF name (see :func:`dof_names`) -> prescribed value [length or rad],
+        a scalar or one value per selected particle.
+    side : str, optional
+        Box side; particles within ``side_tolerance`` diameters of it.
+    particles : array_like of int, optional
+        0-based particle rows.
+    """
+
+    values: dict
+    side: str | None = None
+    particles: np.ndarray | None = None
+
+    def rows(self, packing: Packing, side_tolerance: float) -> np.ndarray:
+        if self.particles is not None:
+            return _check_rows(packing, self.particles, "support")
+        if self.side is None:
+            msg = "a support needs 'side' or 'particles'"
+            raise ParameterError(msg)
+        return side_particles(packing, self.side, side_tolerance)
+
+
+@dataclass
+class PressureLoad:
+    """A uniform pressure on an interval of a side, pushing inward.
+
+    Parameters
+    ----------
+    side : str
+    value : float
+        Force per unit length (2D) or area (3D).
+    start, stop : float, optional
+        Interval along the side's first tangential axis (default: whole side).
+    start2, stop2 : float, optional
+        3D: interval along the second tangential axis.
+    """
+
+    side: str
+    value: float
+    start: float | None = None
+    stop: float | None = None
+    start2: float | None = None
+    stop2: float | None = None
+
+    def interval(self, packing: Packing):
+        _, _, tang = side_axis(self.side, packing.dim)
+        ext, d = packing.extent, packing.dim
+        iv = (ext[tang[0]] if self.start is None else self.start, ext[d + tang[0]] if self.stop is None else self.stop)
+        iv2 = None
+        if d == 3:
+            iv2 = (
+                ext[tang[1]] if self.start2 is None else self.start2,
+                ext[d + tang[1]] if self.stop2 is None else self.stop2,
+            )
+        return iv, iv2
+
+    def forces(self, packing: Packing) -> tuple[np.ndarray, np.ndarray]:
+        """Rows and force vectors ``(k, d)`` on the envelope particles."""
+        axis, sign, _ = side_axis(self.side, packing.dim)
+        iv, iv2 = self.interval(packing)
+        rows, measure = surface_envelope(packing, self.side, iv, iv2)
+        f = np.zeros((rows.size, packing.dim))
+        f[:, axis] = -sign * self.value * measure
+        return rows, f
+
+    def reference_particle(self, packing: Packing) -> int:
+        """The particle forming the envelope at the interval's start (for settlement)."""
+        axis, sign, tang = side_axis(self.side, packing.dim)
+        iv, iv2 = self.interval(packing)
+        cand = _candidates(packing, axis, sign, tang)
+        pt = np.array([[iv[0]] if packing.dim == 2 else [iv[0], iv2[0]]], dtype=float)
+        # nudge inside the interval so that a tie at the edge goes to the loaded side
+        pt[0, 0] += 1e-9 * (iv[1] - iv[0])
+        if packing.dim == 3:
+            pt[0, 1] += 1e-9 * (iv2[1] - iv2[0])
+        return int(cand[_top_at(packing, axis, sign, tang, cand, pt)[0]])
+
+
+@dataclass
+class PointLoad:
+    """Point forces and moments on particles.
+
+    Parameters
+    ----------
+    particles : array_like of int
+        0-based rows.
+    values : dict
+        Component name (see :func:`load_names`) -> a scalar or one value per particle.
+    """
+
+    particles: np.ndarray
+    values: dict = field(default_factory=dict)
+
+
+def _check_rows(packing: Packing, rows, what: str) -> np.ndarray:
+    rows = np.asarray(rows)
+    if rows.ndim != 1 or (rows.size and rows.dtype.kind not in "iu"):
+        msg = f"{what}: particles must be a list of integer rows"
+        raise ParameterError(msg)
+    rows = rows.astype(np.int64)
+    bad = (rows < 0) | (rows >= packing.n)
+    if bad.any():
+        msg = f"{what}: particle row {int(rows[bad][0])} does not exist (0..{packing.n - 1})"
+        raise ParameterError(msg)
+    return rows
+
+
+def _per_particle(value, n: int, what: str) -> np.ndarray:
+    v = np.asarray(value, dtype=float)
+    if v.ndim == 0:
+        return np.full(n, float(v))
+    if v.shape != (n,):
+        msg = f"{what}: expected one value or {n} values (one per particle), got {v.size}"
+        raise ParameterError(msg)
+    return v
+
+
+def constraints(packing: Packing, supports, side_tolerance: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """Global DOF indices and prescribed values of all supports.
+
+    DOF index of particle ``p``, component ``k`` is ``p * ndof + k``.
+    The same DOF prescribed twice must get the same value.
+
+    Returns
+    -------
+    dofs : ndarray of int, shape (m,)
+        Sorted, unique.
+    values : ndarray, shape (m,)
+    """
+    names = dof_names(packing.dim)
+    ndof = len(names)
+    all_d, all_v = [], []
+    for s in supports:
+        rows = s.rows(packing, side_tolerance)
+        for key, val in s.values.items():
+            if key not in names:
+                msg = f"support: unknown DOF {key!r}; expected one of {list(names)}"
+                raise ParameterError(msg)
+            all_d.append(rows * ndof + names.index(key))
+            all_v.append(_per_particle(val, rows.size, f"support {key}"))
+    if not all_d:
+        return np.zeros(0, np.int64), np.zeros(0)
+    d = np.concatenate(all_d)
+    v = np.concatenate(all_v)
+    uniq, first, inv = np.unique(d, return_index=True, return_inverse=True)
+    vals = v[first]
+    clash = np.abs(v - vals[inv]) > 1e-12 * (1 + np.abs(vals[inv]))
+    if clash.any():
+        k = int(np.flatnonzero(clash)[0])
+        p, c = divmod(int(d[k]), ndof)
+        msg = f"supports prescribe {names[c]} of particle {p} twice with different values ({vals[inv][k]} and {v[k]})"
+        raise ParameterError(msg)
+    return uniq, vals
+
+
+def load_vector(packing: Packing, loads) -> np.ndarray:
+    """Global load vector from pressures and point loads, shape (N * ndof,)."""
+    names = load_names(packing.dim)
+    ndof = len(names)
+    f = np.zeros((packing.n, ndof))
+    for ld in loads:
+        if isinstance(ld, PressureLoad):
+            rows, force = ld.forces(packing)
+            np.add.at(f[:, : packing.dim], rows, force)
+        else:
+            rows = _check_rows(packing, ld.particles, "force load")
+            for key, val in ld.values.items():
+                if key not in names:
+                    msg = f"force load: unknown component {key!r}; expected one of {list(names)}"
+                    raise ParameterError(msg)
+                np.add.at(f[:, names.index(key)], rows, _per_particle(val, rows.size, f"force load {key}"))
+    return f.ravel()

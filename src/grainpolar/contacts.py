@@ -1,0 +1,190 @@
+"""Contacts: detection with a gap tolerance, branch vectors, frames, contact points."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ._validate import as_array
+from .errors import ParameterError
+from .packing import Packing
+
+__all__ = ["Contacts", "detect_contacts", "contacts_from_pairs", "contact_frames"]
+
+
+@dataclass(frozen=True, eq=False)
+class Contacts:
+    """C contacts of a packing, each once with ``i < j``.
+
+    Attributes
+    ----------
+    i, j : ndarray of int, shape (C,)
+        Particle rows; the contact is seen from ``i`` (the reference particle).
+    branch : ndarray, shape (C, d)
+        Branch vector ``l = x_j - x_i`` [length].
+    distance : ndarray, shape (C,)
+        ``|l|`` [length].
+    normal : ndarray, shape (C, d)
+        Unit normal ``n = l / |l|``, from i to j.
+    tangents : ndarray, shape (C, d-1, d)
+        Unit tangents: ``s = (-n2, n1)`` in 2D; ``s, t`` with ``(n, s, t)`` right-handed in 3D.
+    gap : ndarray, shape (C,)
+        ``g = |l| - r_i - r_j`` [length]; negative for an overlap.
+    point : ndarray, shape (C, d)
+        Contact point ``x_c = x_i + (r_i + g/2) n``, in the middle of the gap or overlap
+        (where YADE puts it) [length].
+    arm_i, arm_j : ndarray, shape (C, d)
+        Contact vectors ``r = x_c - x_i`` and ``r^c = x_c - x_j`` [length]; ``r^c = r - l``.
+    """
+
+    i: np.ndarray
+    j: np.ndarray
+    branch: np.ndarray
+    distance: np.ndarray
+    normal: np.ndarray
+    tangents: np.ndarray
+    gap: np.ndarray
+    point: np.ndarray
+    arm_i: np.ndarray
+    arm_j: np.ndarray
+
+    @property
+    def n(self) -> int:
+        """Number of contacts C."""
+        return self.i.shape[0]
+
+    def __len__(self) -> int:
+        return self.n
+
+    @property
+    def dim(self) -> int:
+        """Spatial dimension d."""
+        return self.branch.shape[1]
+
+    def counts(self, n_particles: int) -> np.ndarray:
+        """Contacts per particle (coordination), shape (N,)."""
+        return np.bincount(self.i, minlength=n_particles) + np.bincount(self.j, minlength=n_particles)
+
+    def subset(self, keep) -> "Contacts":
+        """Contacts restricted to ``keep`` (bool mask or indices)."""
+        keep = np.asarray(keep)
+        return Contacts(*(getattr(self, f)[keep] for f in self.__dataclass_fields__))
+
+    def renumber(self, new_index: np.ndarray) -> "Contacts":
+        """Contacts with particle rows mapped through ``new_index`` (old row -> new row)."""
+        fields = {f: getattr(self, f) for f in self.__dataclass_fields__}
+        fields["i"] = new_index[self.i]
+        fields["j"] = new_index[self.j]
+        return Contacts(**fields)
+
+
+def contact_frames(normal: np.ndarray) -> np.ndarray:
+    """Unit tangents completing each normal to an orthonormal frame.
+
+    Parameters
+    ----------
+    normal : ndarray, shape (C, d)
+        Unit normals.
+
+    Returns
+    -------
+    ndarray, shape (C, d-1, d)
+        2D: ``s = (-n2, n1)``.  3D: ``s`` perpendicular to ``n`` built from the
+        coordinate axis least aligned with ``n`` (stable), ``t = n x s``.
+    """
+    if normal.shape[1] == 2:
+        return np.stack([-normal[:, 1], normal[:, 0]], axis=1)[:, None, :]
+    axis = np.zeros_like(normal)
+    axis[np.arange(normal.shape[0]), np.argmin(np.abs(normal), axis=1)] = 1.0
+    s = np.cross(normal, axis)
+    s /= np.linalg.norm(s, axis=1)[:, None]
+    t = np.cross(normal, s)
+    return np.stack([s, t], axis=1)
+
+
+def contacts_from_pairs(packing: Packing, i, j) -> Contacts:
+    """Build contact geometry for given particle pairs.
+
+    Parameters
+    ----------
+    packing : Packing
+    i, j : array_like of int, shape (C,)
+        Particle rows; pairs are reordered so that ``i < j`` and sorted.
+
+    Raises
+    ------
+    ParameterError
+        For rows out of range, a particle paired with itself, or coincident centres.
+    """
+    i = as_array(i, "i", (None,), dtype=np.int64)
+    j = as_array(j, "j", (i.shape[0],), dtype=np.int64)
+    if i.size:
+        bad = (i < 0) | (j < 0) | (i >= packing.n) | (j >= packing.n)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            msg = f"contact {k} names particle row ({i[k]}, {j[k]}) outside 0..{packing.n - 1}"
+            raise ParameterError(msg)
+        same = i == j
+        if same.any():
+            k = int(np.flatnonzero(same)[0])
+            msg = f"contact {k} pairs particle {i[k]} with itself"
+            raise ParameterError(msg)
+    lo, hi = np.minimum(i, j), np.maximum(i, j)
+    key = np.unique(lo * packing.n + hi)  # sorted, duplicates merged
+    lo, hi = key // packing.n, key % packing.n
+    x, r = packing.centres, packing.radii
+    branch = x[hi] - x[lo]
+    dist = np.linalg.norm(branch, axis=1)
+    if np.any(dist == 0):
+        k = int(np.flatnonzero(dist == 0)[0])
+        msg = f"particles {packing.ids[lo[k]]} and {packing.ids[hi[k]]} have coincident centres"
+        raise ParameterError(msg)
+    normal = branch / dist[:, None]
+    gap = dist - r[lo] - r[hi]
+    arm_i = (r[lo] + 0.5 * gap)[:, None] * normal
+    point = x[lo] + arm_i
+    return Contacts(
+        i=lo,
+        j=hi,
+        branch=branch,
+        distance=dist,
+        normal=normal,
+        tangents=contact_frames(normal),
+        gap=gap,
+        point=point,
+        arm_i=arm_i,
+        arm_j=arm_i - branch,
+    )
+
+
+def detect_contacts(packing: Packing, tol: float = 0.01) -> Contacts:
+    """Find the contacts of a packing with a relative gap tolerance.
+
+    Particles ``i < j`` are in contact when ``|x_j - x_i| <= (r_i + r_j)(1 + tol)``.
+    A KD-tree query within ``2 r_max (1 + tol)`` finds the candidate pairs
+    (O(N log N)); the exact criterion then filters them.
+
+    Parameters
+    ----------
+    packing : Packing
+    tol : float
+        Relative gap tolerance, >= 0 (e.g. 0.01 for 1 %).
+
+    Returns
+    -------
+    Contacts
+    """
+    if not np.isfinite(tol) or tol < 0:
+        msg = f"contact tolerance must be a finite number >= 0, got {tol}"
+        raise ParameterError(msg)
+    if packing.n < 2:
+        return contacts_from_pairs(packing, np.zeros(0, int), np.zeros(0, int))
+    x, r = packing.centres, packing.radii
+    tree = cKDTree(x)
+    pairs = tree.query_pairs(2.0 * r.max() * (1.0 + tol), output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    d2 = np.einsum("ij,ij->i", x[j] - x[i], x[j] - x[i])
+    keep = d2 <= ((r[i] + r[j]) * (1.0 + tol)) ** 2
+    return contacts_from_pairs(packing, i[keep], j[keep])

@@ -1,0 +1,317 @@
+"""The exact linear static discrete element system (3 DOFs a disk, 6 a sphere).
+
+``K U = f`` with ``K = sum_c B_c^T K^c B_c`` assembled from the per-contact
+blocks in one vectorized pass; supports prescribe any DOF; loads are
+pressures on the surface envelope and point forces/moments.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .assembly import assemble_blocks, block_pattern, contact_blocks
+from .boundary import constraints, load_vector
+from .contacts import Contacts
+from .diagnose import check_supported, contact_clusters
+from .errors import ParameterError, SingularSystemError
+from .kinematics import contact_forces, contact_operator, dofs_per_particle, relative_movements, rigid_body_modes
+from .micropolar import particle_stresses
+from .packing import Packing
+from .solvers import SolveInfo, solve
+from .springs import Springs, contact_stiffness
+
+__all__ = ["RattlerWarning", "DemResult", "assemble_stiffness", "solve_dem", "contact_results", "out_of_balance"]
+
+log = logging.getLogger(__name__)
+
+
+class RattlerWarning(UserWarning):
+    """Particles without contacts (or clusters without supports) were removed."""
+
+
+@dataclass
+class DemResult:
+    """The solution of a static DEM or MFEM problem, particle by particle.
+
+    Attributes
+    ----------
+    movements : ndarray, shape (N, 3) or (N, 6)
+        ``(u, w)`` of each particle [length, rad]; zero for removed particles.
+    relative : ndarray, shape (C, 3) or (C, 6)
+        Contact relative movements ``D`` (eqns 1, 2).
+    forces : ndarray, shape (C, 3) or (C, 6)
+        Contact forces and moments on particle ``i`` (eqn 7).
+    stresses : ndarray, shape (N, 6) or (N, 18)
+        Particle Cauchy and couple stresses (eqn 31).
+    residual : float
+        ``|K U - f| / |f|`` over the free DOFs.
+    energy : float
+        Strain energy ``(1/2) sum_c D . K^c D`` [force*length].
+    out_of_balance : ndarray, shape (N, 3) or (N, 6)
+        ``f + sum of contact forces`` on each particle (zero at free DOFs for
+        the DEM; reactions at supported DOFs).
+    removed : ndarray of bool, shape (N,)
+        Particles left out of the system (rattlers, unsupported clusters).
+    dofs : int
+        Unknowns of the solved system.
+    seconds : float
+    solve_info : SolveInfo
+    timings : dict
+    """
+
+    movements: np.ndarray
+    relative: np.ndarray
+    forces: np.ndarray
+    stresses: np.ndarray
+    residual: float
+    energy: float
+    out_of_balance: np.ndarray
+    removed: np.ndarray
+    dofs: int
+    seconds: float
+    solve_info: SolveInfo | None = None
+    timings: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
+
+
+def assemble_stiffness(packing: Packing, contacts: Contacts, springs: Springs, stiffness=None):
+    """Global DEM stiffness as a BSR matrix with the DOF block size.
+
+    Parameters
+    ----------
+    packing : Packing
+    contacts : Contacts
+    springs : Springs
+    stiffness : ndarray, shape (C, m, m), optional
+        Precomputed K^c.
+
+    Returns
+    -------
+    scipy.sparse.bsr_matrix, shape (N * ndof, N * ndof)
+    """
+    Kc = contact_stiffness(contacts, springs) if stiffness is None else stiffness
+    Bi, Bj = contact_operator(contacts)
+    Kii, Kij, Kjj = contact_blocks(Bi, Bj, Kc)
+    pattern = block_pattern(contacts.i, contacts.j, packing.n)
+    data = assemble_blocks(pattern, contacts.i, contacts.j, Kii, Kij, Kjj)
+    return pattern.matrix(data), pattern
+
+
+def out_of_balance(packing: Packing, contacts: Contacts, forces: np.ndarray, f_ext: np.ndarray) -> np.ndarray:
+    """Net generalized force on each particle: external plus contact forces and moments.
+
+    Contact ``c`` acts on ``i`` with ``f`` and moment ``m + r x f`` about i's
+    centre, and on ``j`` with ``-f`` and ``-m - r^c x f``.
+
+    Returns
+    -------
+    ndarray, shape (N, ndof)
+    """
+    d = packing.dim
+    f, m = forces[:, :d], forces[:, d:]
+    if d == 2:
+        mi = m[:, 0] + contacts.arm_i[:, 0] * f[:, 1] - contacts.arm_i[:, 1] * f[:, 0]
+        mj = -m[:, 0] - (contacts.arm_j[:, 0] * f[:, 1] - contacts.arm_j[:, 1] * f[:, 0])
+        on_i = np.concatenate([f, mi[:, None]], axis=1)
+        on_j = np.concatenate([-f, mj[:, None]], axis=1)
+    else:
+        on_i = np.concatenate([f, m + np.cross(contacts.arm_i, f)], axis=1)
+        on_j = np.concatenate([-f, -m - np.cross(contacts.arm_j, f)], axis=1)
+    net = f_ext.reshape(packing.n, -1).copy()
+    for k in range(net.shape[1]):
+        net[:, k] += np.bincount(contacts.i, weights=on_i[:, k], minlength=packing.n)
+        net[:, k] += np.bincount(contacts.j, weights=on_j[:, k], minlength=packing.n)
+    return net
+
+
+def contact_results(packing: Packing, contacts: Contacts, springs: Springs, movements: np.ndarray, stiffness=None):
+    """Relative movements, forces, particle stresses and energy for given movements.
+
+    Returns
+    -------
+    relative, forces : ndarray, shape (C, m)
+    stresses : ndarray, shape (N, 6) or (N, 18)
+    energy : float
+    """
+    Kc = contact_stiffness(contacts, springs) if stiffness is None else stiffness
+    D = relative_movements(contacts, movements)
+    F = contact_forces(Kc, D)
+    S = particle_stresses(packing, contacts, F)
+    energy = 0.5 * float(np.einsum("ca,ca->", D, F))
+    return D, F, S, energy
+
+
+def _remove_unsupported(packing, contacts, constrained, f_ext, mode):
+    """Rattlers and clusters with no support: remove (with a warning) or raise."""
+    ndof = dofs_per_particle(packing.dim)
+    n_cl, label = contact_clusters(packing.n, contacts.i, contacts.j)
+    held = np.bincount(label, weights=constrained.reshape(-1, ndof).any(axis=1), minlength=n_cl) > 0
+    ncon = contacts.counts(packing.n)
+    rattler = ncon == 0
+    floating = ~held[label] & ~rattler
+    drop = rattler | floating
+    if not drop.any():
+        return drop
+    loaded = np.abs(f_ext.reshape(packing.n, ndof)).sum(axis=1) > 0
+    if mode == "error" or (drop & loaded).any():
+        what = []
+        if rattler.any():
+            what.append(f"{int(rattler.sum())} particle(s) with no contacts (first: row {int(np.flatnonzero(rattler)[0])})")
+        if floating.any():
+            what.append(
+                f"{int(floating.sum())} particle(s) in clusters not connected to any support "
+                f"(first: row {int(np.flatnonzero(floating)[0])})"
+            )
+        hint = " and some of them are loaded" if (drop & loaded).any() else "; set rattlers = \"remove\" to drop them"
+        msg = "the system is singular: " + "; ".join(what) + hint
+        raise SingularSystemError(msg)
+    warnings.warn(
+        f"removed {int(rattler.sum())} rattler(s) (no contacts) and {int(floating.sum())} particle(s) in "
+        "clusters not connected to any support",
+        RattlerWarning,
+        stacklevel=3,
+    )
+    return drop
+
+
+def solve_dem(
+    packing: Packing,
+    contacts: Contacts,
+    springs: Springs,
+    supports=(),
+    loads=(),
+    side_tolerance: float = 0.05,
+    solver: str = "auto",
+    rattlers: str = "remove",
+    rtol: float = 1e-10,
+) -> DemResult:
+    """Solve the exact linear static DEM problem.
+
+    Parameters
+    ----------
+    packing : Packing
+    contacts : Contacts
+    springs : Springs
+    supports : sequence of grainpolar.boundary.Support
+    loads : sequence of PressureLoad or PointLoad
+    side_tolerance : float
+        A particle lies on a side when its gap is ``<= side_tolerance`` x diameter.
+    solver : str
+        ``auto``, ``cholmod``, ``amg``, ``superlu`` or ``pardiso``.
+    rattlers : {"remove", "error"}
+        What to do with particles without contacts and clusters without supports.
+    rtol : float
+        Relative residual target of iterative solvers.
+
+    Returns
+    -------
+    DemResult
+    """
+    if rattlers not in ("remove", "error"):
+        msg = f"rattlers must be 'remove' or 'error', got {rattlers!r}"
+        raise ParameterError(msg)
+    t_start = time.perf_counter()
+    timings = {}
+    d = packing.dim
+    ndof = dofs_per_particle(d)
+    nd = packing.n * ndof
+    t0 = time.perf_counter()
+    cdofs, cvals = constraints(packing, supports, side_tolerance)
+    f = load_vector(packing, loads)
+    constrained = np.zeros(nd, dtype=bool)
+    constrained[cdofs] = True
+    drop = _remove_unsupported(packing, contacts, constrained, f, rattlers)
+    keep_rows = np.flatnonzero(~drop)
+    n_cl, label = contact_clusters(packing.n, contacts.i, contacts.j)
+    # relabel clusters of the kept particles compactly
+    _, label_kept = np.unique(label[keep_rows], return_inverse=True)
+    cmask_kept = constrained.reshape(packing.n, ndof)[keep_rows].ravel()
+    check_supported(packing.centres[keep_rows], label_kept, cmask_kept, ndof)
+    timings["boundary"] = time.perf_counter() - t0
+
+    # the system over the kept particles (contacts never touch removed ones)
+    t0 = time.perf_counter()
+    sub = packing.subset(keep_rows) if drop.any() else packing
+    new_index = np.full(packing.n, -1)
+    new_index[keep_rows] = np.arange(keep_rows.size)
+    sub_contacts = contacts.renumber(new_index) if drop.any() else contacts
+    Kc = contact_stiffness(contacts, springs)
+    K, pattern = assemble_stiffness(sub, sub_contacts, springs, stiffness=Kc)
+    timings["assembly"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    u_c = np.zeros(nd)
+    u_c[cdofs] = cvals
+    kept_dofs = (keep_rows[:, None] * ndof + np.arange(ndof)).ravel()
+    uc, fk, cm = u_c[kept_dofs], f[kept_dofs], constrained[kept_dofs]
+    rhs = fk - K @ uc
+    _apply_dirichlet(K, pattern, cm, ndof)
+    diag = K.data[pattern.diagonal].reshape(-1, ndof, ndof).diagonal(axis1=1, axis2=2).ravel()
+    rhs[cm] = diag[cm] * uc[cm]
+    near_null = rigid_body_modes(sub.centres)
+    near_null[cm] = 0.0
+    timings["constraints"] = time.perf_counter() - t0
+
+    x, info = solve(K, rhs, method=solver, dim=d, near_null=near_null, rtol=rtol)
+    timings["solve"] = info.seconds
+    if not np.all(np.isfinite(x)):
+        msg = f"the {info.method} solve returned NaN or infinite movements: the system is singular or a mechanism"
+        raise SingularSystemError(msg)
+
+    t0 = time.perf_counter()
+    U = np.zeros(nd)
+    U[kept_dofs] = x
+    U[constrained] = u_c[constrained]
+    U = U.reshape(packing.n, ndof)
+    D, F, S, energy = contact_results(packing, contacts, springs, U, stiffness=Kc)
+    net = out_of_balance(packing, contacts, F, f)
+    free = ~constrained.reshape(packing.n, ndof) & ~drop[:, None]
+    scale = np.linalg.norm(rhs[~cm]) or 1.0
+    residual = float(np.linalg.norm(net[free]) / scale)
+    timings["post"] = time.perf_counter() - t0
+    log.info("DEM: %d DOFs, residual %.2e, %.2f s", nd, residual, time.perf_counter() - t_start)
+    return DemResult(
+        movements=U,
+        relative=D,
+        forces=F,
+        stresses=S,
+        residual=residual,
+        energy=energy,
+        out_of_balance=net,
+        removed=drop,
+        dofs=int(keep_rows.size * ndof),
+        seconds=time.perf_counter() - t_start,
+        solve_info=info,
+        timings=timings,
+    )
+
+
+def _apply_dirichlet(K, pattern, constrained: np.ndarray, ndof: int) -> None:
+    """Zero the rows and columns of prescribed DOFs in place, keeping their diagonal.
+
+    Keeps the BSR block structure (good for AMG) and the matrix symmetric.
+    """
+    cm = constrained.reshape(-1, ndof)
+    if not cm.any():
+        return
+    rows = pattern.row_of_block()
+    cols = K.indices
+    diag_vals = K.data[pattern.diagonal].diagonal(axis1=1, axis2=2).copy()
+    touched = cm.any(axis=1)
+    hit = np.flatnonzero(touched[rows] | touched[cols])
+    blk = K.data[hit]
+    blk[cm[rows[hit]]] = 0.0  # rows
+    blk.transpose(0, 2, 1)[cm[cols[hit]]] = 0.0  # columns
+    K.data[hit] = blk
+    dd = K.data[pattern.diagonal]
+    p, k = np.nonzero(cm)
+    v = diag_vals[p, k]
+    dd[p, k, k] = np.where(v > 0, v, 1.0)
+    K.data[pattern.diagonal] = dd
+    if np.any(diag_vals[cm] <= 0):
+        raise SingularSystemError("a supported DOF has no stiffness")  # unreachable after rattler removal

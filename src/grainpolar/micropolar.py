@@ -1,0 +1,249 @@
+"""Micropolar tensors and particle stresses (eqns 20-40).
+
+Index convention (eqn 20): the first index is the direction of the derivative
+or of the branch vector.  Strain ``e_ji = d_j u_i - Xi_jik w_k``,
+``g_ji = d_j w_i``; stress ``s_jk = (1/2V^a) sum_c l_j f_k``,
+``m_jk = (1/2V^a) sum_c l_j (m_k + (r^c x f)_k)``.
+
+Component orders of the project's tensor outputs:
+
+* 2D: strain ``(e11, e12, e21, e22, g13, g23)``, stress
+  ``(s11, s12, s21, s22, m13, m23)``; A is 6 x 6.
+* 3D: ``e_11, e_12, ..., e_33`` (row-major in (j, i)), then ``g_11 ... g_33``;
+  stress likewise; A is 18 x 18.
+
+Each contact is seen twice, once from each particle: from ``i`` with
+``l = x_j - x_i``, neighbour contact vector ``r^c = x_c - x_j`` and force
+``F``; from ``j`` with ``-l``, ``r^c = x_c - x_i`` and ``-F``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .contacts import Contacts
+from .packing import Packing
+from .springs import Springs, contact_stiffness
+
+__all__ = [
+    "component_names",
+    "n_components",
+    "fabric_operator",
+    "incidences",
+    "constitutive_tensors",
+    "assembly_tensor",
+    "particle_stresses",
+    "average_stress",
+    "strain_from_gradients",
+]
+
+_CHUNK = 65536  # incidences per block when summing L^T K L (bounds memory in 3D)
+
+
+def n_components(dim: int) -> int:
+    """Number of generalized strain/stress components: 6 (2D) or 18 (3D)."""
+    return 6 if dim == 2 else 18
+
+
+def component_names(dim: int, kind: str = "stress") -> list[str]:
+    """Names of the generalized components in the project's order.
+
+    Parameters
+    ----------
+    dim : int
+    kind : {"stress", "strain"}
+    """
+    a, b = ("s", "m") if kind == "stress" else ("e", "g")
+    if dim == 2:
+        return [f"{a}11", f"{a}12", f"{a}21", f"{a}22", f"{b}13", f"{b}23"]
+    idx = [f"{j}{i}" for j in "123" for i in "123"]
+    return [a + k for k in idx] + [b + k for k in idx]
+
+
+def fabric_operator(branch: np.ndarray, arm: np.ndarray) -> np.ndarray:
+    """The fabric operator L with ``D = L E`` (eqns 21-22).
+
+    Parameters
+    ----------
+    branch : ndarray, shape (K, d)
+        Branch vectors ``l`` from the reference particle to its neighbour.
+    arm : ndarray, shape (K, d)
+        The **neighbour's** contact vector ``r^c = x_c - x_neighbour``.
+
+    Returns
+    -------
+    ndarray, shape (K, 3, 6) in 2D or (K, 6, 18) in 3D
+        ``delta_i = e_ji l_j + Xi_ikl l_j r^c_l g_jk``, ``theta_i = g_ji l_j``.
+    """
+    K, d = branch.shape
+    l, rc = branch, arm
+    if d == 2:
+        L = np.zeros((K, 3, 6))
+        # columns: e11 e12 e21 e22 g13 g23 ; e_ji sits at 2 j + i
+        L[:, 0, 0] = l[:, 0]
+        L[:, 0, 2] = l[:, 1]
+        L[:, 1, 1] = l[:, 0]
+        L[:, 1, 3] = l[:, 1]
+        # delta_1 = -l_j rc_2 g_j3 ; delta_2 = l_j rc_1 g_j3 ; theta_3 = l_j g_j3
+        L[:, 0, 4:6] = -l * rc[:, 1:2]
+        L[:, 1, 4:6] = l * rc[:, 0:1]
+        L[:, 2, 4:6] = l
+        return L
+    L = np.zeros((K, 6, 18))
+    eps = np.zeros((3, 3, 3))
+    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
+    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
+    # Xi_ikl rc_l : (K, i, k)
+    X = np.einsum("ikl,pl->pik", eps, rc)
+    for j in range(3):
+        for i in range(3):
+            L[:, i, 3 * j + i] = l[:, j]  # delta_i <- e_ji
+            L[:, 3 + i, 9 + 3 * j + i] = l[:, j]  # theta_i <- g_ji
+        L[:, :3, 9 + 3 * j : 12 + 3 * j] = X * l[:, j, None, None]  # delta_i <- g_jk
+    return L
+
+
+def incidences(contacts: Contacts) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every contact seen from both of its particles.
+
+    Returns
+    -------
+    particle : ndarray of int, shape (2C,)
+        The reference particle.
+    branch : ndarray, shape (2C, d)
+        Branch vector from it to its neighbour.
+    arm : ndarray, shape (2C, d)
+        The neighbour's contact vector ``r^c``.
+    sign : ndarray, shape (2C,)
+        +1 where the reference particle is ``i`` (force ``F``), -1 for ``j`` (force ``-F``).
+    """
+    particle = np.concatenate([contacts.i, contacts.j])
+    branch = np.concatenate([contacts.branch, -contacts.branch])
+    arm = np.concatenate([contacts.arm_j, contacts.arm_i])
+    sign = np.concatenate([np.ones(contacts.n), -np.ones(contacts.n)])
+    return particle, branch, arm, sign
+
+
+def _sum_by_particle(values_fn, particle: np.ndarray, n: int, shape: tuple) -> np.ndarray:
+    """Sum per-incidence arrays into per-particle arrays, in chunks, sorted by particle."""
+    order = np.argsort(particle, kind="stable")
+    out = np.zeros((n,) + shape)
+    for start in range(0, order.size, _CHUNK):
+        sel = order[start : start + _CHUNK]
+        vals = values_fn(sel)
+        p = particle[sel]
+        # sel is sorted by particle: reduce runs of equal particles at once
+        starts = np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
+        out[p[starts]] += np.add.reduceat(vals, starts, axis=0)
+    return out
+
+
+def constitutive_tensors(packing: Packing, contacts: Contacts, springs: Springs) -> np.ndarray:
+    """Per-particle constitutive tensors ``A^a = (1/2V^a) sum_c L^T K^c L`` (eqn 36).
+
+    Parameters
+    ----------
+    packing : Packing
+    contacts : Contacts
+    springs : Springs
+
+    Returns
+    -------
+    ndarray, shape (N, 6, 6) in 2D or (N, 18, 18) in 3D
+        Blocks ``[[a, b], [b^T, c]]`` (eqns 37-40) in the component order of
+        :func:`component_names` [force/length^(d-2) ... per unit volume].
+    """
+    Kc = contact_stiffness(contacts, springs)
+    particle, branch, arm, _ = incidences(contacts)
+    Kc2 = np.concatenate([Kc, Kc])  # K^c does not change with the sign of n
+    m = n_components(packing.dim)
+
+    def ltkl(sel):
+        L = fabric_operator(branch[sel], arm[sel])
+        return np.einsum("kai,kab,kbj->kij", L, Kc2[sel], L, optimize=True)
+
+    S = _sum_by_particle(ltkl, particle, packing.n, (m, m))
+    return S / (2.0 * packing.particle_volumes)[:, None, None]
+
+
+def assembly_tensor(packing: Packing, contacts: Contacts, springs: Springs) -> np.ndarray:
+    """Assembly average ``A = (1/V) sum_a V^a A^a = (1/2V) sum_a sum_c L^T K L``.
+
+    Returns
+    -------
+    ndarray, shape (6, 6) in 2D or (18, 18) in 3D
+    """
+    A = constitutive_tensors(packing, contacts, springs)
+    return np.einsum("a,aij->ij", packing.particle_volumes, A) / packing.volume
+
+
+def particle_stresses(packing: Packing, contacts: Contacts, forces: np.ndarray) -> np.ndarray:
+    """Particle Cauchy and couple stresses from contact forces (eqns 31-33).
+
+    Parameters
+    ----------
+    packing : Packing
+    contacts : Contacts
+    forces : ndarray, shape (C, 3) in 2D or (C, 6) in 3D
+        Generalized contact force ``(f, m)`` on particle ``i``.
+
+    Returns
+    -------
+    ndarray, shape (N, 6) in 2D or (N, 18) in 3D
+        ``(s_jk, m_jk)`` in the order of :func:`component_names`
+        [force/length^(d-1) and force/length^(d-2)].
+    """
+    d = packing.dim
+    particle, branch, arm, sign = incidences(contacts)
+    F = np.concatenate([forces, -forces])
+    f, mom = F[:, :d], F[:, d:]
+    sig = branch[:, :, None] * f[:, None, :]  # l_j f_k
+    if d == 2:
+        # (r^c x f)_3 = rc1 f2 - rc2 f1
+        couple = mom[:, 0] + arm[:, 0] * f[:, 1] - arm[:, 1] * f[:, 0]
+        mu = branch * couple[:, None]  # m_j3 = l_j (...)
+        vals = np.concatenate([sig.reshape(-1, 4), mu], axis=1)
+    else:
+        couple = mom + np.cross(arm, f)
+        mu = branch[:, :, None] * couple[:, None, :]
+        vals = np.concatenate([sig.reshape(-1, 9), mu.reshape(-1, 9)], axis=1)
+    S = np.zeros((packing.n, vals.shape[1]))
+    for c in range(vals.shape[1]):
+        S[:, c] = np.bincount(particle, weights=vals[:, c], minlength=packing.n)
+    return S / (2.0 * packing.particle_volumes)[:, None]
+
+
+def average_stress(packing: Packing, stresses: np.ndarray) -> np.ndarray:
+    """Volume average ``(1/V) sum_a V^a S^a`` of particle stresses, shape (6,) or (18,)."""
+    return packing.particle_volumes @ stresses / packing.volume
+
+
+def strain_from_gradients(grad_u: np.ndarray, w: np.ndarray, grad_w: np.ndarray) -> np.ndarray:
+    """Generalized strain E = (e, g) from displacement and rotation fields (eqns 13-14, 19).
+
+    Parameters
+    ----------
+    grad_u : ndarray, shape (..., d, d)
+        ``grad_u[..., j, i] = d_j u_i``.
+    w : ndarray, shape (...,) in 2D (w3) or (..., 3) in 3D
+        Particle rotation [rad].
+    grad_w : ndarray, shape (..., 2) in 2D (d_j w3) or (..., 3, 3) in 3D (``[j, i] = d_j w_i``)
+
+    Returns
+    -------
+    ndarray, shape (..., 6) or (..., 18)
+        In the order of :func:`component_names` (kind="strain").
+    """
+    d = grad_u.shape[-1]
+    if d == 2:
+        e = grad_u.copy()
+        # e_ji = d_j u_i - Xi_ji3 w3 : e12 -= w3, e21 += w3
+        e[..., 0, 1] -= w
+        e[..., 1, 0] += w
+        return np.concatenate([e.reshape(e.shape[:-2] + (4,)), grad_w], axis=-1)
+    eps = np.zeros((3, 3, 3))
+    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
+    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
+    e = grad_u - np.einsum("jik,...k->...ji", eps, w)
+    lead = e.shape[:-2]
+    return np.concatenate([e.reshape(lead + (9,)), grad_w.reshape(lead + (9,))], axis=-1)
