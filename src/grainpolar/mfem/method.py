@@ -1,0 +1,381 @@
+"""The microstructural finite element method (section 3): assemble, constrain, solve, post-process.
+
+Two kinematics share the interpolation ``U_particles = T U_nodes`` (eqn 53):
+
+* ``affine`` (the paper's, default): element stiffness by particle sums,
+  ``C^pq = sum_a V^a B_p(x_a)^T A^a B_q(x_a)`` (eqn 58), each particle's
+  tensor ``A^a`` from its own contacts, as if the field were affine around it.
+* ``interpolated``: ``T^T K_DEM T``, the exact DEM restricted to the
+  interpolated particle movements -- a Ritz approximation of the DEM, whose
+  strain energy under loads on particles is never above the DEM's.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..boundary import PointLoad, PressureLoad, constraints, dof_names, load_vector, side_axis
+from ..contacts import Contacts
+from ..dem import DemResult, assemble_stiffness, contact_results, out_of_balance
+from ..errors import MeshError, ParameterError, SingularSystemError
+from ..kinematics import dofs_per_particle, rigid_body_modes
+from ..micropolar import constitutive_tensors
+from ..packing import Packing
+from ..solvers import solve
+from ..springs import Springs, contact_stiffness
+from .loads import pressure_nodal_forces
+from .locate import locate
+from .mesh import Mesh
+from .post import equilibrium_residuals, nodal_projection
+from .stiffness import assemble_elements, element_stiffness, element_zero_modes, interpolation_matrix
+
+__all__ = ["MfemResult", "solve_mfem", "KINEMATICS"]
+
+log = logging.getLogger(__name__)
+
+KINEMATICS = ("affine", "interpolated")
+_MAX_CONSTRAINED_COLUMNS = 20000
+
+
+@dataclass
+class MfemResult(DemResult):
+    """A :class:`DemResult` for the MFEM solution, with the nodal fields.
+
+    Extra attributes
+    ----------------
+    mesh : Mesh
+    nodal : ndarray, shape (M, 3) or (M, 6)
+        Nodal ``(u, w)`` (``w = 0`` without rotation).
+    nodal_stresses : ndarray, shape (M, 6) or (M, 18)
+        Particle stresses projected on the nodes (least squares, weights V^a).
+    particles_per_element : ndarray of int, shape (E,)
+    balance : dict
+        Out-of-balance force of the particles: ``max`` and ``rms`` relative to
+        the mean contact force magnitude.
+    equilibrium : dict
+        Residuals of eqns 48, 49 estimated from the projected particle stresses.
+    """
+
+    mesh: Mesh | None = None
+    nodal: np.ndarray | None = None
+    nodal_stresses: np.ndarray | None = None
+    particles_per_element: np.ndarray | None = None
+    balance: dict = field(default_factory=dict)
+    equilibrium: dict = field(default_factory=dict)
+
+
+def _check_elements(Ce, counts, n_rigid, rotation):
+    zero = element_zero_modes(Ce)
+    bad = np.flatnonzero(zero > n_rigid)
+    if bad.size:
+        e = int(bad[0])
+        what = "" if rotation else " (without rotation)"
+        msg = (
+            f"element {e} holds {int(counts[e])} particle(s): its stiffness{what} has {int(zero[e])} zero modes, "
+            f"more than the {n_rigid} rigid-body ones ({bad.size} such element(s)); use fewer or lower-order elements"
+        )
+        raise MeshError(msg)
+
+
+def solve_mfem(
+    packing: Packing,
+    contacts: Contacts,
+    springs: Springs,
+    mesh: Mesh,
+    supports=(),
+    loads=(),
+    side_tolerance: float = 0.05,
+    kinematics: str = "affine",
+    rotation: bool = True,
+    support_mode: str = "nodes",
+    solver: str = "auto",
+    rtol: float = 1e-10,
+) -> MfemResult:
+    """Solve a boundary value problem by MFEM.
+
+    Parameters
+    ----------
+    packing, contacts, springs
+        As for :func:`grainpolar.dem.solve_dem`.
+    mesh : Mesh
+        Covers every particle centre.
+    supports : sequence of Support
+        Side supports act on the mesh nodes of that side (``support_mode =
+        "nodes"``, the paper's way) or on the DEM's supported particles
+        (``"particles"``: their interpolated movements are constrained,
+        ``T_s U = prescribed``, by a null-space method).  Supports given by
+        particle rows always act on those particles.
+    loads : sequence of PressureLoad or PointLoad
+        Pressures integrated on element edges/faces (eqn 59); point loads
+        through the interpolation (``T^T f``).
+    kinematics : {"affine", "interpolated"}
+    rotation : bool
+        False: nodal rotations and couples removed (w = 0), method
+        ``mfem-no-rotation``.
+    support_mode : {"nodes", "particles"}
+    solver : str
+        Linear solver back end.
+
+    Returns
+    -------
+    MfemResult
+    """
+    if kinematics not in KINEMATICS:
+        msg = f"kinematics must be one of {list(KINEMATICS)}, got {kinematics!r}"
+        raise ParameterError(msg)
+    if support_mode not in ("nodes", "particles"):
+        msg = f"mfem supports must be 'nodes' or 'particles', got {support_mode!r}"
+        raise ParameterError(msg)
+    if mesh.dim != packing.dim:
+        msg = f"the mesh is {mesh.dim}D but the packing is {packing.dim}D"
+        raise MeshError(msg)
+    t_start = time.perf_counter()
+    timings = {}
+    d = packing.dim
+    nd_full = dofs_per_particle(d)
+    ndof = nd_full if rotation else d
+    M, E = mesh.num_nodes, mesh.num_cells
+
+    t0 = time.perf_counter()
+    cell, xi = locate(mesh, packing.centres)
+    shape = mesh.element.shape(xi)
+    dshape = mesh.physical_grad(cell, xi)
+    counts = np.bincount(cell, minlength=E)
+    if np.any(counts == 0):
+        e = int(np.flatnonzero(counts == 0)[0])
+        msg = f"{int(np.sum(counts == 0))} element(s) hold no particle (first: element {e}): the stiffness is singular"
+        raise MeshError(msg)
+    timings["locate"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    Kc = contact_stiffness(contacts, springs)
+    A = constitutive_tensors(packing, contacts, springs)
+    weighted = A * packing.particle_volumes[:, None, None]  # V^a A^a
+    Ce = element_stiffness(cell, shape, dshape, weighted, E, rotation=rotation)
+    n_rigid = (3 if d == 2 else 6) if rotation else d
+    _check_elements(Ce, counts, n_rigid, rotation)
+    if kinematics == "interpolated":
+        _check_interpolation(cell, shape, counts)
+    T_full = interpolation_matrix(mesh.cells[cell], shape, M, nd_full)
+    node_dofs = (np.arange(M)[:, None] * nd_full + np.arange(ndof)).ravel()
+    T = T_full[:, node_dofs] if not rotation else T_full
+    if kinematics == "affine":
+        K = assemble_elements(mesh.cells, Ce, M, ndof)
+    else:
+        Kd, _ = assemble_stiffness(packing, contacts, springs, stiffness=Kc)
+        K = (T.T @ (Kd.tocsr() @ T)).tocsr()
+    timings["assembly"] = time.perf_counter() - t0
+
+    # loads
+    t0 = time.perf_counter()
+    f = np.zeros(M * ndof)
+    point = [ld for ld in loads if isinstance(ld, PointLoad)]
+    f_particles = load_vector(packing, loads)  # the DEM-equivalent particle loads (for the balance)
+    if point:
+        f += T.T @ load_vector(packing, point)
+    for ld in loads:
+        if isinstance(ld, PressureLoad):
+            iv, iv2 = ld.interval(packing)
+            nodes, forces = pressure_nodal_forces(mesh, ld.side, ld.value, iv, iv2)
+            fn = np.zeros((M, ndof))
+            np.add.at(fn[:, :d], nodes, forces)
+            f += fn.ravel()
+
+    # supports: nodal (side supports in "nodes" mode) and particle constraints
+    names = dof_names(d)
+    node_c, node_v = [], []
+    particle_supports = []
+    for s in supports:
+        if s.particles is None and support_mode == "nodes":
+            side_axis(s.side, d)
+            nodes = mesh.side_nodes(s.side)
+            for key, val in s.values.items():
+                if key not in names:
+                    msg = f"support: unknown DOF {key!r}; expected one of {list(names)}"
+                    raise ParameterError(msg)
+                k = names.index(key)
+                if k >= ndof:
+                    continue  # rotations are removed already
+                if np.ndim(val):
+                    msg = "a side support on mesh nodes takes one value per DOF, not a list"
+                    raise ParameterError(msg)
+                node_c.append(nodes * ndof + k)
+                node_v.append(np.full(nodes.size, float(val)))
+        else:
+            particle_supports.append(s)
+    cdofs = np.concatenate(node_c) if node_c else np.zeros(0, np.int64)
+    cvals = np.concatenate(node_v) if node_v else np.zeros(0)
+    cdofs, first = np.unique(cdofs, return_index=True)
+    cvals = cvals[first]
+    pdofs, pvals = constraints(packing, particle_supports, side_tolerance)
+    if not rotation:
+        p, k = np.divmod(pdofs, nd_full)
+        keep = k < d
+        pdofs, pvals = p[keep] * ndof + k[keep], pvals[keep]
+        # particle rotations are zero without rotation: a prescribed non-zero one cannot hold
+    timings["boundary"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    U, info, residual = _solve_constrained(K, f, T, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol)
+    timings["solve"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    Un = U.reshape(M, ndof)
+    nodal = np.zeros((M, nd_full))
+    nodal[:, :ndof] = Un
+    movements = (T_full @ nodal.ravel()).reshape(packing.n, nd_full)
+    D, F, S, contact_energy = contact_results(packing, contacts, springs, movements, stiffness=Kc)
+    net = out_of_balance(packing, contacts, F, f_particles)
+    mean_f = float(np.mean(np.linalg.norm(F[:, :d], axis=1))) if contacts.n else 1.0
+    force_net = np.linalg.norm(net[:, :d], axis=1)
+    balance = {
+        "max": float(force_net.max() / mean_f) if mean_f > 0 else 0.0,
+        "rms": float(np.sqrt(np.mean(force_net**2)) / mean_f) if mean_f > 0 else 0.0,
+    }
+    nodal_S = nodal_projection(mesh, cell, shape, packing.particle_volumes, S)
+    equilibrium = equilibrium_residuals(mesh, cell, shape, dshape, nodal_S, packing)
+    energy = 0.5 * float(U @ (K @ U))
+    timings["post"] = time.perf_counter() - t0
+    log.info("MFEM (%s%s): %d DOFs, %.2f s", kinematics, "" if rotation else ", no rotation", U.size, time.perf_counter() - t_start)
+    return MfemResult(
+        movements=movements,
+        relative=D,
+        forces=F,
+        stresses=S,
+        residual=residual,
+        energy=energy,
+        out_of_balance=net,
+        removed=np.zeros(packing.n, dtype=bool),
+        dofs=int(M * ndof),
+        seconds=time.perf_counter() - t_start,
+        solve_info=info,
+        timings=timings,
+        extra={"contact_energy": contact_energy, "kinematics": kinematics, "rotation": rotation},
+        mesh=mesh,
+        nodal=nodal,
+        nodal_stresses=nodal_S,
+        particles_per_element=counts,
+        balance=balance,
+        equilibrium=equilibrium,
+    )
+
+
+def _solve_constrained(K, f, T, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol):
+    """Solve ``K U = f`` with nodal DOFs prescribed and particle constraints ``T_s U = g``.
+
+    Nodal constraints are eliminated; particle constraints by a null-space
+    basis from the SVD of their (dense) rows over the columns they touch.
+    Returns ``(U, info, residual)``.
+    """
+    n = K.shape[0]
+    U = np.zeros(n)
+    U[cdofs] = cvals
+    free = np.ones(n, dtype=bool)
+    free[cdofs] = False
+    fidx = np.flatnonzero(free)
+    Kff = K[fidx][:, fidx].tocsr()
+    rhs = f[fidx] - K[fidx] @ U
+    if pdofs.size == 0:
+        near = rigid_body_modes(mesh.nodes)
+        if not rotation:  # only the translations remain rigid motions when w = 0
+            near = near.reshape(mesh.num_nodes, -1, near.shape[1])[:, :d, :d].reshape(-1, d)
+        _check_free_modes(Kff, near[fidx], ndof)
+        x, info = solve(Kff, rhs, method=solver, dim=d, near_null=near[fidx], rtol=rtol)
+        U[fidx] = x
+        residual = float(np.linalg.norm(Kff @ x - rhs) / (np.linalg.norm(rhs) or 1.0))
+        return U, info, residual
+    G = T[pdofs][:, fidx].tocsc()
+    g = pvals - T[pdofs] @ U
+    cols = np.flatnonzero(np.diff(G.indptr) > 0)
+    if cols.size > _MAX_CONSTRAINED_COLUMNS:
+        msg = (
+            f"particle supports touch {cols.size} nodal DOFs (limit {_MAX_CONSTRAINED_COLUMNS}); "
+            "use supports = \"nodes\" for meshes this large"
+        )
+        raise ParameterError(msg)
+    Gd = G[:, cols].toarray()
+    Uu, s, Vt = np.linalg.svd(Gd, full_matrices=True)
+    rank = int(np.sum(s > 1e-10 * (s[0] if s.size else 1.0)))
+    y_p = Vt[:rank].T @ ((Uu[:, :rank].T @ g) / s[:rank])
+    if np.linalg.norm(Gd @ y_p - g) > 1e-8 * (np.linalg.norm(g) + 1e-300) and np.linalg.norm(g) > 0:
+        msg = "the particle supports cannot all hold at once in the MFEM trial space (inconsistent prescribed values)"
+        raise SingularSystemError(msg)
+    Zc = Vt[rank:].T  # (|cols|, |cols| - rank)
+    nf = fidx.size
+    others = np.setdiff1d(np.arange(nf), cols)
+    if Zc.shape[1] + others.size == 0:
+        msg = "the particle supports fix every nodal DOF of this mesh: use a finer mesh or supports = \"nodes\""
+        raise MeshError(msg)
+    # Z maps reduced unknowns (others, then null-space coordinates) to free DOFs
+    Z = sp.hstack(
+        [
+            sp.csr_matrix((np.ones(others.size), (others, np.arange(others.size))), shape=(nf, others.size)),
+            sp.csr_matrix(sp.coo_matrix(_embed(Zc, cols, nf))),
+        ]
+    ).tocsr()
+    x_p = np.zeros(nf)
+    x_p[cols] = y_p
+    Kr = (Z.T @ Kff @ Z).tocsr()
+    rr = Z.T @ (rhs - Kff @ x_p)
+    y, info = solve(Kr, rr, method="cholmod" if solver in ("auto", "amg") else solver, dim=d)
+    x = x_p + Z @ y
+    U[fidx] = x
+    residual = float(np.linalg.norm(Kr @ y - rr) / (np.linalg.norm(rr) or 1.0))
+    return U, info, residual
+
+
+def _embed(Zc, cols, nf):
+    out = np.zeros((nf, Zc.shape[1]))
+    out[cols] = Zc
+    return out
+
+
+def _check_interpolation(cell, shape, counts):
+    """Under interpolated kinematics every element's nodes must be seen by its particles.
+
+    The Gram matrix ``sum_a Phi(x_a) Phi(x_a)^T`` of an element's particles is
+    singular when some nodal motion moves none of them, which makes
+    ``T^T K T`` singular.
+    """
+    order = np.argsort(cell, kind="stable")
+    c = cell[order]
+    starts = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
+    N = shape[order]
+    G = np.add.reduceat(N[:, :, None] * N[:, None, :], starts, axis=0)
+    w = np.linalg.eigvalsh(G)
+    zero = np.sum(w <= 1e-10 * w.max(axis=1, keepdims=True), axis=1)
+    bad = np.flatnonzero(zero > 0)
+    if bad.size:
+        e = int(c[starts[bad[0]]])
+        msg = (
+            f"element {e} holds {int(counts[e])} particle(s), too few to determine its {shape.shape[1]} nodes "
+            f"under interpolated kinematics ({bad.size} such element(s)); use fewer or lower-order elements"
+        )
+        raise MeshError(msg)
+
+
+def _check_free_modes(Kff, near, ndof):
+    """Refuse a system whose supports leave a rigid motion of the mesh free.
+
+    A rigid motion has zero energy unless a constraint touches it; restricted
+    to the free DOFs it keeps zero energy exactly when no constraint does.
+    """
+    if near.shape[0] == 0:
+        return
+    energy = np.einsum("im,im->m", near, Kff @ near)
+    scale = np.abs(Kff.diagonal()).max() * np.einsum("im,im->m", near, near)
+    free = np.flatnonzero(energy <= 1e-12 * scale)
+    if free.size:
+        axes = "xyz"
+        m = near.shape[1]
+        dim = {2: 2, 3: 2 if ndof == 3 else 3, 6: 3}[m]
+        labels = [f"translation in {a}" for a in axes[:dim]]
+        if m > dim:
+            labels += ["rotation about z"] if dim == 2 else [f"rotation about {a}" for a in axes]
+        msg = f"the MFEM supports leave {', '.join(labels[k] for k in free)} free (add a support that stops it)"
+        raise SingularSystemError(msg)
