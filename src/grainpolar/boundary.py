@@ -192,7 +192,10 @@ def surface_envelope(packing: Packing, side: str, interval=None, interval2=None,
 
 
 def _top_at(packing, axis, sign, tang, cand, pts, chunk=4096):
-    """Index into ``cand`` of the highest particle at each point, shape (P,)."""
+    """Index into ``cand`` of the highest particle at each point, shape (P,).
+
+    -1 where no particle's projection covers the point.
+    """
     # restrict candidates per chunk of points by their tangential range
     out = np.empty(pts.shape[0], dtype=np.int64)
     c_t = packing.centres[cand][:, list(tang)]
@@ -207,20 +210,40 @@ def _top_at(packing, axis, sign, tang, cand, pts, chunk=4096):
         sub = cand[order[lo:hi]]
         H = _heights(packing, axis, sign, tang, p, sub)
         best = np.argmax(H, axis=1)
-        miss = ~np.isfinite(H[np.arange(p.shape[0]), best])
-        if miss.any():
-            # no particle covers the point (a gap in the projection): nearest in the plane
-            dt = p[miss][:, None, :] - packing.centres[sub][None][:, :, list(tang)]
-            best[miss] = np.argmin(np.einsum("pkt,pkt->pk", dt, dt) - packing.radii[sub] ** 2, axis=1)
-        out[s : s + chunk] = order[lo:hi][best]
+        covered = np.isfinite(H[np.arange(p.shape[0]), best])
+        out[s : s + chunk] = np.where(covered, order[lo:hi][best], -1)
     return out
+
+
+def side_of(axis: int) -> str:
+    return [name for name, (a, sg) in SIDES.items() if a == axis][0]
+
+
+def _fill_uncovered(top: np.ndarray, pts: np.ndarray, side: str) -> np.ndarray:
+    """Give points that no particle covers to the owner of the nearest covered point.
+
+    A membrane laid on the side bridges such gaps (e.g. between the box edge
+    and the first particle) and rests on the particles next to them.
+    """
+    covered = top >= 0
+    if covered.all():
+        return top
+    if not covered.any():
+        msg = f"no particle forms the surface on side {side!r} within the load interval"
+        raise ParameterError(msg)
+    from scipy.spatial import cKDTree
+
+    _, k = cKDTree(pts[covered]).query(pts[~covered])
+    top = top.copy()
+    top[~covered] = top[covered][k]
+    return top
 
 
 def _envelope_2d(packing, axis, sign, tang, cand, rng, h):
     a, b = rng
     n = max(int(np.ceil((b - a) / h)), 1)
     xs = np.linspace(a, b, n + 1)
-    top = _top_at(packing, axis, sign, tang, cand, xs[:, None])
+    top = _fill_uncovered(_top_at(packing, axis, sign, tang, cand, xs[:, None]), xs[:, None], side_of(axis))
     change = np.flatnonzero(top[1:] != top[:-1])
     # refine each change of top particle by bisection between the samples
     lo, hi = xs[change].copy(), xs[change + 1].copy()
@@ -256,7 +279,7 @@ def _envelope_3d(packing, axis, sign, tang, cand, ranges, h):
     c0, c1 = 0.5 * (e0[1:] + e0[:-1]), 0.5 * (e1[1:] + e1[:-1])
     area = np.outer(np.diff(e0), np.diff(e1)).ravel()
     pts = np.stack(np.meshgrid(c0, c1, indexing="ij"), axis=-1).reshape(-1, 2)
-    top = _top_at(packing, axis, sign, tang, cand, pts)
+    top = _fill_uncovered(_top_at(packing, axis, sign, tang, cand, pts), pts, side_of(axis))
     owners = cand[top]
     uniq, inv = np.unique(owners, return_inverse=True)
     return uniq, np.bincount(inv, weights=area)
@@ -339,12 +362,18 @@ class PressureLoad:
         axis, sign, tang = side_axis(self.side, packing.dim)
         iv, iv2 = self.interval(packing)
         cand = _candidates(packing, axis, sign, tang)
-        pt = np.array([[iv[0]] if packing.dim == 2 else [iv[0], iv2[0]]], dtype=float)
-        # nudge inside the interval so that a tie at the edge goes to the loaded side
-        pt[0, 0] += 1e-9 * (iv[1] - iv[0])
-        if packing.dim == 3:
-            pt[0, 1] += 1e-9 * (iv2[1] - iv2[0])
-        return int(cand[_top_at(packing, axis, sign, tang, cand, pt)[0]])
+        # walk inward from the start until a particle covers the point
+        r = packing.radii.max()
+        steps = np.linspace(0.0, 4.0 * r, 401)[:, None]
+        if packing.dim == 2:
+            pts = iv[0] + steps * np.sign(iv[1] - iv[0])
+        else:
+            pts = np.array([iv[0], iv2[0]]) + steps * np.array([1.0, 1.0])
+        top = _top_at(packing, axis, sign, tang, cand, pts)
+        if not np.any(top >= 0):
+            msg = f"no particle forms the surface on side {self.side!r} near the start of the load"
+            raise ParameterError(msg)
+        return int(cand[top[np.argmax(top >= 0)]])
 
 
 @dataclass

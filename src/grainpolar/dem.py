@@ -54,7 +54,7 @@ class DemResult:
         Strain energy ``(1/2) sum_c D . K^c D`` [force*length].
     out_of_balance : ndarray, shape (N, 3) or (N, 6)
         ``f + sum of contact forces`` on each particle (zero at free DOFs for
-        the DEM; reactions at supported DOFs).
+        the DEM; minus the support reactions at supported DOFs).
     removed : ndarray of bool, shape (N,)
         Particles left out of the system (rattlers, unsupported clusters).
     dofs : int
@@ -239,9 +239,11 @@ def solve_dem(
     sub = packing.subset(keep_rows) if drop.any() else packing
     new_index = np.full(packing.n, -1)
     new_index[keep_rows] = np.arange(keep_rows.size)
-    sub_contacts = contacts.renumber(new_index) if drop.any() else contacts
+    # an unsupported cluster has contacts of its own: leave them out with it
+    keep_c = ~drop[contacts.i] if drop.any() else slice(None)
+    sub_contacts = contacts.subset(keep_c).renumber(new_index) if drop.any() else contacts
     Kc = contact_stiffness(contacts, springs)
-    K, pattern = assemble_stiffness(sub, sub_contacts, springs, stiffness=Kc)
+    K, pattern = assemble_stiffness(sub, sub_contacts, springs, stiffness=Kc[keep_c])
     timings["assembly"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
