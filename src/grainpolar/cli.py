@@ -1,0 +1,433 @@
+"""The ``grainpolar`` command line: a thin layer over the library.
+
+Subcommands::
+
+    grainpolar run CASE.toml [--out DIR] [--force] [--methods dem,...] [--quiet] [--debug]
+    grainpolar tensor PACKING --kn KN --ks KS --gt GT [--kt --gn --gs] [--tol 0.01] [--box ...] [--json]
+    grainpolar pack KIND --out FILE [--n ...] [--box ...] [--radius R | --rmin A --rmax B] [--seed S]
+    grainpolar info PACKING [--tol 0.01] [--json]
+    grainpolar example NAME [--out DIR] [--force] [--print-case]
+
+Only this module prints.  A :class:`~grainpolar.errors.GrainpolarError`
+becomes one line ``grainpolar: error: <message>`` on stderr and exit code 2;
+any other exception one line ``grainpolar: internal error: ...`` and exit
+code 1 (``--debug`` re-raises it with the traceback).  Library warnings are
+shown as ``grainpolar: warning: ...``.  Ctrl-C exits with 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import sys
+import warnings
+
+import numpy as np
+
+from .errors import GrainpolarError, ParameterError
+
+__all__ = ["main", "build_parser"]
+
+PROG = "grainpolar"
+
+
+# ================================================================ helpers
+def _err(*parts) -> None:
+    print(*parts, file=sys.stderr)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    text = " ".join(str(message).split())
+    print(f"{PROG}: warning: {text}", file=sys.stderr)
+
+
+def _progress(total: int, quiet: bool):
+    """A tqdm bar on stderr (disabled unless stderr is a terminal), or None."""
+    if quiet or not _isatty(sys.stderr):
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover
+        return None
+    return tqdm(total=total, file=sys.stderr, leave=False, unit="step", bar_format="{desc:<20} {bar} {n_fmt}/{total_fmt} [{elapsed}]")
+
+
+def _isatty(stream) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
+
+
+def _fmt(v, spec=".6g") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def _table(rows: list[list[str]], header: list[str]) -> str:
+    widths = [max(len(str(r[k])) for r in [header] + rows) for k in range(len(header))]
+    lines = ["  ".join(str(h).rjust(w) if k else str(h).ljust(w) for k, (h, w) in enumerate(zip(header, widths)))]
+    lines.append("  ".join("-" * w for w in widths))
+    for r in rows:
+        lines.append("  ".join(str(c).rjust(w) if k else str(c).ljust(w) for k, (c, w) in enumerate(zip(r, widths))))
+    return "\n".join(lines)
+
+
+def _box(values):
+    if values is None:
+        return None
+    if len(values) not in (4, 6):
+        raise ParameterError(f"--box: expected 4 numbers (x0 y0 x1 y1) or 6 (x0 y0 z0 x1 y1 z1), got {len(values)}")
+    return np.asarray(values, dtype=float)
+
+
+def _read(path, fmt=None, box=None):
+    from .io import read_packing
+
+    return read_packing(path, format=fmt, box=box)
+
+
+# ============================================================ subcommands
+def cmd_run(args) -> int:
+    from .case import case_steps, load_case, run_case
+    from .results import check_output_dir, write_results
+
+    case = load_case(args.case)
+    methods = None
+    if args.methods:
+        methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    out_dir = check_output_dir(args.out if args.out is not None else case.output_dir, args.force)
+    steps = case_steps(case, methods)
+    bar = _progress(len(steps) + 1, args.quiet)
+
+    def progress(label, index, total):
+        if bar is not None:
+            bar.set_description_str(label)
+            bar.n = index
+            bar.refresh()
+
+    try:
+        result = run_case(case, methods=methods, progress=progress)
+        progress("write results", len(steps), len(steps) + 1)
+        out = write_results(result, out_dir, force=args.force)
+        progress("done", len(steps) + 1, len(steps) + 1)
+    finally:
+        if bar is not None:
+            bar.close()
+    if not args.quiet:
+        rows = []
+        for name, res in result.results.items():
+            rows.append([name, _fmt(result.settlement(name)), _fmt(res.residual, ".2e"), _fmt(res.seconds, ".3f"), str(res.dofs)])
+        print(_table(rows, ["method", "settlement", "residual", "seconds", "dofs"]))
+        print(f"results written to {out}")
+    return 0
+
+
+def cmd_tensor(args) -> int:
+    from .contacts import detect_contacts
+    from .micropolar import assembly_tensor, component_names
+    from .springs import Springs
+
+    packing = _read(args.packing, args.format, _box(args.box))
+    if packing.dim == 2:
+        extra = [k for k in ("kt", "gn", "gs") if getattr(args, k) is not None]
+        if extra:
+            raise ParameterError(f"--{extra[0]}: only for 3D packings; this packing is 2D (springs kn, ks, gt)")
+    springs = Springs(kn=args.kn, ks=args.ks, gt=args.gt, kt=args.kt, gn=args.gn, gs=args.gs)
+    contacts = detect_contacts(packing, args.tol)
+    springs.values(contacts.n, packing.dim)  # checks the constants
+    A = assembly_tensor(packing, contacts, springs)
+    names = component_names(packing.dim)
+    if args.json:
+        print(json.dumps({"dim": packing.dim, "components": names, "A": A.tolist(), "n_particles": packing.n, "n_contacts": contacts.n}))
+        return 0
+    print(f"assembly-average constitutive tensor A ({packing.dim}D, {packing.n} particles, {contacts.n} contacts)")
+    print("rows: stress components, columns: strain components")
+    strain = component_names(packing.dim, "strain")
+    rows = [[n] + [f"{v:.6g}" for v in A[k]] for k, n in enumerate(names)]
+    print(_table(rows, [""] + strain))
+    return 0
+
+
+#: CLI kind -> candidate function names in grainpolar.generate
+_PACK_KINDS = {
+    "square": ("square_lattice", "square"),
+    "hexagonal": ("hexagonal_lattice", "hexagonal", "hex_lattice"),
+    "cubic": ("simple_cubic_lattice", "cubic_lattice", "cubic"),
+    "fcc": ("fcc_lattice", "fcc"),
+    "random-disks": ("random_disks",),
+    "random-spheres": ("random_spheres",),
+}
+
+
+def _generator(kind: str):
+    from . import generate
+
+    for name in _PACK_KINDS[kind]:
+        fn = getattr(generate, name, None)
+        if callable(fn):
+            return fn
+    raise ParameterError(f"pack: kind {kind!r} is not available in this version of grainpolar.generate")
+
+
+def _call_generator(fn, args):
+    """Call a generator with the options its signature accepts."""
+    params = inspect.signature(fn).parameters
+    lattice = not args.kind.startswith("random")
+    if not lattice and (args.n is None or args.box is None):
+        raise ParameterError(f"pack {args.kind}: needs --n (the particle count) and --box")
+    if lattice and args.n is None:
+        raise ParameterError(f"pack {args.kind}: needs --n (counts per axis)")
+    given = {}
+    if args.n is not None:
+        if lattice:
+            counts = list(args.n)
+            dim = 3 if args.kind in ("cubic", "fcc") else 2
+            if len(counts) == 1:
+                counts = counts * dim
+            if len(counts) != dim:
+                raise ParameterError(f"--n: {args.kind} takes 1 or {dim} counts, got {len(counts)}")
+            for key, v in zip(("nx", "ny", "nz"), counts):
+                given[key] = v
+            given["n"] = counts[0] if len(set(counts)) == 1 else tuple(counts)
+            given["shape"] = tuple(counts)
+        else:
+            if len(args.n) != 1:
+                raise ParameterError(f"--n: {args.kind} takes one count, got {len(args.n)}")
+            given["n"] = args.n[0]
+    if args.box is not None:
+        given["box"] = _box(args.box)
+    for key in ("radius", "rmin", "rmax", "seed"):
+        v = getattr(args, key)
+        if v is not None:
+            given[key] = v
+    if "radii" in params and not ("radius" in params or "rmin" in params):
+        # generate.random_packing style: one radii argument (a RadiusDistribution or a number)
+        from .generate import RadiusDistribution
+
+        if args.rmin is not None or args.rmax is not None:
+            if args.rmin is None or args.rmax is None or args.radius is not None:
+                raise ParameterError("pack: give --radius, or both --rmin and --rmax")
+            given["radii"] = RadiusDistribution.uniform(args.rmin, args.rmax)
+        elif args.radius is not None:
+            given["radii"] = RadiusDistribution.mono(args.radius)
+        for key in ("radius", "rmin", "rmax"):
+            given.pop(key, None)
+    accepts_kw = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+    kwargs = {k: v for k, v in given.items() if accepts_kw or k in params}
+    # the per-axis forms are alternatives to n: keep only what the signature names
+    if "nx" in kwargs and "n" in kwargs and not accepts_kw:
+        kwargs.pop("n", None)
+    if "shape" in kwargs and ("n" in kwargs or "nx" in kwargs):
+        kwargs.pop("shape")
+    used = {"n", "nx", "ny", "nz", "shape"}
+    ignored = [f"--{k}" for k in ("box", "radius", "rmin", "rmax", "seed") if k in given and k not in kwargs]
+    if "radii" in given and "radii" not in kwargs:
+        ignored.append("--radius/--rmin/--rmax")
+    if args.n is not None and not (used & set(kwargs)):
+        ignored.append("--n")
+    if ignored:
+        raise ParameterError(f"pack {args.kind}: option(s) {', '.join(ignored)} do not apply to this kind")
+    try:
+        return fn(**kwargs)
+    except TypeError as exc:
+        raise ParameterError(f"pack {args.kind}: {exc}") from None
+
+
+def cmd_pack(args) -> int:
+    from .io import write_packing
+
+    fn = _generator(args.kind)
+    packing = _call_generator(fn, args)
+    write_packing(args.out, packing, format=args.format)
+    if not args.quiet:
+        print(f"wrote {packing.n} particles ({packing.dim}D) to {args.out}")
+    return 0
+
+
+def packing_info(packing, tol: float) -> dict:
+    """Statistics of a packing (what ``grainpolar info`` prints)."""
+    from .contacts import detect_contacts
+
+    c = detect_contacts(packing, tol)
+    counts = c.counts(packing.n)
+    rattlers = int(np.count_nonzero(counts == 0))
+    r = packing.radii
+    kept = packing.n - rattlers
+    return {
+        "n_particles": int(packing.n),
+        "n_contacts": int(c.n),
+        "dim": int(packing.dim),
+        "box": [float(v) for v in packing.extent],
+        "coordination": float(2.0 * c.n / packing.n) if packing.n else 0.0,
+        "coordination_without_rattlers": float(2.0 * c.n / kept) if kept else 0.0,
+        "rattlers": rattlers,
+        "solid_fraction": float(packing.solid_fraction),
+        "radius": {"min": float(r.min()), "max": float(r.max()), "mean": float(r.mean()), "std": float(r.std())},
+        "contact_tolerance": float(tol),
+    }
+
+
+def cmd_info(args) -> int:
+    packing = _read(args.packing, args.format, _box(args.box))
+    info = packing_info(packing, args.tol)
+    if args.json:
+        print(json.dumps(info))
+        return 0
+    r = info["radius"]
+    lines = [
+        ("particles", f"{info['n_particles']} ({'disks' if info['dim'] == 2 else 'spheres'}, {info['dim']}D)"),
+        ("contacts", f"{info['n_contacts']} (tolerance {info['contact_tolerance']:g})"),
+        ("box", " ".join(f"{v:.6g}" for v in info["box"])),
+        ("coordination 2C/N", f"{info['coordination']:.4f} ({info['coordination_without_rattlers']:.4f} without rattlers)"),
+        ("rattlers", str(info["rattlers"])),
+        ("solid fraction", f"{info['solid_fraction']:.4f}"),
+        ("radius", f"min {r['min']:.6g}  max {r['max']:.6g}  mean {r['mean']:.6g}  std {r['std']:.3g}"),
+    ]
+    w = max(len(k) for k, _ in lines)
+    for k, v in lines:
+        print(f"{k.ljust(w)}  {v}")
+    return 0
+
+
+def cmd_example(args) -> int:
+    from .examples import case_text, example_module
+
+    if args.print_case:
+        print(case_text(args.name), end="")
+        return 0
+    module = example_module(args.name)
+    out = args.out if args.out is not None else args.name
+    bar = _progress(len(getattr(module, "STEPS", ())) or 6, args.quiet)
+
+    def progress(label, index, total):
+        if bar is not None:
+            bar.total = total
+            bar.set_description_str(label[:40])
+            bar.n = index
+            bar.refresh()
+
+    try:
+        summary = module.run(out, force=args.force, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    if not args.quiet:
+        rows = [[r["method"], _fmt(r["settlement [in]"], ".4f"), _fmt(r["paper [in]"], ".3f"), str(r["DOFs"]),
+                 _fmt(r["seconds"], ".3f")] for r in summary["table"]]
+        print(_table(rows, ["method", "settlement", "paper", "dofs", "seconds"]))
+        for r in summary.get("ratios", []):
+            print(f"{r['ratio']}: {r['grainpolar']:.3f} (paper {r['paper']:.3f})")
+        for f in summary.get("findings", []):
+            held, total = f["count"]
+            print(f"[{'holds' if f['holds'] else 'does not hold'}; {held} of {total} packings] {f['statement']}")
+        print(f"{len(summary['files'])} files written to {out} in {summary['seconds']['total']:.1f} s")
+    return 0
+
+
+# ================================================================= parser
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (subcommands run, tensor, pack, info)."""
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks of errors")
+    common.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help="print nothing but errors and warnings")
+
+    p = argparse.ArgumentParser(prog=PROG, description="Micropolar continuum of granular packings: static DEM and MFEM.")
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    p.add_argument("--debug", action="store_true", default=False, help="show tracebacks of errors")
+    p.add_argument("--quiet", "-q", action="store_true", default=False, help="print nothing but errors and warnings")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    r = sub.add_parser("run", parents=[common], help="solve a case file and write its results")
+    r.add_argument("case", metavar="CASE.toml")
+    r.add_argument("--out", metavar="DIR", help="output folder (default: the case's [output] dir)")
+    r.add_argument("--force", action="store_true", help="replace an existing non-empty output folder")
+    r.add_argument("--methods", metavar="M1,M2", help="comma-separated methods, overriding [solve] methods")
+    r.set_defaults(func=cmd_run)
+
+    t = sub.add_parser("tensor", parents=[common], help="print the assembly-average constitutive tensor A")
+    t.add_argument("packing", metavar="PACKING")
+    t.add_argument("--kn", type=float, required=True)
+    t.add_argument("--ks", type=float, required=True)
+    t.add_argument("--gt", type=float, required=True)
+    t.add_argument("--kt", type=float)
+    t.add_argument("--gn", type=float)
+    t.add_argument("--gs", type=float)
+    t.add_argument("--tol", type=float, default=0.01, help="relative contact gap tolerance (default 0.01)")
+    t.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1]")
+    t.add_argument("--format", help="packing file format (default: from the suffix)")
+    t.add_argument("--json", action="store_true", help="print JSON {dim, components, A}")
+    t.set_defaults(func=cmd_tensor)
+
+    k = sub.add_parser("pack", parents=[common], help="write a generated packing")
+    k.add_argument("kind", choices=list(_PACK_KINDS))
+    k.add_argument("--out", required=True, metavar="FILE")
+    k.add_argument("--n", type=int, nargs="+", metavar="N", help="particle count (random) or counts per axis (lattices)")
+    k.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1]")
+    k.add_argument("--radius", type=float)
+    k.add_argument("--rmin", type=float)
+    k.add_argument("--rmax", type=float)
+    k.add_argument("--seed", type=int)
+    k.add_argument("--format", help="file format (default: from the suffix)")
+    k.set_defaults(func=cmd_pack)
+
+    i = sub.add_parser("info", parents=[common], help="packing statistics")
+    i.add_argument("packing", metavar="PACKING")
+    i.add_argument("--tol", type=float, default=0.01, help="relative contact gap tolerance (default 0.01)")
+    i.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1]")
+    i.add_argument("--format", help="packing file format (default: from the suffix)")
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(func=cmd_info)
+
+    from .examples import EXAMPLES
+
+    e = sub.add_parser("example", parents=[common], help="run a shipped example end to end (the paper's: chang-ma)")
+    e.add_argument("name", choices=list(EXAMPLES))
+    e.add_argument("--out", metavar="DIR", help="output folder (default: the example's name)")
+    e.add_argument("--force", action="store_true", help="replace an existing non-empty output folder")
+    e.add_argument("--print-case", action="store_true", help="print the example's case file and exit")
+    e.set_defaults(func=cmd_example)
+    return p
+
+
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+def main(argv=None) -> int:
+    """Run the command line; returns the exit code (0 ok, 1 internal error, 2 user error, 130 interrupted)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, usage errors
+        return int(exc.code) if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    debug = bool(getattr(args, "debug", False))
+    with warnings.catch_warnings():
+        warnings.filterwarnings("default", category=UserWarning)
+        warnings.showwarning = _show_warning
+        try:
+            return int(args.func(args) or 0)
+        except KeyboardInterrupt:
+            if debug:
+                raise
+            _err(f"{PROG}: interrupted")
+            return 130
+        except GrainpolarError as exc:
+            if debug:
+                raise
+            _err(f"{PROG}: error: {' '.join(str(exc).split())}")
+            return 2
+        except BrokenPipeError:  # e.g. piped into head
+            return 1
+        except Exception as exc:  # noqa: BLE001 - the CLI's last line of defence
+            if debug:
+                raise
+            _err(f"{PROG}: internal error: {type(exc).__name__}: {' '.join(str(exc).split())} (rerun with --debug for the traceback)")
+            return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

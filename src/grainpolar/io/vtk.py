@@ -1,0 +1,236 @@
+"""ParaView output (VTK XML ``.vtu`` through meshio).
+
+Public functions::
+
+    write_particles_vtu(path, packing, results)   particles as points with per-method fields
+    write_contacts_vtu(path, packing, contacts, results)   contacts as lines with forces
+    write_mesh_vtu(path, mfem_result)             the MFEM mesh with nodal fields
+
+Every array is written with the entity on the leading axis.  Vectors have 3
+components (z = 0 in 2D) and tensors 9, row-major ``T[j, k]`` at ``3 j + k``
+(ParaView's order), with the project's index convention: the first index is
+the direction of the branch vector (the face normal), ``s_jk = (1/2V) sum l_j f_k``.
+2D tensors are padded with zeros; the 2D couple stress is the vector
+``(m13, m23, 0)``.
+
+In ParaView, show the particles with the "Point Gaussian" representation,
+"Scale By Array" = ``radius`` (the points are ``vertex`` cells); colour by
+any ``<method>_...`` array.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import OutputError, ParameterError
+
+__all__ = ["method_key", "particle_fields", "write_particles_vtu", "write_contacts_vtu", "write_mesh_vtu"]
+
+
+def method_key(name: str) -> str:
+    """A method name as an array-name prefix: ``'mfem-no-rotation'`` -> ``'mfem_no_rotation'``."""
+    key = re.sub(r"[^0-9A-Za-z_]+", "_", str(name)).strip("_")
+    if not key:
+        raise ParameterError(f"method name {name!r} has no letters or digits")
+    return key
+
+
+def _points(x: np.ndarray) -> np.ndarray:
+    pts = np.zeros((x.shape[0], 3))
+    pts[:, : x.shape[1]] = x
+    return pts
+
+
+def _movement_fields(movements: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """Displacement (K, 3) and rotation ((K,) in 2D, (K, 3) in 3D) from (K, 3) / (K, 6) movements."""
+    disp = _points(movements[:, :dim])
+    rot = movements[:, 2] if dim == 2 else movements[:, 3:6]
+    return disp, np.ascontiguousarray(rot)
+
+
+def _stress_fields(stresses: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """Cauchy stress (K, 9) and couple stress ((K, 3) in 2D, (K, 9) in 3D).
+
+    2D input ``(s11, s12, s21, s22, m13, m23)``; 3D input 9 Cauchy then 9
+    couple components, each row-major in ``(j, k)``.
+    """
+    if dim == 3:
+        return np.ascontiguousarray(stresses[:, :9]), np.ascontiguousarray(stresses[:, 9:18])
+    s = np.zeros((stresses.shape[0], 9))
+    s[:, [0, 1, 3, 4]] = stresses[:, :4]
+    m = np.zeros((stresses.shape[0], 3))
+    m[:, :2] = stresses[:, 4:6]
+    return s, m
+
+
+def _check(arr, name, shape) -> np.ndarray:
+    arr = np.asarray(arr, dtype=float)
+    if arr.shape != shape:
+        raise ParameterError(f"{name}: expected shape {shape}, got {arr.shape}")
+    return arr
+
+
+def particle_fields(packing, results: dict | None = None) -> dict:
+    """The point data of :func:`write_particles_vtu`, name -> array.
+
+    Returns
+    -------
+    dict
+        ``radius`` (N,), ``id`` (N,) and per method ``<m>_displacement`` (N, 3),
+        ``<m>_rotation`` (N,) in 2D / (N, 3) in 3D [rad], ``<m>_stress`` (N, 9),
+        ``<m>_couple_stress`` (N, 3) in 2D / (N, 9) in 3D and ``<m>_removed``
+        (N,), 1 for particles left out of the solve (rattlers).
+    """
+    n, d = packing.n, packing.dim
+    ndof, ncomp = (3, 6) if d == 2 else (6, 18)
+    data = {"radius": np.asarray(packing.radii, dtype=float), "id": np.asarray(packing.ids, dtype=np.int64)}
+    seen = {}
+    for name, res in (results or {}).items():
+        key = method_key(name)
+        if key in seen:
+            raise ParameterError(f"methods {seen[key]!r} and {name!r} both give array names {key!r}_...")
+        seen[key] = name
+        mov = _check(res.movements, f"{name}: movements", (n, ndof))
+        sig = _check(res.stresses, f"{name}: stresses", (n, ncomp))
+        data[f"{key}_displacement"], data[f"{key}_rotation"] = _movement_fields(mov, d)
+        data[f"{key}_stress"], data[f"{key}_couple_stress"] = _stress_fields(sig, d)
+        removed = getattr(res, "removed", None)
+        data[f"{key}_removed"] = (np.zeros(n) if removed is None else np.asarray(removed)).astype(np.int8)
+    return data
+
+
+def _vtu_path(path) -> Path:
+    path = Path(path)
+    if path.suffix.lower() != ".vtu":
+        raise ParameterError(f"path: expected a .vtu file, got {path.name!r}")
+    return path
+
+
+def _write(path: Path, mesh) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        mesh.write(path, file_format="vtu")
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write ({exc})") from exc
+
+
+def write_particles_vtu(path, packing, results: dict | None = None) -> Path:
+    """Write the particles as a point cloud with their fields.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A ``.vtu`` file; parent folders are made.
+    packing : Packing
+        N particles; points at the centres (z = 0 in 2D).
+    results : dict of str -> DemResult, optional
+        Method name (``dem``, ``mfem``, ``mfem-no-rotation``, ...) -> result;
+        names are sanitised to ``[0-9A-Za-z_]`` for the array prefixes.
+
+    Returns
+    -------
+    Path
+
+    Notes
+    -----
+    The arrays are those of :func:`particle_fields`.
+    """
+    import meshio
+
+    path = _vtu_path(path)
+    data = particle_fields(packing, results)
+    cells = [("vertex", np.arange(packing.n, dtype=np.int64)[:, None])]
+    _write(path, meshio.Mesh(_points(packing.centres), cells, point_data=data))
+    return path
+
+
+def write_contacts_vtu(path, packing, contacts, results: dict | None = None) -> Path:
+    """Write the contact network as line cells (centre to centre) with contact forces.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A ``.vtu`` file.
+    packing : Packing
+    contacts : Contacts
+        C contacts.
+    results : dict of str -> DemResult, optional
+        Per method the cell data ``<m>_force`` (C, 3) (force on particle
+        ``i``, tension positive; z = 0 in 2D), ``<m>_normal_force`` (C,)
+        (``f . n``, negative in compression) and ``<m>_moment`` ((C,) in 2D,
+        (C, 3) in 3D).
+
+    Returns
+    -------
+    Path
+        Cell data also hold ``gap`` (C,) [length] and ``normal`` (C, 3).
+    """
+    import meshio
+
+    path = _vtu_path(path)
+    d = packing.dim
+    m = 3 if d == 2 else 6
+    cdata = {"gap": [np.asarray(contacts.gap, dtype=float)], "normal": [_points(contacts.normal)]}
+    for name, res in (results or {}).items():
+        key = method_key(name)
+        F = _check(res.forces, f"{name}: forces", (contacts.n, m))
+        cdata[f"{key}_force"] = [_points(F[:, :d])]
+        cdata[f"{key}_normal_force"] = [np.einsum("cd,cd->c", F[:, :d], contacts.normal)]
+        cdata[f"{key}_moment"] = [np.ascontiguousarray(F[:, 2] if d == 2 else F[:, 3:6])]
+    lines = np.stack([contacts.i, contacts.j], axis=1).astype(np.int64)
+    pdata = {"radius": np.asarray(packing.radii, dtype=float), "id": np.asarray(packing.ids, dtype=np.int64)}
+    _write(path, meshio.Mesh(_points(packing.centres), [("line", lines)], point_data=pdata, cell_data=cdata))
+    return path
+
+
+def write_mesh_vtu(path, mfem_result) -> Path:
+    """Write the MFEM mesh with its nodal fields.
+
+    Cells are written by :func:`grainpolar.mfem.write_mesh`: ``quad`` /
+    ``quad9`` / ``hexahedron`` / ``hexahedron27`` for orders 1, 2 and VTK
+    Lagrange cells (``VTK_LAGRANGE_QUADRILATERAL`` / ``_HEXAHEDRON``) for
+    order 3, so ParaView draws the curved higher-order geometry and fields.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A ``.vtu`` file.
+    mfem_result : MfemResult
+        With ``mesh``, ``nodal`` (M, 3) / (M, 6) and ``nodal_stresses``
+        (M, 6) / (M, 18).
+
+    Returns
+    -------
+    Path
+        Point data: ``displacement`` (M, 3), ``rotation`` (M,) in 2D / (M, 3)
+        in 3D [rad] (zero without rotation), ``stress`` (M, 9) and
+        ``couple_stress`` (M, 3) in 2D / (M, 9) in 3D (the particle stresses
+        projected on the nodes); cell data ``particles`` (E,), the particles
+        in each element.
+    """
+    from ..mfem.mesh import write_mesh
+
+    path = _vtu_path(path)
+    mesh = getattr(mfem_result, "mesh", None)
+    if mesh is None or getattr(mfem_result, "nodal", None) is None:
+        raise ParameterError("write_mesh_vtu needs an MFEM result (with mesh and nodal fields)")
+    d, M = mesh.dim, mesh.num_nodes
+    ndof, ncomp = (3, 6) if d == 2 else (6, 18)
+    nodal = _check(mfem_result.nodal, "nodal", (M, ndof))
+    pdata = {}
+    pdata["displacement"], pdata["rotation"] = _movement_fields(nodal, d)
+    if mfem_result.nodal_stresses is not None:
+        sig = _check(mfem_result.nodal_stresses, "nodal_stresses", (M, ncomp))
+        pdata["stress"], pdata["couple_stress"] = _stress_fields(sig, d)
+    cdata = {}
+    if getattr(mfem_result, "particles_per_element", None) is not None:
+        cdata["particles"] = np.asarray(mfem_result.particles_per_element, dtype=float)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write ({exc})") from exc
+    write_mesh(path, mesh, point_data=pdata, cell_data=cdata)
+    return path

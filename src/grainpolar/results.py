@@ -1,0 +1,207 @@
+"""Writing the results of a case: ``summary.json`` and per-method particle CSVs.
+
+The output folder holds::
+
+    summary.json            counts, packing statistics, versions, per-method results
+    <method>_particles.csv  one row per particle: id, centre, radius, movements, stresses
+    case.toml               a copy of the case file (when there is one)
+
+Everything is written into a temporary sibling folder that is then renamed
+into place (:func:`os.replace`), so an interrupted run leaves either the old
+results or the new ones, never a mix.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import platform
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from .errors import OutputError
+from .output import check_output_dir, staged_folder
+from .micropolar import component_names
+
+__all__ = ["particle_columns", "check_output_dir", "summary", "write_results", "write_particles_csv", "write_summary"]
+
+_CHUNK = 100_000
+
+
+def particle_columns(dim: int) -> list[str]:
+    """Column names of ``<method>_particles.csv``.
+
+    2D: ``id,x,y,r,ux,uy,rot,s11,s12,s21,s22,m13,m23``; 3D:
+    ``id,x,y,z,r,ux,uy,uz,rx,ry,rz`` and the 18 stress names of
+    :func:`grainpolar.micropolar.component_names`.
+    """
+    if dim == 2:
+        return ["id", "x", "y", "r", "ux", "uy", "rot"] + component_names(2)
+    return ["id", "x", "y", "z", "r", "ux", "uy", "uz", "rx", "ry", "rz"] + component_names(3)
+
+
+def _versions() -> dict:
+    import numpy
+    import scipy
+
+    from . import __version__
+
+    out = {"grainpolar": __version__, "python": platform.python_version(), "numpy": numpy.__version__, "scipy": scipy.__version__}
+    try:
+        import pydantic
+
+        out["pydantic"] = pydantic.VERSION
+    except ImportError:  # pragma: no cover
+        pass
+    return out
+
+
+def _finite_or_none(x):
+    return None if x is None else float(x)
+
+
+def summary(case_result) -> dict:
+    """The content of ``summary.json`` as a dict (JSON-ready).
+
+    Keys: ``case``, ``title``, ``created``, ``versions``, ``dim``,
+    ``n_particles``, ``n_contacts``, ``coordination`` (2C/N),
+    ``solid_fraction``, ``box``, ``springs``, ``seconds`` and
+    ``results.<method>`` with ``settlement``, ``settlement_particle``,
+    ``settlement_id``, ``settlement_rule``, ``dofs``, ``seconds``,
+    ``residual``, ``energy``, ``solver``, ``solver_reason``, ``iterations``,
+    ``removed_particles``, ``removed_ids``, ``timings`` and ``files``.
+    """
+    cr = case_result
+    p, c, case = cr.packing, cr.contacts, cr.case
+    s = case.spec.springs
+    springs = {k: getattr(s, k) for k in ("kn", "ks", "gt", "kt", "gn", "gs") if getattr(s, k) is not None}
+    out = {
+        "case": None if case.path is None else str(case.path),
+        "title": case.spec.title,
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "versions": _versions(),
+        "dim": int(p.dim),
+        "n_particles": int(p.n),
+        "n_contacts": int(c.n),
+        "coordination": float(2.0 * c.n / p.n) if p.n else 0.0,
+        "solid_fraction": float(p.solid_fraction),
+        "box": [float(v) for v in p.extent],
+        "springs": springs,
+        "seconds": {k: float(v) for k, v in cr.seconds.items()},
+        "results": {},
+    }
+    for name, res in cr.results.items():
+        st = cr.settlements.get(name)
+        info = res.solve_info
+        removed = np.flatnonzero(np.asarray(res.removed, dtype=bool))
+        out["results"][name] = {
+            "settlement": None if st is None else _finite_or_none(st.value),
+            "settlement_particle": None if st is None or st.row is None else int(st.row),
+            "settlement_id": None if st is None or st.row is None else int(p.ids[st.row]),
+            "settlement_rule": None if st is None else st.rule,
+            "dofs": int(res.dofs),
+            "seconds": float(res.seconds),
+            "residual": float(res.residual),
+            "energy": float(res.energy),
+            "solver": None if info is None else info.method,
+            "solver_reason": None if info is None else info.reason,
+            "iterations": None if info is None or info.iterations is None else int(info.iterations),
+            "removed_particles": int(removed.size),
+            "removed_ids": [int(v) for v in p.ids[removed]],
+            "timings": {k: float(v) for k, v in (res.timings or {}).items()},
+            "files": {"particles": f"{name}_particles.csv"},
+        }
+    return out
+
+
+def _check_finite(case_result) -> None:
+    """OutputError naming the method and field of the first NaN or infinity."""
+    for name, res in case_result.results.items():
+        for fld in ("movements", "stresses"):
+            a = np.asarray(getattr(res, fld), dtype=float)
+            bad = ~np.isfinite(a)
+            if bad.any():
+                row = int(np.argwhere(bad)[0][0])
+                raise OutputError(
+                    f"results of method {name!r}: field {fld!r} contains NaN or infinity "
+                    f"({int(bad.sum())} value(s), first at particle row {row}); nothing written"
+                )
+        for fld in ("residual", "energy"):
+            v = float(getattr(res, fld))
+            if not math.isfinite(v):
+                raise OutputError(f"results of method {name!r}: field {fld!r} is {v}; nothing written")
+        st = case_result.settlements.get(name)
+        if st is not None and st.value is not None and not math.isfinite(st.value):
+            raise OutputError(f"results of method {name!r}: field 'settlement' is {st.value}; nothing written")
+
+
+def write_particles_csv(path, packing, result) -> None:
+    """Write one method's particle table (columns of :func:`particle_columns`).
+
+    Floats as ``%.17g`` (exact round trip), formatted in chunks of rows with
+    one ``%`` operation each (no Python loop per particle).
+    """
+    d = packing.dim
+    cols = particle_columns(d)
+    data = np.column_stack([packing.centres, packing.radii, np.asarray(result.movements, float), np.asarray(result.stresses, float)])
+    ids = np.asarray(packing.ids, dtype=np.int64)
+    row_fmt = "%d" + ",%.17g" * data.shape[1] + "\n"
+    with open(path, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write(",".join(cols) + "\n")
+        for start in range(0, packing.n, _CHUNK):
+            stop = min(packing.n, start + _CHUNK)
+            # ids as Python ints, floats as Python floats: one % for the whole chunk
+            rows = ids[start:stop].tolist()
+            vals = data[start:stop].tolist()
+            flat = [x for r, v in zip(rows, vals) for x in (r, *v)]
+            fh.write((row_fmt * (stop - start)) % tuple(flat))
+
+
+def write_summary(path, content: dict) -> None:
+    """Write ``summary.json`` (strict JSON: NaN or infinity is an OutputError)."""
+    try:
+        text = json.dumps(content, indent=2, allow_nan=False)
+    except ValueError as exc:
+        raise OutputError(f"summary: {exc}") from None
+    with open(path, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write(text + "\n")
+
+
+def write_results(case_result, out_dir=None, force: bool = False) -> Path:
+    """Write a case's results atomically.
+
+    Parameters
+    ----------
+    case_result : grainpolar.case.CaseResult
+    out_dir : path-like, optional
+        The output folder (default: the case's ``[output] dir``).
+    force : bool
+        Replace an existing non-empty folder (atomically: the old one is
+        renamed aside, the new one renamed in, then the old one deleted).
+
+    Returns
+    -------
+    Path
+        The output folder.
+
+    Raises
+    ------
+    OutputError
+        The folder exists and is not empty (without ``force``), is a file,
+        cannot be written, or a result holds NaN or infinity (naming the
+        method and the field).  Nothing is left behind on failure.
+    """
+    out = check_output_dir(case_result.case.output_dir if out_dir is None else out_dir, force)
+    _check_finite(case_result)
+    content = summary(case_result)
+    with staged_folder(out, force) as tmp:
+        for name, res in case_result.results.items():
+            write_particles_csv(tmp / f"{name}_particles.csv", case_result.packing, res)
+        write_summary(tmp / "summary.json", content)
+        case_path = case_result.case.path
+        if case_path is not None and Path(case_path).is_file():
+            shutil.copyfile(case_path, tmp / "case.toml")
+    return out
