@@ -1,0 +1,36 @@
+"""Shipped examples: ``chang-ma`` (the paper's section 4) and ``footing-3d``.
+
+Each example module provides ``CASE_TEXT`` (the shipped case file) and
+``run(out_dir, force=False, progress=None, ...) -> dict`` writing all its
+outputs atomically into ``out_dir``.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+__all__ = ["EXAMPLES", "example_module", "case_text"]
+
+#: example name -> module
+EXAMPLES = {"chang-ma": "chang_ma", "footing-3d": "footing_3d"}
+
+
+def example_module(name: str):
+    """The module of a shipped example.
+
+    Raises
+    ------
+    ParameterError
+        For an unknown name (the known ones are listed).
+    """
+    from ..errors import ParameterError
+
+    if name not in EXAMPLES:
+        msg = f"unknown example {name!r}; expected one of {list(EXAMPLES)}"
+        raise ParameterError(msg)
+    return importlib.import_module(f".{EXAMPLES[name]}", __name__)
+
+
+def case_text(name: str) -> str:
+    """The case file (TOML) an example runs."""
+    return example_module(name).case_text()
