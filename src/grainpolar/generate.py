@@ -1,0 +1,1009 @@
+"""Generate packings: regular lattices and dense random (jammed) packings.
+
+Lattices
+--------
+:func:`square_lattice`, :func:`hexagonal_lattice`, :func:`simple_cubic_lattice`
+and :func:`fcc_lattice` place equal particles so that neighbours touch exactly
+(centre distance ``2 R`` to round-off).  The returned box is the lattice's
+periodic cell box: it holds one lattice cell per particle, so that
+``box volume / N`` is the volume of the Voronoi cell of a lattice site.
+
+Random packings
+---------------
+:func:`random_packing` (and the dimension-checking wrappers
+:func:`random_disks`, :func:`random_spheres`) builds a dense random packing
+in a box with rigid walls by soft-particle energy minimisation:
+
+1. the radii are drawn from a :class:`RadiusDistribution` and the particles
+   are placed at random in the box (one particle in each of ``N`` randomly
+   chosen cells of a grid, uniformly inside its cell, so that the density is
+   uniform on scales above the particle size), at a solid fraction below
+   jamming;
+2. *growth*: the harmonic overlap energy ``E = 1/2 sum delta^2`` of the
+   particle-particle and particle-wall overlaps ``delta`` is minimised
+   together with a common radius scale factor ``s`` under a small imposed
+   pressure ``p`` (the enthalpy ``H = E - Pi ln s``, ``Pi`` proportional to
+   ``p``, is minimised by L-BFGS with the analytic gradient): the particles
+   grow while the packing can make room for them and stop when it jams,
+   i.e. when the overlap energy can no longer be relaxed at a larger size.
+   Growth counts as stalled when ``ln s`` changes by less than ``2e-4`` in
+   50 iterations;
+3. *unloading*: the radii are shrunk by about twice the mean overlap
+   (``ln s -= 2 p``), which takes the packing just below its jamming point,
+   and ``E`` is minimised at that fixed size until the overlaps are below
+   a tenth of the allowed ``overlap``;
+4. steps 2-3 are repeated with ``p = 1e-4`` and then ``1e-5`` (instead
+   of ``1e-3``); each repeat closes the gaps that the previous unloading
+   opened to a tenth, so that the contacts that carried force at jamming end
+   with gaps of a few ``1e-5`` of the radii sums;
+5. if an overlap above ``overlap`` is left (the settling ran out of
+   iterations), all radii are shrunk uniformly to meet it.
+
+With ``solid_fraction`` given, growth stops at that fraction and step 3
+settles there (no unloading, no step 4).
+
+The packing ends just below its jamming point, not exactly at it: growth
+is stopped when it has slowed down, while the last few tenths of a percent
+of solid fraction would take many times longer to reach.
+
+Neighbour lists are Verlet lists from :class:`scipy.spatial.cKDTree`,
+rebuilt only when particles have moved more than half a skin distance; the
+energy and its gradient are vectorised over pairs (and split over threads).
+Everything is reproducible: the same ``seed`` gives identical arrays.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ._validate import as_array
+from .errors import ParameterError
+from .packing import Packing
+
+__all__ = [
+    "square_lattice",
+    "hexagonal_lattice",
+    "simple_cubic_lattice",
+    "fcc_lattice",
+    "RadiusDistribution",
+    "random_packing",
+    "random_disks",
+    "random_spheres",
+]
+
+
+# ======================================================================
+# Argument checks
+# ======================================================================
+def _positive_int(value, name: str) -> int:
+    """``value`` as an int >= 1, or a ParameterError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ParameterError(f"{name}: expected an integer >= 1, got {value!r}")
+    return int(value)
+
+
+def _positive_float(value, name: str) -> float:
+    """``value`` as a finite float > 0, or a ParameterError naming ``name``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name}: expected a number > 0, got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ParameterError(f"{name}: expected a finite number > 0, got {value!r}")
+    return v
+
+
+# ======================================================================
+# Lattices
+# ======================================================================
+def _grid(*counts: int) -> np.ndarray:
+    """Integer lattice indices, shape (prod(counts), len(counts)), first index slowest."""
+    axes = [np.arange(n, dtype=float) for n in counts]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(counts))
+
+
+def square_lattice(nx: int, ny: int, radius: float = 0.5) -> Packing:
+    """Disks of equal radius on a square lattice, each touching 4 neighbours.
+
+    Parameters
+    ----------
+    nx, ny : int
+        Number of particles along x and y (N = nx ny).
+    radius : float
+        Disk radius R [length]; the lattice spacing is the diameter 2 R.
+
+    Returns
+    -------
+    Packing
+        Centres ``(R + 2 R i, R + 2 R j)``, box ``(0, 0, 2 R nx, 2 R ny)``
+        (area per particle ``(2 R)^2``, solid fraction pi / 4).
+    """
+    nx, ny = _positive_int(nx, "nx"), _positive_int(ny, "ny")
+    r = _positive_float(radius, "radius")
+    d = 2.0 * r
+    centres = (_grid(nx, ny) + 0.5) * d
+    return Packing(centres, np.full(nx * ny, r), np.array([0.0, 0.0, nx * d, ny * d]))
+
+
+def hexagonal_lattice(nx: int, ny: int, radius: float = 0.5) -> Packing:
+    """Disks of equal radius on a hexagonal (triangular) lattice.
+
+    Rows are ``sqrt(3) R`` apart and every other row is shifted by ``R``, so
+    every interior disk touches 6 neighbours at centre distance ``2 R``.
+
+    Parameters
+    ----------
+    nx : int
+        Disks per row.
+    ny : int
+        Number of rows (N = nx ny).  Use an even ``ny`` for a box that is a
+        periodic cell of the lattice in y as well as in x.
+    radius : float
+        Disk radius R [length].
+
+    Returns
+    -------
+    Packing
+        Box ``(0, 0, 2 R nx, sqrt(3) R ny)``: area per particle
+        ``(sqrt(3) / 2) (2 R)^2``, solid fraction ``pi / (2 sqrt(3))``.  The
+        lattice is centred in the box (rows at ``x = R/2 + 2 R i`` and
+        ``3 R/2 + 2 R i``, ``y = (j + 1/2) sqrt(3) R``), so the centres are
+        inside it but the outermost disks stick out of it: the box is the
+        periodic cell, not a container.
+    """
+    nx, ny = _positive_int(nx, "nx"), _positive_int(ny, "ny")
+    r = _positive_float(radius, "radius")
+    d, h = 2.0 * r, math.sqrt(3.0) * r
+    ij = _grid(ny, nx)  # row index j slowest, so particles are stored row by row
+    row, col = ij[:, 0], ij[:, 1]
+    # Even rows at x = (i + 1/4) d, odd rows at (i + 3/4) d: the rows are
+    # shifted by exactly R and the lattice is centred in its cell box with
+    # every centre inside it.  The offsets are exact binary fractions of d,
+    # so the diagonal distance sqrt(R^2 + 3 R^2) = 2 R is exact to round-off.
+    x = (col + 0.25 + 0.5 * (row % 2)) * d
+    y = (row + 0.5) * h
+    return Packing(np.column_stack([x, y]), np.full(nx * ny, r), np.array([0.0, 0.0, nx * d, ny * h]))
+
+
+def simple_cubic_lattice(nx: int, ny: int, nz: int, radius: float = 0.5) -> Packing:
+    """Spheres of equal radius on a simple cubic lattice, each touching 6 neighbours.
+
+    Parameters
+    ----------
+    nx, ny, nz : int
+        Number of particles along x, y and z (N = nx ny nz).
+    radius : float
+        Sphere radius R [length]; the lattice spacing is 2 R.
+
+    Returns
+    -------
+    Packing
+        First centre at ``(R, R, R)``, box ``(0, 0, 0, 2 R nx, 2 R ny, 2 R nz)``
+        (volume per particle ``(2 R)^3``, solid fraction pi / 6).
+    """
+    nx, ny, nz = (_positive_int(v, k) for v, k in ((nx, "nx"), (ny, "ny"), (nz, "nz")))
+    r = _positive_float(radius, "radius")
+    d = 2.0 * r
+    centres = (_grid(nx, ny, nz) + 0.5) * d
+    box = np.array([0.0, 0.0, 0.0, nx * d, ny * d, nz * d])
+    return Packing(centres, np.full(nx * ny * nz, r), box)
+
+
+# The 4 sites of the conventional fcc cell, in units of the cell edge.
+_FCC_BASIS = np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]])
+
+
+def fcc_lattice(nx: int, ny: int, nz: int, radius: float = 0.5) -> Packing:
+    """Spheres of equal radius on a face-centred cubic lattice (12 touching neighbours).
+
+    Parameters
+    ----------
+    nx, ny, nz : int
+        Number of cubic cells along x, y and z; each holds 4 spheres
+        (N = 4 nx ny nz).
+    radius : float
+        Sphere radius R [length]; the cubic cell edge is ``a = 2 sqrt(2) R``
+        so that the nearest centre distance ``a / sqrt(2)`` is ``2 R``.
+
+    Returns
+    -------
+    Packing
+        Box ``(0, 0, 0, a nx, a ny, a nz)``: volume per particle ``a^3 / 4``,
+        solid fraction ``pi / (3 sqrt(2))``.  The sites are shifted by
+        ``a / 4`` in each direction so the lattice is centred in its cell box;
+        the outermost spheres stick out of it (periodic cell, not a container).
+    """
+    nx, ny, nz = (_positive_int(v, k) for v, k in ((nx, "nx"), (ny, "ny"), (nz, "nz")))
+    r = _positive_float(radius, "radius")
+    a = 2.0 * math.sqrt(2.0) * r
+    cells = _grid(nx, ny, nz)
+    # Sites in units of a are multiples of 1/4, exact in binary, so the only
+    # rounding is the final multiplication by a: distances are 2 R to round-off.
+    sites = (cells[:, None, :] + _FCC_BASIS[None, :, :] + 0.25).reshape(-1, 3)
+    box = np.array([0.0, 0.0, 0.0, nx * a, ny * a, nz * a])
+    return Packing(sites * a, np.full(sites.shape[0], r), box)
+
+
+# ======================================================================
+# Radius distributions
+# ======================================================================
+@dataclass(frozen=True)
+class RadiusDistribution:
+    """Distribution of particle radii for :func:`random_packing`.
+
+    Build one with :meth:`mono`, :meth:`uniform` or :meth:`bidisperse`.
+
+    Parameters
+    ----------
+    kind : {"mono", "uniform", "bidisperse"}
+        Family of the distribution.
+    r1 : float
+        ``mono``: the radius; ``uniform``: the smallest radius;
+        ``bidisperse``: the radius of the first species [length].
+    r2 : float
+        ``uniform``: the largest radius; ``bidisperse``: the radius of the
+        second species; ignored for ``mono`` [length].
+    fraction : float
+        ``bidisperse`` only: number fraction of particles of radius ``r1``,
+        in [0, 1].
+    """
+
+    kind: str
+    r1: float
+    r2: float = 0.0
+    fraction: float = 0.5
+
+    def __post_init__(self):
+        if self.kind not in ("mono", "uniform", "bidisperse"):
+            raise ParameterError(f"radii: kind must be 'mono', 'uniform' or 'bidisperse', got {self.kind!r}")
+        object.__setattr__(self, "r1", _positive_float(self.r1, "radii: r1"))
+        if self.kind == "mono":
+            object.__setattr__(self, "r2", self.r1)
+            return
+        object.__setattr__(self, "r2", _positive_float(self.r2, "radii: r2"))
+        if self.kind == "uniform" and self.r2 < self.r1:
+            raise ParameterError(f"radii: uniform range needs rmin <= rmax, got ({self.r1}, {self.r2})")
+        f = float(self.fraction)
+        if not 0.0 <= f <= 1.0:
+            raise ParameterError(f"radii: fraction must be in [0, 1], got {self.fraction!r}")
+        object.__setattr__(self, "fraction", f)
+
+    @classmethod
+    def mono(cls, radius: float) -> "RadiusDistribution":
+        """All particles of radius ``radius`` [length]."""
+        return cls("mono", radius)
+
+    @classmethod
+    def uniform(cls, rmin: float, rmax: float) -> "RadiusDistribution":
+        """Radii uniformly distributed in ``[rmin, rmax]`` [length]."""
+        return cls("uniform", rmin, rmax)
+
+    @classmethod
+    def bidisperse(cls, r1: float, r2: float, fraction: float = 0.5) -> "RadiusDistribution":
+        """A number ``fraction`` of particles of radius ``r1``, the others of radius ``r2``."""
+        return cls("bidisperse", r1, r2, fraction)
+
+    @property
+    def rmin(self) -> float:
+        """Smallest possible radius [length]."""
+        return min(self.r1, self.r2)
+
+    @property
+    def rmax(self) -> float:
+        """Largest possible radius [length]."""
+        return max(self.r1, self.r2)
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """Draw ``n`` radii, shape (n,) [length].
+
+        A bidisperse sample has exactly ``round(fraction n)`` particles of
+        radius ``r1``, in random order.
+        """
+        if self.kind == "mono":
+            return np.full(n, self.r1)
+        if self.kind == "uniform":
+            return rng.uniform(self.r1, self.r2, n)
+        n1 = int(round(self.fraction * n))
+        radii = np.where(np.arange(n) < n1, self.r1, self.r2)
+        return radii[rng.permutation(n)]
+
+
+def _sample_radii(radii, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Radii, shape (n,), from a distribution, a single number or an explicit array."""
+    if isinstance(radii, RadiusDistribution):
+        return radii.sample(n, rng)
+    if np.ndim(radii) == 0:
+        return RadiusDistribution.mono(radii).sample(n, rng)
+    if np.ndim(radii) == 1 and np.size(radii) != n:
+        msg = (
+            f"radii: expected {n} radii, got {np.size(radii)} "
+            "(use RadiusDistribution.uniform(rmin, rmax) for a range)"
+        )
+        raise ParameterError(msg)
+    r = as_array(radii, "radii", (n,))
+    if not np.all(r > 0):
+        raise ParameterError("radii: all radii must be > 0")
+    return r.copy()
+
+
+# ======================================================================
+# Soft-particle energy
+# ======================================================================
+def _dot(u: np.ndarray, v: np.ndarray) -> float:
+    """Inner product of two 1-D arrays without BLAS.
+
+    A multithreaded BLAS ``ddot`` hands work to its worker threads; on a
+    busy machine one hand-off can stall for a scheduler time slice
+    (milliseconds), far more than the product itself costs here.
+    """
+    return float(np.einsum("i,i->", u, v))
+
+
+def _volume_factor(dim: int) -> float:
+    """``v = c r^d``: pi (disk area) or 4 pi / 3 (sphere volume)."""
+    return math.pi if dim == 2 else 4.0 * math.pi / 3.0
+
+
+@dataclass(frozen=True)
+class _Chunk:
+    """A slice of the pair list, with indices local to the particle ranges it touches.
+
+    Pairs are sorted by i and particles are ordered in space, so a chunk's
+    i and j each fall in a short index range; scattering the forces into
+    those ranges (not into arrays of length N) keeps the per-chunk cost
+    proportional to the chunk.
+    """
+
+    i: np.ndarray  # (P_c,) first particle
+    j: np.ndarray  # (P_c,) second particle
+    sig0: np.ndarray  # (P_c,) a_i + a_j
+    i_loc: np.ndarray  # i - i0
+    j_loc: np.ndarray  # j - j0
+    i0: int
+    ni: int
+    j0: int
+    nj: int
+
+    @classmethod
+    def make(cls, i: np.ndarray, j: np.ndarray, sig0: np.ndarray) -> "_Chunk":
+        i0, j0 = int(i.min()), int(j.min())
+        ni, nj = int(i.max()) - i0 + 1, int(j.max()) - j0 + 1
+        return cls(i, j, sig0, i - i0, j - j0, i0, ni, j0, nj)
+
+
+class _SoftSystem:
+    """Harmonic overlap energy of N particles in a box with rigid walls.
+
+    Internal units: lengths are scaled so that the mean base diameter is 1.
+    Positions are stored as X, shape (d, N) (one contiguous row per
+    coordinate, which makes the per-pair gathers cheap), in the box
+    ``[0, L_q]`` along each axis q.  Radii are ``s a`` with base radii a,
+    shape (N,), and a common scale factor s.
+
+    The energy is ``E = 1/2 sum_pairs delta_ij^2 + 1/2 sum_walls delta_iw^2``
+    with ``delta_ij = s (a_i + a_j) - |x_j - x_i|`` and
+    ``delta_iw = s a_i - (distance from centre i to wall w)``, both counted
+    only where positive.
+
+    Parameters
+    ----------
+    lengths : ndarray, shape (d,)
+        Box side lengths L [internal length].
+    a : ndarray, shape (N,)
+        Base radii [internal length].
+    skin : float
+        Verlet skin [internal length]: pairs are listed when their gap is
+        below ``skin``, and the list stays valid until particles have moved
+        (or grown) by half of it.
+    pool : ThreadPoolExecutor or None
+        Threads over which the chunks of the pair list are shared out.  The
+        chunks do not depend on the number of threads and their results are
+        summed in a fixed order, so the result does not either.
+    """
+
+    _PAIRS_PER_CHUNK = 40_000
+    _MAX_CHUNKS = 8
+
+    def __init__(self, lengths: np.ndarray, a: np.ndarray, skin: float, pool: ThreadPoolExecutor | None):
+        self.lengths = np.asarray(lengths, dtype=float)
+        self.a = a
+        self.amax = float(a.max())
+        self.skin = float(skin)
+        self.pool = pool
+        self.n, self.dim = a.size, self.lengths.size
+        self._x_ref = None
+        self._s_ref = 0.0
+        self.n_builds = 0
+        self.n_evals = 0
+
+    # ---------------------------------------------------------- pair list
+    def _build(self, X: np.ndarray, s: float) -> None:
+        """Rebuild the Verlet list of pairs with gap < skin at positions X, scale s."""
+        tree = cKDTree(X.T, balanced_tree=False, compact_nodes=False)
+        pairs = tree.query_pairs(2.0 * s * self.amax + self.skin, output_type="ndarray")
+        i, j = pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp)
+        # The tree search uses the largest radius for every pair; keep only
+        # pairs that can actually touch before the list is rebuilt.
+        reach = s * (self.a[i] + self.a[j]) + self.skin
+        d2 = sum((X[q, j] - X[q, i]) ** 2 for q in range(self.dim))
+        keep = np.flatnonzero(d2 < reach * reach)
+        # Sorting by i keeps the gathers and scatters local in memory.
+        keep = keep[np.argsort(i[keep], kind="stable")]
+        i, j = i[keep], j[keep]
+        sig0 = self.a[i] + self.a[j]
+        n_chunks = min(self._MAX_CHUNKS, max(1, i.size // self._PAIRS_PER_CHUNK))
+        bounds = np.linspace(0, i.size, n_chunks + 1).astype(int)
+        self._chunks = [
+            _Chunk.make(i[b0:b1], j[b0:b1], sig0[b0:b1]) for b0, b1 in zip(bounds[:-1], bounds[1:]) if b1 > b0
+        ]
+        # Only particles within a skin of a wall can touch it before the next build.
+        wall_reach = s * self.a + self.skin
+        self._near_lo = [np.flatnonzero(X[q] < wall_reach) for q in range(self.dim)]
+        self._near_hi = [np.flatnonzero(X[q] > self.lengths[q] - wall_reach) for q in range(self.dim)]
+        self._x_ref = X.copy()
+        self._s_ref = s
+        self.n_builds += 1
+
+    def _update_list(self, X: np.ndarray, s: float) -> None:
+        """Rebuild the pair list if a pair may have come within reach since the last build."""
+        if self._x_ref is not None:
+            disp2 = sum((X[q] - self._x_ref[q]) ** 2 for q in range(self.dim))
+            # Two particles approach by at most twice the largest move, and
+            # growth closes every gap by at most 2 (s - s_ref) a_max.
+            moved = 2.0 * math.sqrt(float(disp2.max())) + 2.0 * max(s - self._s_ref, 0.0) * self.amax
+            if moved < self.skin:
+                return
+        self._build(X, s)
+
+    def _map(self, func):
+        """``[func(chunk) for chunk in chunks]``, on the pool when there is more than one chunk."""
+        if self.pool is not None and len(self._chunks) > 1:
+            return list(self.pool.map(func, self._chunks))
+        return [func(chunk) for chunk in self._chunks]
+
+    # ------------------------------------------------------------- energy
+    def _pair_terms(self, X: np.ndarray, s: float, ch: _Chunk) -> tuple:
+        """One chunk's share: (dE/dx_i (d, ni), dE/dx_j (d, nj), E, dE/dln s, sum delta/sigma)."""
+        dX = [X[q, ch.j] - X[q, ch.i] for q in range(self.dim)]
+        d2 = dX[0] * dX[0]
+        for q in range(1, self.dim):
+            d2 += dX[q] * dX[q]
+        sig = s * ch.sig0
+        dist = np.sqrt(d2)
+        # Guards the division; exactly coincident centres (a null set) get no force.
+        np.maximum(dist, 1e-12, out=dist)
+        # c = delta / dist turns the centre-to-centre vector into the
+        # repulsive force; it is zero for pairs that do not overlap.
+        c = sig / dist
+        c -= 1.0
+        np.maximum(c, 0.0, out=c)
+        delta = c * dist
+        g_i = np.empty((self.dim, ch.ni))
+        g_j = np.empty((self.dim, ch.nj))
+        for q in range(self.dim):
+            f = dX[q] * c  # force on j along q; -f on i
+            g_i[q] = np.bincount(ch.i_loc, f, ch.ni)
+            g_j[q] = np.bincount(ch.j_loc, f, ch.nj)
+        return g_i, g_j, 0.5 * _dot(delta, delta), _dot(delta, sig), float(np.sum(delta / sig))
+
+    def evaluate(self, X: np.ndarray, s: float) -> tuple:
+        """Energy and its derivatives at positions X, shape (d, N), and scale s.
+
+        Returns
+        -------
+        energy : float
+            E [internal length^2].
+        grad : ndarray, shape (d, N)
+            dE/dX [internal length].
+        virial : float
+            dE/d(ln s): ``sum delta_ij s (a_i + a_j)`` over pairs plus
+            ``sum delta_iw s a_i`` over walls [internal length^2].
+        mean_overlap : float
+            ``(sum_pairs delta/sigma + sum_walls delta/(2 r)) / (N d)``, about
+            the mean relative overlap of the contacts of an isostatic packing
+            (which has N d contacts).
+        """
+        self.n_evals += 1
+        self._update_list(X, s)
+        grad = np.zeros((self.dim, self.n))
+        energy = virial = eps_sum = 0.0
+        for (g_i, g_j, e, v, eps), ch in zip(self._map(lambda ch: self._pair_terms(X, s, ch)), self._chunks):
+            grad[:, ch.i0 : ch.i0 + ch.ni] += g_i
+            grad[:, ch.j0 : ch.j0 + ch.nj] -= g_j
+            energy += e
+            virial += v
+            eps_sum += eps
+        # Walls: the lower one at 0 and the upper one at L_q along each axis.
+        for q in range(self.dim):
+            for idx, sign in ((self._near_lo[q], -1.0), (self._near_hi[q], 1.0)):
+                r = s * self.a[idx]
+                gap = X[q, idx] if sign < 0 else self.lengths[q] - X[q, idx]
+                delta = np.maximum(r - gap, 0.0)
+                grad[q, idx] += sign * delta
+                energy += 0.5 * _dot(delta, delta)
+                virial += _dot(delta, r)
+                eps_sum += float(np.sum(delta / (2.0 * r)))
+        return energy, grad, virial, eps_sum / (self.n * self.dim)
+
+    def max_overlap(self, X: np.ndarray, s: float) -> float:
+        """Largest relative overlap: delta / (r_i + r_j) over pairs, delta / r_i over walls (0 if none)."""
+        self._update_list(X, s)
+
+        def worst_pair(ch):
+            d2 = sum((X[q, ch.j] - X[q, ch.i]) ** 2 for q in range(self.dim))
+            return float(np.max(1.0 - np.sqrt(d2) / (s * ch.sig0)))
+
+        worst = max([0.0, *self._map(worst_pair)])
+        for q in range(self.dim):
+            for idx, gap in ((self._near_lo[q], X[q]), (self._near_hi[q], self.lengths[q] - X[q])):
+                if idx.size:
+                    worst = max(worst, float(np.max(1.0 - gap[idx] / (s * self.a[idx]))))
+        return worst
+
+
+# ======================================================================
+# Minimiser
+# ======================================================================
+class _LBFGS:
+    """Limited-memory BFGS on a flat vector, with a capped step and Armijo backtracking.
+
+    SciPy's L-BFGS-B costs far more per iteration than one energy
+    evaluation of 1e5 particles, so this lean version is used instead.
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(z) -> (f, g)``: the objective and its gradient, shape (m,).
+    step_cap : callable
+        ``step_cap(p) -> t_max``: the largest step length along direction p.
+        It keeps particle moves below a fraction of their size, so that the
+        minimiser does not jump over contacts and the neighbour list is not
+        rebuilt at every step.
+    memory : int
+        Number of correction pairs kept.
+    """
+
+    def __init__(self, fun, step_cap, memory: int):
+        self.fun = fun
+        self.step_cap = step_cap
+        self.memory = memory
+
+    def run(self, z: np.ndarray, max_iter: int, converged) -> tuple:
+        """Minimise from z for at most ``max_iter`` iterations.
+
+        ``converged(z, f, g) -> bool`` is asked after every iteration.
+        Returns ``(z, f, g, iterations)``.
+        """
+        f, g = self.fun(z)
+        s_hist, y_hist, rho_hist = [], [], []
+        it = 0
+        for it in range(1, max_iter + 1):
+            p = self._direction(g, s_hist, y_hist, rho_hist)
+            slope = _dot(g, p)
+            if not slope < 0.0:
+                # Lost the descent direction (curvature noise): restart.
+                s_hist.clear(), y_hist.clear(), rho_hist.clear()
+                p = -g
+                slope = _dot(g, p)
+                if not slope < 0.0:
+                    break  # zero gradient: a stationary point
+            t = min(1.0, self.step_cap(p))
+            while True:
+                z_new = z + t * p
+                f_new, g_new = self.fun(z_new)
+                if f_new <= f + 1e-4 * t * slope or t < 1e-12:
+                    break
+                t *= 0.5
+            s_vec, y_vec = z_new - z, g_new - g
+            sy = _dot(s_vec, y_vec)
+            if sy > 1e-12 * _dot(y_vec, y_vec):
+                s_hist.append(s_vec), y_hist.append(y_vec), rho_hist.append(1.0 / sy)
+                if len(s_hist) > self.memory:
+                    s_hist.pop(0), y_hist.pop(0), rho_hist.pop(0)
+            z, f, g = z_new, f_new, g_new
+            if converged(z, f, g):
+                break
+        return z, f, g, it
+
+    @staticmethod
+    def _direction(g, s_hist, y_hist, rho_hist) -> np.ndarray:
+        """The two-loop recursion: ``-H g`` with the implicit inverse Hessian H."""
+        q = g.copy()
+        tmp = np.empty_like(q)  # in-place updates: no temporaries of size m
+        alphas = []
+        for s_vec, y_vec, rho in zip(reversed(s_hist), reversed(y_hist), reversed(rho_hist)):
+            alpha = rho * _dot(s_vec, q)
+            alphas.append(alpha)
+            q -= np.multiply(y_vec, alpha, out=tmp)
+        if s_hist:
+            q *= _dot(s_hist[-1], y_hist[-1]) / _dot(y_hist[-1], y_hist[-1])
+        else:
+            # First step: steepest descent, scaled so the largest move is 1
+            # (the step cap then shortens it).
+            q /= max(float(np.abs(q).max()), 1e-300)
+        for s_vec, y_vec, rho, alpha in zip(s_hist, y_hist, rho_hist, reversed(alphas)):
+            beta = rho * _dot(y_vec, q)
+            q += np.multiply(s_vec, alpha - beta, out=tmp)
+        return np.negative(q, out=q)
+
+
+# ======================================================================
+# Random packing protocol
+# ======================================================================
+# Protocol constants, in internal units (mean base diameter 1).
+_MAX_MOVE = 0.1  # largest move of a particle per L-BFGS step
+_MAX_DLNS = 0.01  # largest change of ln s per step
+_SKIN = 0.3  # Verlet skin
+_MEMORY = 5  # L-BFGS correction pairs (more does not converge faster here)
+# Mean relative overlaps imposed by the growth stages: the first grows the
+# packing to jamming quickly, each later one closes the gaps that the
+# previous unloading opened to a tenth (a few hundred iterations each).
+_PRESSURES = (1e-3, 1e-4, 1e-5)
+_UNLOAD = 2.0  # after a growth stage, shrink ln s by this times its pressure
+_PLATEAU_WINDOW = 50  # iterations between two growth checks
+_PLATEAU_DLNS = 2e-4  # change of ln s per window below which growth has stalled
+_FORCE_TOL = 1e-3  # net force / mean contact force counted as balanced
+_SETTLE_OVERLAP = 0.1  # settle until overlaps are below this fraction of `overlap`
+_DEFAULT_MAX_ITER = 5000  # iteration budget of growth and settling together
+# Start fractions (below the jamming fractions of fast quenches, ~0.83 and
+# ~0.62 with walls): the random start overlaps less and growth is cheap.
+_PHI_START = {2: 0.72, 3: 0.50}
+
+
+def _random_positions(lengths: np.ndarray, a: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Random centres, shape (d, N), one in each of N randomly chosen cells of a grid.
+
+    Purely uniform (Poisson) positions have density fluctuations on every
+    scale, and relaxing the long-wavelength ones dominates the cost of the
+    minimisation; one particle per grid cell keeps the positions random at
+    the particle scale but the density uniform above it.  Cells are taken in
+    grid order, so that particles close in space are mostly close in memory.
+    """
+    n, dim = a.size, lengths.size
+    spacing = (float(np.prod(lengths)) / n) ** (1.0 / dim)
+    counts = np.maximum(np.ceil(lengths / spacing).astype(int), 1)
+    cells = np.sort(rng.choice(int(np.prod(counts)), size=n, replace=False))
+    index = np.stack(np.unravel_index(cells, tuple(counts)))  # (d, N)
+    X = (index + rng.uniform(0.0, 1.0, (dim, n))) * (lengths / counts)[:, None]
+    # Start clear of the walls where the box allows it.
+    for q in range(dim):
+        X[q] = np.clip(X[q], np.minimum(a, lengths[q] / 2), np.maximum(lengths[q] - a, lengths[q] / 2))
+    return X
+
+
+def _grow(
+    system: _SoftSystem, X: np.ndarray, lns: float, lns_max: float, pressure: float, max_iter: int
+) -> tuple:
+    """Grow the particles under a small imposed pressure until the packing jams.
+
+    Minimises ``H = E - Pi ln s`` over the positions and the scale s, with
+    ``Pi = N d <sigma^2> p`` and ``p = pressure``: wherever
+    ``dE/dln s < Pi`` the packing can still grow, and at the minimum the
+    mean relative overlap of the contacts is about p.  Stops when the growth
+    stalls (less than ``_PLATEAU_DLNS`` in ln s over ``_PLATEAU_WINDOW``
+    iterations), when s reaches ``exp(lns_max)``, or after ``max_iter``
+    iterations.
+
+    Parameters
+    ----------
+    system : _SoftSystem
+    X : ndarray, shape (d, N)
+        Start positions [internal length].
+    lns : float
+        Start value of ln s.
+    lns_max : float
+        Largest ln s wanted (``inf`` to grow until jammed).
+    pressure : float
+        Imposed mean relative overlap p (dimensionless).
+    max_iter : int
+        Iteration budget.
+
+    Returns
+    -------
+    X : ndarray, shape (d, N)
+    lns : float
+        Final ln s, at most ``lns_max``.
+    iterations : int
+    """
+    n, dim = system.n, system.dim
+    root_n = math.sqrt(n)
+    pi_target = n * dim * float(np.mean((2.0 * system.a) ** 2)) * pressure
+    lns0 = lns
+    state = {}
+
+    # The scale enters as mu = sqrt(N) (ln s - ln s0): the curvature of H in
+    # ln s is of order N (every contact responds to it), in mu it is of
+    # order 1 like in a particle coordinate, which keeps L-BFGS well scaled.
+    def fun(z):
+        lns = lns0 + z[-1] / root_n
+        energy, grad, virial, _ = system.evaluate(z[:-1].reshape(dim, n), math.exp(lns))
+        state["dH"] = virial - pi_target
+        return energy - pi_target * lns, np.append(grad.ravel(), (virial - pi_target) / root_n)
+
+    def step_cap(p):
+        move = float(np.abs(p[:-1]).max())
+        t_move = _MAX_MOVE / move if move > 0 else np.inf
+        t_scale = _MAX_DLNS * root_n / abs(p[-1]) if p[-1] != 0 else np.inf
+        return min(t_move, t_scale)
+
+    history = [0.0]  # mu every _PLATEAU_WINDOW iterations
+    count = [0]
+    force_tol = _FORCE_TOL * pressure
+
+    def converged(z, h, g):
+        count[0] += 1
+        if lns0 + z[-1] / root_n >= lns_max:
+            return True
+        if count[0] % _PLATEAU_WINDOW == 0:
+            history.append(float(z[-1]))
+            # Skip the first windows: s first shrinks (the random start
+            # overlaps a lot) and the turn from shrinking to growing is no
+            # plateau.
+            if len(history) > 4 and abs(history[-1] - history[-2]) / root_n < _PLATEAU_DLNS:
+                return True
+        return float(np.abs(g[:-1]).max()) < force_tol and abs(state["dH"]) < _FORCE_TOL * pi_target
+
+    z0 = np.append(X.ravel(), 0.0)
+    z, _, _, it = _LBFGS(fun, step_cap, _MEMORY).run(z0, max_iter, converged)
+    return z[:-1].reshape(dim, n).copy(), min(lns0 + z[-1] / root_n, lns_max), it
+
+
+def _settle(system: _SoftSystem, X: np.ndarray, s: float, overlap: float, max_iter: int) -> tuple:
+    """Minimise E over the positions at fixed radii until no relative overlap exceeds ``overlap``.
+
+    Also stops when the net forces balance (the packing is jammed at this
+    size and its overlaps cannot be relaxed) or after ``max_iter``
+    iterations.
+
+    Returns
+    -------
+    X : ndarray, shape (d, N)
+    iterations : int
+    max_overlap : float
+        Largest relative overlap at the end (see :meth:`_SoftSystem.max_overlap`).
+    """
+    n, dim = system.n, system.dim
+    state = {"iteration": 0}
+    # A pair (or wall contact) with relative overlap above `overlap` stores
+    # more than this energy: below it no overlap can exceed `overlap`.
+    e_floor = 0.5 * (overlap * s * float(system.a.min())) ** 2
+
+    def fun(z):
+        energy, grad, _, mean_ov = system.evaluate(z.reshape(dim, n), s)
+        state["mean_overlap"] = mean_ov
+        return energy, grad.ravel()
+
+    def step_cap(p):
+        move = float(np.abs(p).max())
+        return _MAX_MOVE / move if move > 0 else np.inf
+
+    def converged(z, e, g):
+        state["iteration"] += 1
+        if e <= e_floor:
+            return True
+        # Many small overlaps can hold more energy than one large one: look
+        # at the overlaps themselves now and then (it costs an evaluation).
+        if state["iteration"] % 10 == 0 and system.max_overlap(z.reshape(dim, n), s) <= overlap:
+            return True
+        return float(np.abs(g).max()) < _FORCE_TOL * state["mean_overlap"]
+
+    z, _, _, it = _LBFGS(fun, step_cap, _MEMORY).run(X.ravel(), max_iter, converged)
+    X = z.reshape(dim, n).copy()
+    return X, it, system.max_overlap(X, s)
+
+
+def _jam(system: _SoftSystem, X: np.ndarray, lns_target: float, overlap: float, max_iter: int) -> tuple:
+    """Grow the packing to jamming (or to ``lns_target``) and relax its overlaps.
+
+    Jammed mode (``lns_target = inf``): for each pressure of ``_PRESSURES``,
+    grow under that pressure until growth stalls, unload by shrinking ln s
+    by ``_UNLOAD`` times the pressure (about twice the mean overlap, which
+    takes the packing just below its jamming point) and settle at that size.
+    Target mode: grow under the first pressure up to ``lns_target`` and
+    settle there.
+
+    Returns
+    -------
+    X : ndarray, shape (d, N)
+    lns : float
+    max_overlap : float
+        Largest relative overlap after the last settling.
+    """
+    used = 0
+    # Settling normally takes some tens of iterations; keep a reserve for it.
+    reserve = max(1, max_iter // 5)
+    pressures = _PRESSURES if math.isinf(lns_target) else _PRESSURES[:1]
+    lns, worst = 0.0, math.inf
+    for p in pressures:
+        if lns_target > 0.0:  # else the start is already at the target fraction
+            X, lns, it = _grow(system, X, lns, lns_target, p, max(1, max_iter - used - reserve))
+            used += it
+        lns = lns_target if math.isfinite(lns_target) else lns - _UNLOAD * p
+        X, it, worst = _settle(system, X, math.exp(lns), _SETTLE_OVERLAP * overlap, max(1, max_iter - used))
+        used += it
+    return X, lns, worst
+
+
+def _resolve_seed(seed) -> np.random.Generator:
+    """A Generator from an int, None, a SeedSequence or a Generator."""
+    try:
+        return np.random.default_rng(seed)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"seed: cannot make a random generator from {seed!r} ({exc})") from None
+
+
+def _default_workers() -> int:
+    """Number of CPUs this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def random_packing(
+    n: int,
+    box,
+    radii=RadiusDistribution("uniform", 0.4, 0.6),
+    *,
+    seed=0,
+    solid_fraction="jammed",
+    fixed: str = "box",
+    overlap: float = 1e-3,
+    max_iter: int | None = None,
+    workers: int | None = None,
+) -> Packing:
+    """A dense random packing of ``n`` disks (2D) or spheres (3D) in a box with rigid walls.
+
+    The particles are placed at random and grown by soft-particle energy
+    minimisation until they jam (or reach ``solid_fraction``), then relaxed
+    at fixed size until the overlaps are tiny; see the module docstring.
+
+    Parameters
+    ----------
+    n : int
+        Number of particles N.
+    box : array_like, shape (2 d,)
+        ``(x0, y0, x1, y1)`` or ``(x0, y0, z0, x1, y1, z1)`` [length]; its
+        length sets the dimension d.
+    radii : RadiusDistribution or float or array_like of shape (N,)
+        Particle radii [length]: a distribution to sample, one radius for
+        all, or the N radii themselves.  With ``fixed="box"`` only their
+        ratios matter (all are scaled by one factor).
+    seed : int or numpy.random.Generator or None
+        Seed of :func:`numpy.random.default_rng`; the same seed gives
+        identical arrays (for the same arguments and library versions).
+    solid_fraction : "jammed" or float
+        ``"jammed"``: grow until the packing jams.  A number in (0, 1):
+        grow only up to this solid fraction (a looser packing); it must
+        be below the jamming fraction of the protocol (about 0.83 for
+        polydisperse disks and 0.62 for polydisperse spheres in a box with
+        walls, a bit less for small N).
+    fixed : {"box", "radii"}
+        What the final packing keeps exactly.  ``"box"``: the box is
+        ``box`` and all radii are scaled by one common factor.  ``"radii"``:
+        the radii are the sampled (or given) ones and the box is scaled
+        about its lower corner, keeping its aspect ratio.
+    overlap : float
+        Largest relative overlap allowed in the result: ``delta / (r_i + r_j)``
+        for pairs and ``delta / r_i`` for walls, with ``delta`` the overlap
+        depth.  The relaxation aims at a tenth of it; if it cannot get there
+        (jammed beyond it) the radii are shrunk uniformly to meet it.
+    max_iter : int, optional
+        Iteration budget of growth and settling together (default 5000; a
+        fifth is kept for settling).  Typical runs need 1300-1600.
+    workers : int, optional
+        Threads for the pair loop (default: the CPUs available).  The result
+        does not depend on it.
+
+    Returns
+    -------
+    Packing
+        Centres ``(N, d)``, radii ``(N,)`` and the box; ids ``0..N-1``.  The
+        particle order follows a grid, not the random draw order of the radii.
+
+    Raises
+    ------
+    ParameterError
+        Bad arguments, or a ``solid_fraction`` that the packing cannot reach
+        without overlaps above ``overlap`` (it jams first).
+
+    Notes
+    -----
+    The result is a packing just below its jamming point: overlaps are below
+    a tenth of ``overlap`` (unless the final shrink was needed), and the
+    pairs that carried force at jamming have gaps of a few 1e-5 of
+    ``r_i + r_j``.  For 1e4 disks with radii uniform in [0.4, 0.6] the solid
+    fraction is about 0.83 (0.61 for 1e4 spheres), with 4.0 (6.0)
+    neighbours per particle at gaps up to 1 % of ``r_i + r_j``, 3.7 (5.3)
+    up to 0.1 % and 3.5 (5.0) up to 0.01 %; about 4 % (6 %) of the
+    particles have fewer than d + 1 neighbours at 1 % (rattlers).  Walls
+    lower the solid fraction of small packings.
+
+    Cost is linear in N: a few seconds for 1e4 disks or spheres and under
+    a minute for 1e5 disks on 2 cores.
+    """
+    n = _positive_int(n, "n")
+    b = as_array(box, "box", (None,))
+    if b.size not in (4, 6):
+        raise ParameterError(f"box: expected 4 values (2D) or 6 values (3D), got {b.size}")
+    dim = b.size // 2
+    lo, lengths = b[:dim], b[dim:] - b[:dim]
+    if not np.all(lengths > 0):
+        raise ParameterError(f"box: upper corner {b[dim:].tolist()} must exceed lower corner {lo.tolist()}")
+    if fixed not in ("box", "radii"):
+        raise ParameterError(f"fixed: expected 'box' or 'radii', got {fixed!r}")
+    overlap = _positive_float(overlap, "overlap")
+    if overlap >= 0.1:
+        raise ParameterError(f"overlap: expected a small relative overlap (< 0.1), got {overlap}")
+    if isinstance(solid_fraction, str):
+        if solid_fraction != "jammed":
+            raise ParameterError(f"solid_fraction: expected 'jammed' or a number, got {solid_fraction!r}")
+        phi_target = None
+    else:
+        phi_target = _positive_float(solid_fraction, "solid_fraction")
+        if phi_target >= 1.0:
+            raise ParameterError(f"solid_fraction: expected a number in (0, 1), got {phi_target}")
+    max_iter = _DEFAULT_MAX_ITER if max_iter is None else _positive_int(max_iter, "max_iter")
+    workers = _default_workers() if workers is None else _positive_int(workers, "workers")
+    rng = _resolve_seed(seed)
+
+    radii_in = _sample_radii(radii, n, rng)
+    # Internal units: mean diameter 1, box sized for the start fraction.
+    unit = 2.0 * float(radii_in.mean())
+    a = radii_in / unit
+    phi_start = _PHI_START[dim] if phi_target is None else min(_PHI_START[dim], phi_target)
+    solid = _volume_factor(dim) * float(np.sum(a**dim))
+    scale = (solid / (phi_start * float(np.prod(lengths)))) ** (1.0 / dim)  # internal / user length
+    L = lengths * scale
+    X = _random_positions(L, a, rng)
+    lns_target = math.inf if phi_target is None else math.log(phi_target / phi_start) / dim
+
+    pool = ThreadPoolExecutor(workers) if workers > 1 else None
+    try:
+        system = _SoftSystem(L, a, _SKIN, pool)
+        X, lns, worst = _jam(system, X, lns_target, overlap, max_iter)
+    finally:
+        if pool is not None:
+            pool.shutdown()
+
+    if worst > overlap:
+        if phi_target is not None:
+            raise ParameterError(
+                f"solid_fraction: {phi_target} is not reachable with overlaps below {overlap} "
+                f"(largest relative overlap {worst:.2g}); the packing jams below it, "
+                "use solid_fraction='jammed'"
+            )
+        # Jammed beyond the tolerance: shrink all radii so that the worst
+        # overlap becomes overlap/2 (pairs and walls scale alike).
+        lns += math.log((1.0 - worst) / (1.0 - 0.5 * overlap))
+    s = math.exp(lns)
+    if fixed == "box":
+        out_scale = 1.0 / scale
+        box_out = b.copy()
+    else:
+        # Internal radius s a must map to the sampled radius a * unit.
+        out_scale = unit / s
+        box_out = np.concatenate([lo, lo + L * out_scale])
+    centres = lo + X.T * out_scale
+    radii_out = s * a * out_scale if fixed == "box" else radii_in
+    return Packing(centres, radii_out, box_out)
+
+
+def random_disks(n: int, box, radii=RadiusDistribution("uniform", 0.4, 0.6), **kwargs) -> Packing:
+    """:func:`random_packing` for disks: ``box`` must be ``(x0, y0, x1, y1)``."""
+    if np.size(box) != 4:
+        raise ParameterError(f"box: expected (x0, y0, x1, y1) for disks, got {np.size(box)} values")
+    return random_packing(n, box, radii, **kwargs)
+
+
+def random_spheres(n: int, box, radii=RadiusDistribution("uniform", 0.4, 0.6), **kwargs) -> Packing:
+    """:func:`random_packing` for spheres: ``box`` must be ``(x0, y0, z0, x1, y1, z1)``."""
+    if np.size(box) != 6:
+        raise ParameterError(f"box: expected (x0, y0, z0, x1, y1, z1) for spheres, got {np.size(box)} values")
+    return random_packing(n, box, radii, **kwargs)
