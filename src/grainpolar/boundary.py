@@ -100,6 +100,44 @@ def _heights(packing: Packing, axis: int, sign: int, tangential, points: np.ndar
 
 
 def _candidates(packing: Packing, axis: int, sign: int, tangential) -> np.ndarray:
+    """Particles that may form the outer envelope on a side.
+
+    In 2D, the particles highest at some point of the side (a cheap superset
+    of them, :func:`_column_candidates`).  In 3D, less those seen only through
+    holes narrower than a particle (:func:`_membrane_filter`): a membrane
+    bridges the holes between the spheres of the top layer.
+    """
+    cand = _column_candidates(packing, axis, sign, tangential)
+    if len(tangential) == 2:  # in 3D the top layer leaves holes through which deeper spheres show
+        cand = _membrane_filter(packing, cand, axis, sign, tangential)
+    return cand
+
+
+def _membrane_filter(packing: Packing, cand: np.ndarray, axis: int, sign: int, tangential) -> np.ndarray:
+    """Drop particles seen only through gaps between their neighbours.
+
+    A membrane laid on the side bridges a gap narrower than a particle (e.g.
+    the corner column next to the walls, or a hole between four touching
+    spheres) instead of dipping into it: a particle whose top lies more than
+    its own diameter below the highest top within ``2 r_max`` of it is not on
+    the envelope.  Points that the remaining particles do not cover are
+    given to the nearest owner (:func:`_fill_uncovered`).
+    """
+    from scipy.spatial import cKDTree
+
+    if cand.size < 2:
+        return cand
+    t = packing.centres[np.ix_(cand, list(tangential))]
+    top = sign * packing.centres[cand, axis] + packing.radii[cand]
+    rmax = packing.radii[cand].max()
+    pairs = cKDTree(t).query_pairs(2.0 * rmax, output_type="ndarray")
+    local = top.copy()
+    np.maximum.at(local, pairs[:, 0], top[pairs[:, 1]])
+    np.maximum.at(local, pairs[:, 1], top[pairs[:, 0]])
+    return cand[top >= local - 2.0 * packing.radii[cand]]
+
+
+def _column_candidates(packing: Packing, axis: int, sign: int, tangential) -> np.ndarray:
     """Particles that may form the outer envelope on a side (a superset, cheap).
 
     In columns of width ``r_min`` along the first tangential axis, any
@@ -208,6 +246,9 @@ def _top_at(packing, axis, sign, tang, cand, pts, chunk=4096):
         lo = np.searchsorted(c_sorted, p[:, 0].min() - rmax, "left")
         hi = np.searchsorted(c_sorted, p[:, 0].max() + rmax, "right")
         sub = cand[order[lo:hi]]
+        if sub.size == 0:  # no candidate within reach of these points
+            out[s : s + chunk] = -1
+            continue
         H = _heights(packing, axis, sign, tang, p, sub)
         best = np.argmax(H, axis=1)
         covered = np.isfinite(H[np.arange(p.shape[0]), best])

@@ -221,9 +221,18 @@ def test_envelope_3d_areas():
     assert np.all(area > 0) and np.unique(rows).size == rows.size
 
 
+def _membrane_visible(pk):
+    """Brute force: spheres whose top is within their diameter of the highest top near them."""
+    t = pk.centres[:, [0, 2]]
+    top = pk.centres[:, 1] + pk.radii
+    near = np.linalg.norm(t[:, None] - t[None], axis=-1) < 2 * pk.radii.max()
+    local = np.max(np.where(near, top[None, :], -np.inf), axis=1)
+    return top >= local - 2 * pk.radii
+
+
 def test_envelope_3d_rough_surface_against_brute_force():
-    """Owners at the same cell-centred samples, found over *all* particles (no candidate
-    filter): the areas must agree exactly.  A dense base layer covers every sample."""
+    """Owners at the same cell-centred samples, found over all particles a membrane can
+    reach (no candidate filter), holes given to the nearest owner: the areas must agree."""
     rng = np.random.default_rng(8)
     g = np.arange(-0.1, 3.2, 0.45)
     base = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
@@ -242,12 +251,18 @@ def test_envelope_3d_rough_surface_against_brute_force():
     X, Z = np.meshgrid(c0, c1, indexing="ij")
     best = np.full(X.shape, -np.inf)
     owner = np.full(X.shape, -1)
-    for p in range(pk.n):
+    for p in np.flatnonzero(_membrane_visible(pk)):
         rho2 = pk.radii[p] ** 2 - (X - pk.centres[p, 0]) ** 2 - (Z - pk.centres[p, 2]) ** 2
         hp = np.where(rho2 >= 0, pk.centres[p, 1] + np.sqrt(np.maximum(rho2, 0)), -np.inf)
         win = hp > best
         best[win], owner[win] = hp[win], p
-    assert np.all(owner >= 0)
+    hole = owner < 0
+    if hole.any():
+        from scipy.spatial import cKDTree
+
+        pts = np.stack([X.ravel(), Z.ravel()], 1)
+        _, k = cKDTree(pts[~hole.ravel()]).query(pts[hole.ravel()])
+        owner.ravel()[np.flatnonzero(hole.ravel())] = owner.ravel()[~hole.ravel()][k]
     want = np.bincount(owner.ravel(), weights=cell.ravel(), minlength=pk.n)
     np.testing.assert_array_equal(rows, np.flatnonzero(want))
     np.testing.assert_allclose(area, want[rows], rtol=1e-12)
@@ -452,3 +467,17 @@ def test_rattlers_error_mode_and_loaded_rattler():
         solve_dem(pk, c, SPRINGS, SUP, LOAD, rattlers="error")
     with pytest.raises(ParameterError):
         solve_dem(pk, c, SPRINGS, SUP, [], rattlers="ignore")
+
+
+def test_envelope_3d_skips_spheres_seen_through_holes():
+    """A sphere in the corner column below the top layer shows through the gap at the
+    walls; a membrane would not reach it, so it carries no pressure."""
+    top = cubic_lattice(4, 1.0)
+    x = top.centres.copy()
+    layer = x[:, 1] == x[:, 1].max()
+    deep = np.array([[0.2, 0.7, 0.2]])  # low, next to the corner, radius 0.2
+    pk = Packing(np.concatenate([x[layer] + [0.3, 0, 0.3], deep]), np.r_[top.radii[layer], 0.2],
+                 [0, -0.5, 0, 4.3, 3.6, 4.3])
+    rows, area = surface_envelope(pk, "top", interval=(0.0, 4.3), interval2=(0.0, 4.3), resolution=8)
+    assert pk.n - 1 not in rows
+    np.testing.assert_allclose(area.sum(), 4.3 * 4.3, rtol=1e-12)
