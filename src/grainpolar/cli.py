@@ -315,9 +315,11 @@ def cmd_example(args) -> int:
     if not args.quiet:
         rows = [[r["method"], _fmt(r["settlement [in]"], ".4f"), _fmt(r["paper [in]"], ".3f"), str(r["DOFs"]),
                  _fmt(r["seconds"], ".3f")] for r in summary["table"]]
-        print(_table(rows, ["method", "settlement", "paper", "dofs", "seconds"]))
+        print(_table(rows, ["method", "settlement [in]", "paper [in]", "dofs", "seconds"]))
         for r in summary.get("ratios", []):
-            print(f"{r['ratio']}: {r['grainpolar']:.3f} (paper {r['paper']:.3f})")
+            paper = r.get("paper")
+            known = paper is not None and paper == paper  # not NaN
+            print(f"{r['ratio']}: {r['grainpolar']:.3f}" + (f" (paper {paper:.3f})" if known else ""))
         for f in summary.get("findings", []):
             held, total = f["count"]
             print(f"[{'holds' if f['holds'] else 'does not hold'}; {held} of {total} packings] {f['statement']}")

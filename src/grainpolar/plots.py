@@ -759,7 +759,11 @@ def comparison_figure(packing, fields: dict, kind: str = "field", label=None, un
     _need_2d(packing, "comparison_figure")
     n = len(fields)
     plt = _pyplot()
-    fig, axes = plt.subplots(1, n, figsize=figsize or (4.6 * n + 1.2, 4.8), layout="constrained", squeeze=False,
+    if figsize is None:  # panels shaped like the box, so tall packings are not squeezed
+        ext = packing.extent
+        aspect = float((ext[2] - ext[0]) / (ext[3] - ext[1]))
+        figsize = (n * (5.0 * min(max(aspect, 0.4), 2.5) + 0.9) + 1.2, 5.8)
+    fig, axes = plt.subplots(1, n, figsize=figsize, layout="constrained", squeeze=False,
                              sharex=True, sharey=True)
     axes = list(axes[0])
     names = list(fields)

@@ -1,0 +1,418 @@
+"""The paper's example (section 4): a disk packing under a strip load, DEM against MFEM.
+
+``grainpolar example chang-ma`` generates a packing like the paper's Fig. 2
+(276 disks in a 7 in x 8.1 in box, about 695 contacts), poses the boundary
+value problem of Fig. 3 (the shipped case file), solves it by the DEM, by
+MFEM on the paper's mesh (Fig. 4: 2 x 2 elements of 16 nodes) and by MFEM
+without rotation, and writes the settlement table, the counterparts of
+Figs 2-11, ParaView files and a report.  The qualitative findings of the
+paper are checked on the computed fields for the shipped packing and for
+five other seeds.
+
+The paper states a radius of 0.25 in, but 276 such disks would cover 95.6 %
+of the box, more than any random packing; keeping the count, the box and the
+contact number needs a mean radius of about 0.23 in, which the generator
+reaches by growing the disks until the packing jams.
+"""
+
+from __future__ import annotations
+
+import time
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["SEED", "OTHER_SEEDS", "PAPER", "make_packing", "case_text", "solve", "measure", "findings", "run"]
+
+SEED = 1990  # the year of the packing's predecessor, Chang & Liao (1990)
+OTHER_SEEDS = (1, 2, 3, 4, 5)
+N_PARTICLES = 276
+BOX = (0.0, 0.0, 7.0, 8.1)
+PAPER = {"dem": 0.278, "mfem": 0.263, "mfem-no-rotation": 0.227}
+PAPER_RATIOS = {"MFEM / DEM": 0.946, "no rotation / rotation": 0.863}
+LOAD_WIDTH = 1.33
+METHODS = ("dem", "mfem", "mfem-no-rotation")
+LABELS = {"dem": "DEM", "mfem": "MFEM", "mfem-no-rotation": "MFEM without rotation"}
+
+
+def case_text() -> str:
+    """The shipped case file (TOML)."""
+    return resources.files(__package__).joinpath("chang_ma.toml").read_text()
+
+
+def make_packing(seed: int = SEED):
+    """A dense random packing like the paper's: 276 disks jammed in the 7 x 8.1 in box.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the generator (the shipped packing uses :data:`SEED`).
+
+    Returns
+    -------
+    Packing
+    """
+    from ..generate import RadiusDistribution, random_disks
+
+    # radii within +-10 %: equal rods would order into crystalline patches; the jammed
+    # size (mean about 0.23 in) is what fits the box
+    return random_disks(N_PARTICLES, BOX, radii=RadiusDistribution.uniform(0.9, 1.1), seed=seed)
+
+
+def solve(packing, workdir: Path, methods=METHODS):
+    """Run the shipped case on ``packing``; the case and packing files go to ``workdir``.
+
+    Returns
+    -------
+    grainpolar.case.CaseResult
+    """
+    from ..case import load_case, run_case
+    from ..io import write_packing
+
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    write_packing(workdir / "packing.csv", packing)
+    (workdir / "case.toml").write_text(case_text())
+    case = load_case(workdir / "case.toml")
+    return run_case(case, methods=list(methods))
+
+
+def measure(result) -> dict:
+    """The quantities behind the paper's qualitative findings, from the computed fields.
+
+    Regions (x from the centre line, depth from the top of the box, H = 8.1 in):
+    *surface under the load* -- the particles that carry the pressure;
+    *deep* -- centres in the lower half, x <= 3.5 in, off the base row;
+    *below the load* -- x <= 1.33 in (under the load), depth between 0.25 H and 0.75 H.
+
+    Returns
+    -------
+    dict
+    """
+    p = result.packing
+    x, y = p.centres[:, 0], p.centres[:, 1]
+    H = BOX[3] - BOX[1]
+    loads = result.case.loads(p)
+    surface = loads[0].forces(p)[0]
+    deep = (y < BOX[1] + 0.5 * H) & (x <= 3.5) & (y - p.radii > BOX[1] + 2.5 * p.radii.mean())
+    depth = BOX[3] - y
+    below = (x <= LOAD_WIDTH) & (depth >= 0.25 * H) & (depth <= 0.75 * H)
+    region = x <= 3.5
+    m = {}
+    for k in METHODS:
+        if k not in result.results:
+            continue
+        r = result.results[k]
+        ux = r.movements[:, 0]
+        s11 = r.stresses[:, 0]
+        m[k] = {
+            "settlement": result.settlements[k].value,
+            "energy": r.energy,
+            "surface_ux_mean": float(ux[surface].mean()),
+            "deep_ux_mean": float(ux[deep].mean()),
+            "ux_rms": float(np.sqrt(np.mean(ux[region] ** 2))),
+            "uy_rms": float(np.sqrt(np.mean(r.movements[region, 1] ** 2))),
+            "below_s11_mean": float(s11[below].mean()),
+            "below_tensile_fraction": float(np.mean(s11[below] > 0)),
+            "shear_rms": float(np.sqrt(np.mean(0.25 * (r.stresses[region, 1] + r.stresses[region, 2]) ** 2))),
+            "s22_rms": float(np.sqrt(np.mean(r.stresses[region, 3] ** 2))),
+        }
+    return m
+
+
+def findings(measured: list[dict]) -> list[dict]:
+    """The paper's findings checked on each measured packing (first = the shipped one).
+
+    Returns
+    -------
+    list of dict
+        ``statement``, ``values`` (shipped packing), ``holds`` (shipped packing),
+        ``count`` (holds, total).
+    """
+    checks = [
+        (
+            "MFEM settles less than the DEM (paper: 0.263 < 0.278 in)",
+            lambda m: m["mfem"]["settlement"] < m["dem"]["settlement"],
+            lambda m: {"DEM [in]": m["dem"]["settlement"], "MFEM [in]": m["mfem"]["settlement"]},
+        ),
+        (
+            "MFEM without rotation settles less than with rotation (paper: 0.227 < 0.263 in)",
+            lambda m: m["mfem-no-rotation"]["settlement"] < m["mfem"]["settlement"],
+            lambda m: {"with [in]": m["mfem"]["settlement"], "without [in]": m["mfem-no-rotation"]["settlement"]},
+        ),
+        (
+            "With rotation, surface particles under the load move toward the centre line (mean u1 < 0)",
+            lambda m: m["mfem"]["surface_ux_mean"] < 0,
+            lambda m: {"MFEM mean u1 [in]": m["mfem"]["surface_ux_mean"], "DEM mean u1 [in]": m["dem"]["surface_ux_mean"]},
+        ),
+        (
+            "With rotation, deep particles move away from the centre line (mean u1 > 0)",
+            lambda m: m["mfem"]["deep_ux_mean"] > 0,
+            lambda m: {"MFEM mean u1 [in]": m["mfem"]["deep_ux_mean"], "DEM mean u1 [in]": m["dem"]["deep_ux_mean"]},
+        ),
+        (
+            "Without rotation horizontal movements are small in comparison (RMS u1 below half of that with rotation)",
+            lambda m: m["mfem-no-rotation"]["ux_rms"] < 0.5 * m["mfem"]["ux_rms"],
+            lambda m: {"with [in]": m["mfem"]["ux_rms"], "without [in]": m["mfem-no-rotation"]["ux_rms"]},
+        ),
+        (
+            "A region below the load has tensile horizontal stress with rotation only (mean s11 > 0 there "
+            "with rotation, <= 0 without)",
+            lambda m: m["mfem"]["below_s11_mean"] > 0 >= m["mfem-no-rotation"]["below_s11_mean"],
+            lambda m: {
+                "with [lb/in]": m["mfem"]["below_s11_mean"],
+                "without [lb/in]": m["mfem-no-rotation"]["below_s11_mean"],
+                "tensile share with": m["mfem"]["below_tensile_fraction"],
+                "tensile share without": m["mfem-no-rotation"]["below_tensile_fraction"],
+            },
+        ),
+        (
+            "Rotation brings more shear stress (RMS symmetric shear with > without)",
+            lambda m: m["mfem"]["shear_rms"] > m["mfem-no-rotation"]["shear_rms"],
+            lambda m: {"with [lb/in]": m["mfem"]["shear_rms"], "without [lb/in]": m["mfem-no-rotation"]["shear_rms"]},
+        ),
+        (
+            "Vertical stress nearly the same with and without rotation (RMS s22 within 15 %)",
+            lambda m: abs(m["mfem"]["s22_rms"] / m["mfem-no-rotation"]["s22_rms"] - 1) < 0.15,
+            lambda m: {"with [lb/in]": m["mfem"]["s22_rms"], "without [lb/in]": m["mfem-no-rotation"]["s22_rms"]},
+        ),
+    ]
+    out = []
+    for statement, test, values in checks:
+        verdicts = [bool(test(m)) for m in measured]
+        out.append(
+            {
+                "statement": statement,
+                "values": values(measured[0]),
+                "holds": verdicts[0],
+                "count": (sum(verdicts), len(verdicts)),
+            }
+        )
+    return out
+
+
+def _figures(result, fig_dir: Path) -> list:
+    """Figs 2-11: returns (paths, caption) pairs."""
+    from .. import plots
+
+    p = result.packing
+    res = result.results
+    dem, mf, nr = res["dem"], res["mfem"], res["mfem-no-rotation"]
+    case = result.case
+    out = []
+
+    def save(fig_or_ax, name, caption):
+        out.append((plots.save_figure(fig_or_ax, fig_dir / name, close=True), caption))
+
+    ax = plots.plot_packing(p, result.contacts, title=f"Packing: {p.n} disks, {result.contacts.n} contacts")
+    save(ax, "fig02_packing", "Fig. 2 - the packing and its contact network.")
+    ax = plots.plot_boundary_conditions(p, case.supports(p), case.loads(p), case.side_tolerance)
+    save(ax, "fig03_boundary_conditions", "Fig. 3 - boundary conditions and the strip load (half model).")
+    ax = plots.plot_mesh(p, mf.mesh)
+    save(ax, "fig04_mesh", "Fig. 4 - the MFEM mesh: 2 x 2 bicubic elements of 16 nodes over the packing.")
+    fig = plots.comparison_figure(p, {"DEM": dem, "MFEM": mf}, kind="displacement")
+    save(fig, "fig05_displacements_dem_mfem", "Fig. 5 - particle displacements, DEM against MFEM (same arrow scale).")
+    fig = plots.comparison_figure(p, {"DEM": dem, "MFEM": mf}, kind="rotation")
+    save(fig, "fig06_rotations_dem_mfem", "Fig. 6 - particle rotations, DEM against MFEM.")
+    fig = plots.comparison_figure(p, {"MFEM with rotation": mf, "MFEM without rotation": nr}, kind="displacement")
+    save(fig, "fig07_displacements_rotation", "Fig. 7 - particle displacements by MFEM with and without rotation.")
+    pair = {"with rotation": mf, "without rotation": nr}
+    for num, name, q, what in [
+        (8, "vertical_stress", "s22", "vertical stress s22"),
+        (9, "horizontal_stress", "s11", "horizontal stress s11"),
+        (10, "shear_stress", "shear", "shear stress (s12 + s21)/2"),
+    ]:
+        fig = plots.comparison_figure(p, pair, kind=q)
+        save(fig, f"fig{num:02d}_{name}", f"Fig. {num} - {what} by MFEM with and without rotation (tension positive).")
+    fig = plots.comparison_figure(p, {"MFEM": mf, "DEM": dem}, kind="couple")
+    save(fig, "fig11_couple_stress", "Fig. 11 - couple stress magnitude |m| = |(m13, m23)|, MFEM and DEM.")
+    return out
+
+
+def run(out_dir, force: bool = False, progress=None, seeds=OTHER_SEEDS) -> dict:
+    """Run the example end to end and write everything into ``out_dir`` (atomically).
+
+    Parameters
+    ----------
+    out_dir : path-like
+    force : bool
+        Replace an existing non-empty ``out_dir``.
+    progress : callable, optional
+        ``progress(label, index, total)`` at the start of each step.
+    seeds : sequence of int
+        The other packings the findings are checked on.
+
+    Returns
+    -------
+    dict
+        ``table`` (settlements), ``ratios``, ``findings``, ``files`` and ``seconds``.
+    """
+    from .. import __version__
+    from ..io.vtk import write_contacts_vtu, write_mesh_vtu, write_particles_vtu
+    from ..output import check_output_dir, staged_folder
+    from ..report import collect_versions, packing_statistics, write_report
+    from ..results import summary, write_particles_csv, write_summary
+
+    steps = ["packing", "solve (DEM, MFEM, MFEM without rotation)", "figures", "ParaView files",
+             f"findings on {len(seeds)} more packings", "report"]
+    report = progress or (lambda *a: None)
+    t_all = time.perf_counter()
+    seconds = {}
+    check_output_dir(out_dir, force)
+    with staged_folder(out_dir, force) as tmp:
+        report(steps[0], 0, len(steps))
+        t0 = time.perf_counter()
+        packing = make_packing(SEED)
+        seconds["packing"] = time.perf_counter() - t0
+
+        report(steps[1], 1, len(steps))
+        t0 = time.perf_counter()
+        result = solve(packing, tmp)
+        seconds["solve"] = time.perf_counter() - t0
+        (tmp / "results").mkdir()
+        for name, res in result.results.items():
+            write_particles_csv(tmp / "results" / f"{name}_particles.csv", packing, res)
+        content = summary(result)
+
+        table = []
+        for k in METHODS:
+            table.append({
+                "method": LABELS[k],
+                "settlement [in]": result.settlements[k].value,
+                "paper [in]": PAPER[k],
+                "DOFs": result.results[k].dofs,
+                "residual": result.results[k].residual,
+                "seconds": result.results[k].seconds,
+            })
+        s = {k: result.settlements[k].value for k in METHODS}
+        ratios = [
+            {"ratio": "MFEM / DEM", "grainpolar": s["mfem"] / s["dem"], "paper": PAPER_RATIOS["MFEM / DEM"]},
+            {"ratio": "no rotation / rotation", "grainpolar": s["mfem-no-rotation"] / s["mfem"],
+             "paper": PAPER_RATIOS["no rotation / rotation"]},
+        ]
+        _write_table(tmp / "settlements.csv", table, ratios)
+
+        report(steps[2], 2, len(steps))
+        t0 = time.perf_counter()
+        figures = _figures(result, tmp / "figures")
+        seconds["figures"] = time.perf_counter() - t0
+
+        report(steps[3], 3, len(steps))
+        t0 = time.perf_counter()
+        pv = tmp / "paraview"
+        pv.mkdir()
+        write_particles_vtu(pv / "particles.vtu", packing, result.results)
+        write_contacts_vtu(pv / "contacts.vtu", packing, result.contacts, result.results)
+        for k in ("mfem", "mfem-no-rotation"):
+            write_mesh_vtu(pv / f"mesh_{k}.vtu", result.results[k])
+        seconds["paraview"] = time.perf_counter() - t0
+
+        report(steps[4], 4, len(steps))
+        t0 = time.perf_counter()
+        measured = [measure(result)]
+        others = []
+        for sd in seeds:
+            r = solve(make_packing(sd), tmp / ".seeds" / f"seed{sd}")
+            measured.append(measure(r))
+            others.append({"seed": sd, "contacts": r.contacts.n,
+                           **{LABELS[k]: r.settlements[k].value for k in METHODS}})
+        _remove_tree(tmp / ".seeds")
+        found = findings(measured)
+        sensitivity = variants(result)
+        seconds["findings"] = time.perf_counter() - t0
+
+        content["example"] = {"name": "chang-ma", "seed": SEED, "paper": PAPER, "ratios": ratios,
+                              "findings": found, "other_seeds": others, "variants": sensitivity,
+                              "seconds": seconds}
+        write_summary(tmp / "results" / "summary.json", content)
+
+        report(steps[5], 5, len(steps))
+        stats = packing_statistics(packing, result.contacts)
+        timings = {LABELS[k]: result.results[k].timings for k in METHODS}
+        write_report(
+            tmp,
+            "Chang & Ma (section 4): strip load on a disk packing",
+            summary=_summary_text(result, s, ratios),
+            findings=[{**f, "unit": "packings"} for f in found],
+            settlement=table,
+            tables={"Settlement ratios": ratios, "The other packings": others,
+                    "MFEM on the paper's mesh: kinematics and supports": sensitivity,
+                    "Steps [s]": {k: v for k, v in seconds.items()}},
+            packing=stats,
+            figures=figures,
+            timings=timings,
+            versions=collect_versions(),
+            case_text=case_text(),
+            notes=[
+                "The paper gives a radius of 0.25 in; 276 such disks would cover 95.6 % of the 7 x 8.1 in box, "
+                "which no random packing reaches.  The generated packing keeps the count, the box and about the "
+                f"contact number with a mean radius of {packing.radii.mean():.3f} in (solid fraction "
+                f"{packing.solid_fraction:.3f}).",
+                "Settlement: the downward displacement of the surface particle at the centre line, the particle "
+                "that forms the surface envelope at the start of the load.",
+                "MFEM settles more than the DEM here, unlike in the paper.  The table of kinematics and supports "
+                "shows why: with the paper's nodal supports the mesh is held on the box sides, about a particle "
+                "radius outside the particles the DEM holds, and the pressure acts on the mesh edge rather than on "
+                "the surface particles.  Holding the DEM's supported particles instead (supports = \"particles\") "
+                "makes MFEM settle less than the DEM, as the paper reports; the interpolated kinematics is then a "
+                "Ritz approximation of the DEM.",
+                f"grainpolar {__version__}; seeds: shipped packing {SEED}, others {list(seeds)}.",
+            ],
+        )
+        seconds["total"] = time.perf_counter() - t_all
+    files = sorted(str(f.relative_to(Path(out_dir).absolute())) for f in Path(out_dir).absolute().rglob("*") if f.is_file())
+    return {"table": table, "ratios": ratios, "findings": found, "files": files, "seconds": seconds,
+            "packing": {"n": packing.n, "contacts": result.contacts.n}}
+
+
+def variants(result) -> list[dict]:
+    """Settlement of the paper's mesh under both kinematics and both ways of supporting.
+
+    Shows where the difference between MFEM and the DEM comes from: with
+    nodal supports the mesh is held on the box sides, about a radius outside
+    the DEM's supported particles, and the pressure acts on the mesh edge.
+    """
+    from ..mfem.method import solve_mfem
+
+    case, p, c = result.case, result.packing, result.contacts
+    mesh = result.results["mfem"].mesh
+    args = (p, c, case.springs(p), mesh, case.supports(p), case.loads(p))
+    row = result.settlements["dem"].row
+    rows = []
+    for kin in ("affine", "interpolated"):
+        for mode in ("nodes", "particles"):
+            entry = {"kinematics": kin, "supports": mode}
+            for rot, key in ((True, "with rotation [in]"), (False, "without rotation [in]")):
+                r = solve_mfem(*args, side_tolerance=case.side_tolerance, kinematics=kin, rotation=rot,
+                               support_mode=mode)
+                entry[key] = float(-r.movements[row, 1])
+            entry["DEM [in]"] = result.settlements["dem"].value
+            rows.append(entry)
+    return rows
+
+
+def _summary_text(result, s, ratios) -> str:
+    p, c = result.packing, result.contacts
+    return (
+        f"A packing of {p.n} disks with {c.n} contacts (coordination {2 * c.n / p.n:.2f}) in the paper's "
+        f"7 in x 8.1 in box carries 75 lb/in on 1.33 in of its surface next to the centre line.  "
+        f"Settlement under the load: DEM {s['dem']:.4f} in, MFEM {s['mfem']:.4f} in, MFEM without rotation "
+        f"{s['mfem-no-rotation']:.4f} in (paper: 0.278, 0.263, 0.227).  Ratios MFEM/DEM "
+        f"{ratios[0]['grainpolar']:.3f} (paper 0.946) and no-rotation/rotation {ratios[1]['grainpolar']:.3f} "
+        "(paper 0.863).\n\nThe findings table checks each of the paper's qualitative statements on the computed "
+        "fields of this packing and of five other packings generated with other seeds."
+    )
+
+
+def _write_table(path: Path, table, ratios) -> None:
+    lines = ["quantity,grainpolar,paper"]
+    lines += [f"settlement {r['method']} [in],{r['settlement [in]']:.10g},{r['paper [in]']}" for r in table]
+    lines += [f"{r['ratio']},{r['grainpolar']:.10g},{r['paper']}" for r in ratios]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _remove_tree(path: Path) -> None:
+    import shutil
+
+    shutil.rmtree(path, ignore_errors=True)

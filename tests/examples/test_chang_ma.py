@@ -1,0 +1,90 @@
+"""The paper's example end to end, and the physics its findings rest on."""
+
+import json
+
+import numpy as np
+import pytest
+
+from grainpolar.cli import main
+from grainpolar.examples import chang_ma
+
+FIGURES = [
+    "fig02_packing", "fig03_boundary_conditions", "fig04_mesh", "fig05_displacements_dem_mfem",
+    "fig06_rotations_dem_mfem", "fig07_displacements_rotation", "fig08_vertical_stress",
+    "fig09_horizontal_stress", "fig10_shear_stress", "fig11_couple_stress",
+]
+
+# the shipped packing (seed 1990, 276 disks, tolerance 0.28), measured once and kept
+SHIPPED = {"contacts": 695, "dem": 0.19352, "mfem": 0.19996, "mfem-no-rotation": 0.14928}
+
+
+@pytest.fixture(scope="module")
+def example(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ex") / "chang-ma"
+    assert main(["example", "chang-ma", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_every_promised_file_exists_and_is_not_empty(example):
+    for name in FIGURES:
+        for ext in ("png", "svg"):
+            assert (example / "figures" / f"{name}.{ext}").stat().st_size > 1000
+    assert len(list((example / "figures").glob("*.png"))) == len(FIGURES)
+    for f in ["report.html", "report.md", "case.toml", "packing.csv", "settlements.csv",
+              "results/summary.json", "results/dem_particles.csv", "results/mfem_particles.csv",
+              "results/mfem-no-rotation_particles.csv", "paraview/particles.vtu", "paraview/mesh_mfem.vtu",
+              "paraview/mesh_mfem-no-rotation.vtu", "paraview/contacts.vtu"]:
+        assert (example / f).stat().st_size > 0, f
+    html = (example / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == len(FIGURES)
+    assert "0.278" in html and "0.946" in html and "0.23" in html  # paper values and the radius note
+
+
+def test_shipped_packing_and_table(example):
+    summary = json.loads((example / "results" / "summary.json").read_text())
+    assert summary["n_particles"] == 276
+    assert abs(summary["n_contacts"] - 695) <= 0.03 * 695
+    assert summary["n_contacts"] == SHIPPED["contacts"]
+    for k in ("dem", "mfem", "mfem-no-rotation"):
+        assert summary["results"][k]["settlement"] == pytest.approx(SHIPPED[k], rel=1e-3)
+        assert summary["results"][k]["residual"] < 1e-8
+    ex = summary["example"]
+    assert [r["ratio"] for r in ex["ratios"]] == ["MFEM / DEM", "no rotation / rotation"]
+    assert len(ex["findings"]) == 8 and all(f["count"][1] == 6 for f in ex["findings"])
+    mean_r = np.loadtxt(example / "packing.csv", delimiter=",", skiprows=1)[:, -1].mean()
+    assert 0.22 < mean_r < 0.24  # not the paper's 0.25: see the theory notes
+
+
+def test_print_case_is_the_shipped_case(capsys):
+    assert main(["example", "chang-ma", "--print-case"]) == 0
+    text = capsys.readouterr().out
+    assert "value = 75.0" in text and "order = 3" in text and text == chang_ma.case_text()
+
+
+@pytest.fixture(scope="module")
+def shipped(tmp_path_factory):
+    return chang_ma.solve(chang_ma.make_packing(chang_ma.SEED), tmp_path_factory.mktemp("shipped"))
+
+
+def test_removing_rotation_never_adds_energy(shipped):
+    """Without rotation the trial space is a subspace of the one with rotation, under the same
+    nodal loads and supports: its strain energy (half the work of the loads) cannot be larger."""
+    assert shipped.results["mfem-no-rotation"].energy <= shipped.results["mfem"].energy
+
+
+def test_equilibrium_and_balance(shipped):
+    dem, mfem = shipped.results["dem"], shipped.results["mfem"]
+    assert dem.residual < 1e-10 and mfem.residual < 1e-10
+    total = shipped.case.loads(shipped.packing)[0].forces(shipped.packing)[1][:, 1].sum()
+    assert total == pytest.approx(-75.0 * 1.33, rel=1e-12)
+    assert mfem.balance["max"] > 0  # MFEM does not put every particle in equilibrium
+
+
+def test_findings_of_the_shipped_packing(shipped):
+    """The measured values behind the findings, as recorded for the shipped packing."""
+    m = chang_ma.measure(shipped)
+    found = chang_ma.findings([m])
+    verdicts = [f["holds"] for f in found]
+    assert verdicts == [False, True, True, True, True, True, True, False]
+    assert m["mfem"]["surface_ux_mean"] < 0 < m["mfem"]["deep_ux_mean"]
+    assert m["mfem-no-rotation"]["ux_rms"] < 0.5 * m["mfem"]["ux_rms"]
