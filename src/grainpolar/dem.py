@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .assembly import assemble_blocks, block_pattern, contact_blocks
+from .assembly import assemble_contact_stiffness, block_pattern, spring_stiffness
 from .boundary import constraints, load_vector
 from .contacts import Contacts
-from .diagnose import check_supported, contact_clusters
+from .diagnose import check_mechanisms, check_supported, contact_clusters
 from .errors import ParameterError, SingularSystemError
 from .kinematics import contact_forces, contact_operator, dofs_per_particle, relative_movements, rigid_body_modes
 from .micropolar import particle_stresses
@@ -25,13 +25,17 @@ from .packing import Packing
 from .solvers import SolveInfo, solve
 from .springs import Springs, contact_stiffness
 
-__all__ = ["RattlerWarning", "DemResult", "assemble_stiffness", "solve_dem", "contact_results", "out_of_balance"]
+__all__ = ["RattlerWarning", "SolveWarning", "DemResult", "assemble_stiffness", "solve_dem", "contact_results", "out_of_balance"]
 
 log = logging.getLogger(__name__)
 
 
 class RattlerWarning(UserWarning):
     """Particles without contacts (or clusters without supports) were removed."""
+
+
+class SolveWarning(UserWarning):
+    """A solve whose residual is far above its target."""
 
 
 @dataclass
@@ -94,11 +98,12 @@ def assemble_stiffness(packing: Packing, contacts: Contacts, springs: Springs, s
     -------
     scipy.sparse.bsr_matrix, shape (N * ndof, N * ndof)
     """
-    Kc = contact_stiffness(contacts, springs) if stiffness is None else stiffness
-    Bi, Bj = contact_operator(contacts)
-    Kii, Kij, Kjj = contact_blocks(Bi, Bj, Kc)
+    Kc = spring_stiffness(contacts, springs) if stiffness is None else stiffness
     pattern = block_pattern(contacts.i, contacts.j, packing.n)
-    data = assemble_blocks(pattern, contacts.i, contacts.j, Kii, Kij, Kjj)
+    # closed-form blocks written straight into the BSR data (no (C, b, b) temporaries)
+    data = assemble_contact_stiffness(
+        pattern, contacts.i, contacts.j, Kc, contacts.arm_i, contacts.arm_j, coupled=False if stiffness is None else None
+    )
     return pattern.matrix(data), pattern
 
 
@@ -232,6 +237,7 @@ def solve_dem(
     _, label_kept = np.unique(label[keep_rows], return_inverse=True)
     cmask_kept = constrained.reshape(packing.n, ndof)[keep_rows].ravel()
     check_supported(packing.centres[keep_rows], label_kept, cmask_kept, ndof)
+    check_mechanisms(packing.n, d, contacts.i, contacts.j, springs.values(contacts.n, d), constrained)
     timings["boundary"] = time.perf_counter() - t0
 
     # the system over the kept particles (contacts never touch removed ones)
@@ -242,7 +248,7 @@ def solve_dem(
     # an unsupported cluster has contacts of its own: leave them out with it
     keep_c = ~drop[contacts.i] if drop.any() else slice(None)
     sub_contacts = contacts.subset(keep_c).renumber(new_index) if drop.any() else contacts
-    Kc = contact_stiffness(contacts, springs)
+    Kc = spring_stiffness(contacts, springs)  # = contact_stiffness(contacts, springs), bit for bit
     K, pattern = assemble_stiffness(sub, sub_contacts, springs, stiffness=Kc[keep_c])
     timings["assembly"] = time.perf_counter() - t0
 
@@ -276,6 +282,13 @@ def solve_dem(
     scale = np.linalg.norm(rhs[~cm]) or 1.0
     residual = float(np.linalg.norm(net[free]) / scale)
     timings["post"] = time.perf_counter() - t0
+    if residual > max(1e3 * rtol, 1e-6):
+        warnings.warn(
+            f"the DEM solve ({info.method}) left a relative residual of {residual:.1e}: the system is "
+            "ill-conditioned or the iterative solver did not converge",
+            SolveWarning,
+            stacklevel=2,
+        )
     log.info("DEM: %d DOFs, residual %.2e, %.2f s", nd, residual, time.perf_counter() - t_start)
     return DemResult(
         movements=U,

@@ -14,7 +14,7 @@ from scipy.sparse.csgraph import connected_components
 from .errors import SingularSystemError
 from .kinematics import rigid_body_modes
 
-__all__ = ["contact_clusters", "free_rigid_motions", "check_supported"]
+__all__ = ["contact_clusters", "free_rigid_motions", "check_supported", "check_mechanisms"]
 
 _MODE_NAMES = {
     2: ("translation in x", "translation in y", "rotation about z"),
@@ -68,11 +68,29 @@ def free_rigid_motions(centres: np.ndarray, constrained: np.ndarray) -> list[str
     rank = int(np.sum(s > 1e-9 * scale * s.max())) if s.size else 0
     if rank == m:
         return []
-    # name the coordinate motions that are free on their own, else say how many
+    # name the coordinate motions that are free on their own
     named = [
         _MODE_NAMES[d][k] for k in range(m) if np.linalg.norm(Bc[:, k]) <= 1e-12 * scale * np.sqrt(Bc.shape[0])
     ]
-    return named or [f"{m - rank} combined rigid motion(s)"]
+    if named:
+        return named
+    # else describe the free combinations: a rotation about some point, or a translation
+    _, _, vt = np.linalg.svd(Bc)
+    centre = centres.mean(axis=0)
+    out = []
+    for c in vt[rank:]:
+        rot = c[d:] if d == 3 else c[2:3]
+        if np.linalg.norm(rot) <= 1e-9 * np.linalg.norm(c):
+            out.append("a translation along (" + ", ".join(f"{v:.3g}" for v in c[:d] / np.linalg.norm(c[:d])) + ")")
+        elif d == 2:
+            w = c[2]
+            point = centre + np.array([-c[1] / w, c[0] / w])
+            point = np.where(np.abs(point) < 1e-9 * scale, 0.0, point)  # no -0 or 1e-16 in messages
+            out.append(f"the rotation about ({point[0]:.4g}, {point[1]:.4g})")
+        else:
+            axis = rot / np.linalg.norm(rot)
+            out.append("a rotation about an axis along (" + ", ".join(f"{v:.3g}" for v in axis) + ")")
+    return out
 
 
 def check_supported(centres: np.ndarray, label: np.ndarray, constrained: np.ndarray, ndof: int, loaded=None):
@@ -114,3 +132,43 @@ def check_supported(centres: np.ndarray, label: np.ndarray, constrained: np.ndar
             where = "the packing" if n_clusters == 1 else f"the cluster of {rows.size} particles with particle {rows[0]}"
             msg = f"the supports leave {', '.join(free)} of {where} free (add a support that stops it)"
             raise SingularSystemError(msg)
+
+
+def check_mechanisms(n: int, dim: int, i: np.ndarray, j: np.ndarray, springs: dict, constrained: np.ndarray):
+    """Particles held by fewer spring constraints than they have DOFs.
+
+    Each contact constrains as many relative movements as it has positive
+    springs (2D: ``k_n, k_s, g_t``; 3D: ``k_n, k_s, k_t, g_n, g_s, g_t``); a
+    prescribed DOF constrains one more.  A particle with fewer constraints
+    than DOFs (e.g. a disk with a single contact and no rotation spring) has a
+    mechanism: it can move at no energy.
+
+    Parameters
+    ----------
+    n, dim : int
+    i, j : ndarray of int, shape (C,)
+    springs : dict of str -> ndarray (C,)
+        From :meth:`grainpolar.springs.Springs.values`.
+    constrained : ndarray of bool, shape (N * ndof,)
+
+    Raises
+    ------
+    SingularSystemError
+        Naming how many particles and the first one, with its contact count.
+    """
+    names = ("kn", "ks", "gt") if dim == 2 else ("kn", "ks", "kt", "gn", "gs", "gt")
+    ndof = len(names)
+    per_contact = sum((springs[k] > 0).astype(np.int64) for k in names)
+    held = np.bincount(i, weights=per_contact, minlength=n) + np.bincount(j, weights=per_contact, minlength=n)
+    held += constrained.reshape(n, ndof).sum(axis=1)
+    contacts = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
+    bad = np.flatnonzero((held < ndof) & (contacts > 0))
+    if bad.size:
+        p = int(bad[0])
+        zero = [k for k in names if np.all(springs[k] == 0)]
+        why = f" and no {', '.join(zero)} spring" if zero else ""
+        msg = (
+            f"{bad.size} particle(s) form a mechanism: particle {p} has {int(contacts[p])} contact(s){why}, "
+            f"fewer constraints than its {ndof} DOFs"
+        )
+        raise SingularSystemError(msg)

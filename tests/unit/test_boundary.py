@@ -373,7 +373,7 @@ def _lattice_problem(nx=5, ny=4):
         ([Support({"uy": 0.0}, side="bottom")], ["translation in x"]),
         ([Support({"ux": 0.0}, side="left")], ["translation in y"]),
         ([Support({"rot": 0.0}, side="left")], ["translation in x", "translation in y"]),
-        ([Support({"ux": 0.0, "uy": 0.0}, particles=[0])], ["combined"]),
+        ([Support({"ux": 0.0, "uy": 0.0}, particles=[0])], ["rotation about"]),
     ],
 )
 def test_free_rigid_motions_named(supports, free):
