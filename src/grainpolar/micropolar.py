@@ -37,7 +37,7 @@ __all__ = [
     "strain_from_gradients",
 ]
 
-_CHUNK = 65536  # incidences per block when summing L^T K L (bounds memory in 3D)
+_CHUNK_ENTRIES = 2**24  # incidences x entries per block when summing L^T K L (bounds memory)
 
 
 def n_components(dim: int) -> int:
@@ -124,18 +124,25 @@ def incidences(contacts: Contacts) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
     return particle, branch, arm, sign
 
 
-def _sum_by_particle(values_fn, particle: np.ndarray, n: int, shape: tuple) -> np.ndarray:
-    """Sum per-incidence arrays into per-particle arrays, in chunks, sorted by particle."""
-    order = np.argsort(particle, kind="stable")
-    out = np.zeros((n,) + shape)
-    for start in range(0, order.size, _CHUNK):
-        sel = order[start : start + _CHUNK]
-        vals = values_fn(sel)
+def _sum_symmetric_by_particle(values_fn, particle: np.ndarray, n: int, m: int) -> np.ndarray:
+    """Sum symmetric per-incidence (K, m, m) arrays into per-particle ones, in chunks.
+
+    One weighted ``bincount`` per upper-triangle entry: much faster than
+    ``reduceat`` over stacked small matrices.
+    """
+    iu, ju = np.triu_indices(m)
+    out = np.zeros((iu.size, n))
+    chunk = max(1, _CHUNK_ENTRIES // (m * m))
+    for start in range(0, particle.size, chunk):
+        sel = np.arange(start, min(start + chunk, particle.size))
+        vals = values_fn(sel)[:, iu, ju]
         p = particle[sel]
-        # sel is sorted by particle: reduce runs of equal particles at once
-        starts = np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
-        out[p[starts]] += np.add.reduceat(vals, starts, axis=0)
-    return out
+        for k in range(iu.size):
+            out[k] += np.bincount(p, weights=vals[:, k], minlength=n)
+    full = np.empty((n, m, m))
+    full[:, iu, ju] = out.T
+    full[:, ju, iu] = out.T
+    return full
 
 
 def constitutive_tensors(packing: Packing, contacts: Contacts, springs: Springs) -> np.ndarray:
@@ -162,7 +169,7 @@ def constitutive_tensors(packing: Packing, contacts: Contacts, springs: Springs)
         L = fabric_operator(branch[sel], arm[sel])
         return np.einsum("kai,kab,kbj->kij", L, Kc2[sel], L, optimize=True)
 
-    S = _sum_by_particle(ltkl, particle, packing.n, (m, m))
+    S = _sum_symmetric_by_particle(ltkl, particle, packing.n, m)
     return S / (2.0 * packing.particle_volumes)[:, None, None]
 
 

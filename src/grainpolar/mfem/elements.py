@@ -150,14 +150,15 @@ class LagrangeElement:
         """1D Lagrange values (or derivatives) at ``s`` (P,), shape (P, p + 1)."""
         n1 = self.order + 1
         # monomials s**m by cumulative products (much cheaper than float powers)
-        mono = np.empty((s.shape[0], n1))
-        mono[:, 0] = 1.0
-        mono[:, 1:] = s[:, None]
-        np.cumprod(mono, axis=1, out=mono)
+        # (a loop over the few powers: a cumulative product along short rows is slow)
+        mono = np.empty((n1, s.shape[0]))
+        mono[0] = 1.0
+        for k in range(1, n1):
+            np.multiply(mono[k - 1], s, out=mono[k])
         if derivative:
-            mono[:, 1:] = mono[:, :-1] * np.arange(1, n1)
-            mono[:, 0] = 0.0
-        return mono @ self._coef
+            mono[1:] = mono[:-1] * np.arange(1, n1)[:, None]
+            mono[0] = 0.0
+        return self._coef.T.dot(mono).T
 
     def _factors(self, xi, derivative: bool) -> list[np.ndarray]:
         """Per-axis 1D factors spread to the nodes, each of shape (P, n_nodes)."""

@@ -143,8 +143,7 @@ def solve_mfem(
 
     t0 = time.perf_counter()
     cell, xi = locate(mesh, packing.centres)
-    shape = mesh.element.shape(xi)
-    dshape = mesh.physical_grad(cell, xi)
+    shape, dshape = mesh.element.shape(xi), mesh.physical_grad(cell, xi)
     counts = np.bincount(cell, minlength=E)
     if np.any(counts == 0):
         e = int(np.flatnonzero(counts == 0)[0])

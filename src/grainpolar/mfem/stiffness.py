@@ -129,16 +129,15 @@ def element_stiffness(
     ndof = (3 if d == 2 else 6) if rotation else d
     ne = nen * ndof
     Ce = np.zeros((n_elements, ne, ne))
-    order = np.argsort(cell, kind="stable")
     chunk = max(1, _CHUNK_BYTES // (8 * ne * ne))
     for s in range(0, N, chunk):
-        sel = order[s : s + chunk]
+        sel = np.arange(s, min(s + chunk, N))
         B = strain_operator(shape[sel], dshape[sel], rotation)
         MB = np.matmul(weighted_tensors[sel], B)
-        contrib = np.matmul(np.swapaxes(B, 1, 2), MB)
-        c = cell[sel]
-        starts = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
-        Ce[c[starts]] += np.add.reduceat(contrib, starts, axis=0)
+        contrib = np.matmul(np.swapaxes(B, 1, 2), MB).reshape(sel.size, ne * ne)
+        # sum by element with a sparse indicator product (faster than reduceat on stacks)
+        ind = sp.csr_matrix((np.ones(sel.size), (cell[sel], np.arange(sel.size))), shape=(n_elements, sel.size))
+        Ce += (ind @ contrib).reshape(n_elements, ne, ne)
     return 0.5 * (Ce + np.swapaxes(Ce, 1, 2))
 
 
