@@ -1095,6 +1095,10 @@ def run_case(case: Case, methods=None, progress=None) -> CaseResult:
     contacts = case.contacts(packing)
     seconds["contacts"] = time.perf_counter() - t0
 
+    if any(m.startswith("mfem") for m in methods):  # a missing mesh is a case error: say so before solving
+        from .mfem.methods import case_mesh
+
+        case._cache[("mfem-mesh",)] = case_mesh(case, packing)
     out = CaseResult(case=case, packing=packing, contacts=contacts, seconds=seconds)
     loads = case.loads(packing)
     for k, m in enumerate(methods):

@@ -151,6 +151,13 @@ def contact_results(packing: Packing, contacts: Contacts, springs: Springs, move
     return D, F, S, energy
 
 
+def new_index_of(keep_rows: np.ndarray, n: int) -> np.ndarray:
+    """Map old particle rows to rows among ``keep_rows`` (-1 for the removed), shape (n,)."""
+    idx = np.full(n, -1)
+    idx[keep_rows] = np.arange(keep_rows.size)
+    return idx
+
+
 def _remove_unsupported(packing, contacts, constrained, f_ext, mode):
     """Rattlers and clusters with no support: remove (with a warning) or raise."""
     ndof = dofs_per_particle(packing.dim)
@@ -237,14 +244,16 @@ def solve_dem(
     _, label_kept = np.unique(label[keep_rows], return_inverse=True)
     cmask_kept = constrained.reshape(packing.n, ndof)[keep_rows].ravel()
     check_supported(packing.centres[keep_rows], label_kept, cmask_kept, ndof)
-    check_mechanisms(packing.n, d, contacts.i, contacts.j, springs.values(contacts.n, d), constrained)
+    kept_c = ~drop[contacts.i]
+    values = {k: v[kept_c] for k, v in springs.values(contacts.n, d).items()}
+    check_mechanisms(keep_rows.size, d, new_index_of(keep_rows, packing.n)[contacts.i[kept_c]],
+                     new_index_of(keep_rows, packing.n)[contacts.j[kept_c]], values, cmask_kept)
     timings["boundary"] = time.perf_counter() - t0
 
     # the system over the kept particles (contacts never touch removed ones)
     t0 = time.perf_counter()
     sub = packing.subset(keep_rows) if drop.any() else packing
-    new_index = np.full(packing.n, -1)
-    new_index[keep_rows] = np.arange(keep_rows.size)
+    new_index = new_index_of(keep_rows, packing.n)
     # an unsupported cluster has contacts of its own: leave them out with it
     keep_c = ~drop[contacts.i] if drop.any() else slice(None)
     sub_contacts = contacts.subset(keep_c).renumber(new_index) if drop.any() else contacts

@@ -274,6 +274,7 @@ def run(out_dir, force: bool = False, progress=None, seeds=OTHER_SEEDS) -> dict:
         for name, res in result.results.items():
             write_particles_csv(tmp / "results" / f"{name}_particles.csv", packing, res)
         content = summary(result)
+        content["case"] = "case.toml"  # beside the results (it was read from the staging folder)
 
         table = []
         for k in METHODS:

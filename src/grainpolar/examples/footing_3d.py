@@ -120,6 +120,7 @@ def run(out_dir, force: bool = False, progress=None, n: int = N_PARTICLES) -> di
         seconds["paraview"] = time.perf_counter() - t0
 
         content = summary(result)
+        content["case"] = "case.toml"  # beside the results (it was read from the staging folder)
         content["example"] = {"name": "footing-3d", "seed": SEED, "seconds": seconds,
                               "ratios": [{"ratio": r["ratio"], "grainpolar": r["grainpolar"]} for r in ratios]}
         write_summary(tmp / "results" / "summary.json", content)
