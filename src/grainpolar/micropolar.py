@@ -160,6 +160,53 @@ def constitutive_tensors(packing: Packing, contacts: Contacts, springs: Springs)
         Blocks ``[[a, b], [b^T, c]]`` (eqns 37-40) in the component order of
         :func:`component_names` [force/length^(d-2) ... per unit volume].
     """
+    if packing.dim == 2:
+        return _constitutive_tensors_2d(packing, contacts, springs)
+    return _constitutive_tensors_general(packing, contacts, springs)
+
+
+def _constitutive_tensors_2d(packing: Packing, contacts: Contacts, springs: Springs) -> np.ndarray:
+    """2D closed form of eqn 36, without forming L per contact.
+
+    In 2D ``L = M (x) l^T`` acting on the strain ordered by column,
+    ``(e_j1, e_j2, g_j3)``, with ``M = [[1, 0, -rc2], [0, 1, rc1], [0, 0, 1]]``,
+    so ``L^T K L = (M^T K M) (x) (l l^T)``: six entries of ``Q = M^T K M``
+    times three of ``l l^T`` per incidence, summed by particle.
+    """
+    v = springs.values(contacts.n, 2)
+    particle, branch, arm, _ = incidences(contacts)
+    n = np.concatenate([contacts.normal, -contacts.normal])
+    kn, ks, gt = (np.concatenate([v[k], v[k]]) for k in ("kn", "ks", "gt"))
+    # k = kn nn + ks ss with s = (-n2, n1)
+    k11 = kn * n[:, 0] ** 2 + ks * n[:, 1] ** 2
+    k22 = kn * n[:, 1] ** 2 + ks * n[:, 0] ** 2
+    k12 = (kn - ks) * n[:, 0] * n[:, 1]
+    rc1, rc2 = arm[:, 0], arm[:, 1]
+    qa = -k11 * rc2 + k12 * rc1
+    qb = -k12 * rc2 + k22 * rc1
+    Q = {(0, 0): k11, (0, 1): k12, (1, 1): k22, (0, 2): qa, (1, 2): qb, (2, 2): -rc2 * qa + rc1 * qb + gt}
+    l1, l2 = branch[:, 0], branch[:, 1]
+    ll = {(0, 0): l1 * l1, (0, 1): l1 * l2, (1, 1): l2 * l2}
+    N = packing.n
+    sums = {}
+    for qk, qv in Q.items():
+        for lk, lv in ll.items():
+            sums[qk, lk] = np.bincount(particle, weights=qv * lv, minlength=N)
+    # project order: e_ji at 2 j + i (i = column a < 2), g_j3 at 4 + j
+    idx = lambda a, j: 2 * j + a if a < 2 else 4 + j  # noqa: E731
+    A = np.empty((N, 6, 6))
+    for a in range(3):
+        for b in range(3):
+            for j in range(2):
+                for k in range(2):
+                    qk = (min(a, b), max(a, b))
+                    lk = (min(j, k), max(j, k))
+                    A[:, idx(a, j), idx(b, k)] = sums[qk, lk]
+    return A / (2.0 * packing.particle_volumes)[:, None, None]
+
+
+def _constitutive_tensors_general(packing: Packing, contacts: Contacts, springs: Springs) -> np.ndarray:
+    """Eqn 36 by forming ``L^T K L`` per incidence (any dimension)."""
     Kc = contact_stiffness(contacts, springs)
     particle, branch, arm, _ = incidences(contacts)
     Kc2 = np.concatenate([Kc, Kc])  # K^c does not change with the sign of n
