@@ -1,4 +1,27 @@
-"""Block-sparse assembly of the contact stiffness: the pattern once, the values in one pass."""
+"""Block-sparse assembly of the contact stiffness: the pattern once, the values in one pass.
+
+The fast path, :func:`assemble_contact_stiffness`, writes the per-contact
+blocks ``K_ab = B_a^T K^c B_b`` in closed form straight into preallocated BSR
+block data, a chunk of contacts at a time (the chunk's temporaries stay in
+cache and are reused), with the diagonal blocks summed by sorted runs.  The
+general :func:`contact_blocks` / :func:`assemble_blocks` pair (any ``B``)
+is kept for other operators and as a reference.
+
+Closed form.  With the contact operators of :mod:`grainpolar.kinematics`,
+``B_i = -E(r)`` and ``B_j = E(r^c)`` where, for a contact vector ``p``,
+
+* 2D: ``E(p) = [[1, 0, -p2], [0, 1, p1], [0, 0, 1]]`` (``w x p = w (-p2, p1)``),
+* 3D: ``E(p) = [[I, -[p]x], [0, I]]`` (``w x p = -[p]x w``).
+
+Writing ``K^c = [[A, b], [c, d]]`` (blocks by displacement/rotation) and
+``E(p) = [[I, Q_p], [0, I]]``,
+
+    E(p)^T K^c E(q) = [[A, A Q_q + b], [Q_p^T A + c, (Q_p^T A + c) Q_q + Q_p^T b + d]]
+
+so ``K_ii = E(r)^T K^c E(r)``, ``K_jj = E(r^c)^T K^c E(r^c)`` and
+``K_ij = -E(r)^T K^c E(r^c)``.  In 3D ``M Q_q`` has rows ``q x M_a`` and
+``Q_p^T M`` has columns ``p x M_b``.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +30,18 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["BlockPattern", "block_pattern", "contact_blocks", "assemble_blocks"]
+__all__ = [
+    "BlockPattern",
+    "block_pattern",
+    "contact_blocks",
+    "assemble_blocks",
+    "assemble_contact_stiffness",
+    "spring_stiffness",
+]
+
+#: contacts per chunk of the fast path: the chunk's temporaries (a few dozen
+#: arrays of this length) stay in the L2 cache; 4096-16384 measured within 5 %
+_CHUNK = {2: 8192, 3: 4096}
 
 
 @dataclass(frozen=True)
@@ -44,13 +78,71 @@ class BlockPattern:
         return self.indices.shape[0]
 
     def matrix(self, data: np.ndarray) -> sp.bsr_matrix:
-        """A BSR matrix with this pattern and ``data`` of shape (n_blocks, b, b)."""
+        """A BSR matrix with this pattern and ``data`` of shape (n_blocks, b, b) (not copied)."""
         b = data.shape[1]
-        return sp.bsr_matrix((data, self.indices, self.indptr), shape=(self.n * b, self.n * b))
+        return sp.bsr_matrix((data, self.indices, self.indptr), shape=(self.n * b, self.n * b), copy=False)
 
     def row_of_block(self) -> np.ndarray:
         """Block row of each stored block, shape (n_blocks,)."""
         return np.repeat(np.arange(self.n), np.diff(self.indptr))
+
+
+def spring_stiffness(contacts, springs) -> np.ndarray:
+    """K^c of :func:`grainpolar.springs.contact_stiffness`, bit for bit, 4-5x faster.
+
+    The same products in the same order (``k_n (n_a n_b) + k_s (s_a s_b)
+    [+ k_t (t_a t_b)]``), entry by entry over chunks of contacts that stay in
+    cache, instead of (C, d, d) outer-product temporaries.
+
+    Returns
+    -------
+    ndarray, shape (C, 3, 3) in 2D or (C, 6, 6) in 3D
+    """
+    d = contacts.dim
+    C = contacts.n
+    v = springs.values(C, d)
+    b = 3 if d == 2 else 6
+    K = np.empty((C, b, b))
+    frame = [contacts.normal] + [contacts.tangents[:, k] for k in range(d - 1)]
+    if d == 2:
+        groups = [(("kn", "ks"), 0)]
+    else:
+        groups = [(("kn", "ks", "kt"), 0), (("gn", "gs", "gt"), 3)]
+    step = 8192
+    buf = np.zeros((min(step, C), b, b))  # zero blocks stay zero; the rest is overwritten
+    for s in range(0, C, step):
+        e = min(s + step, C)
+        m = e - s
+        w = buf[:m]
+        vecs = [np.ascontiguousarray(f[s:e].T) for f in frame]  # (d, m) each
+        for names, off in groups:
+            ks = [v[name][s:e] for name in names]
+            for a in range(d):
+                for c in range(a, d):
+                    val = ks[0] * (vecs[0][a] * vecs[0][c])
+                    for k, vec in zip(ks[1:], vecs[1:]):
+                        val = val + k * (vec[a] * vec[c])
+                    w[:, off + a, off + c] = val
+                    if c != a:
+                        w[:, off + c, off + a] = val
+        if d == 2:
+            w[:, 2, 2] = v["gt"][s:e]
+        K[s:e] = w
+    return K
+
+
+def _by_second(i: np.ndarray, j: np.ndarray, n: int, counts_i: np.ndarray) -> np.ndarray:
+    """Pair indices in ``(j, i)`` order for pairs sorted by ``(i, j)``.
+
+    A counting sort (scipy's CSR -> CSC transpose, linear in pairs + nodes),
+    stable, so ``i`` stays ascending within equal ``j``.  np.argsort(kind="stable")
+    gives the same order but takes 0.6 s for 3e6 pairs of a randomly numbered
+    packing (0.07 s here).
+    """
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts_i, out=ptr[1:])
+    m = sp.csr_matrix((np.arange(i.size, dtype=np.int64), j, ptr), shape=(n, n), copy=False)
+    return np.asarray(m.tocsc().data, dtype=np.int64)
 
 
 def block_pattern(i: np.ndarray, j: np.ndarray, n: int) -> BlockPattern:
@@ -72,20 +164,21 @@ def block_pattern(i: np.ndarray, j: np.ndarray, n: int) -> BlockPattern:
     diagonal = indptr[:-1] + cnt_lo
     first_up = np.cumsum(cnt_up) - cnt_up  # first pair index of each i (pairs sorted by i)
     upper = diagonal[i] + 1 + (np.arange(i.size) - first_up[i])
-    order = np.argsort(j, kind="stable")  # (j, i) order: i already ascending within equal j
-    rank = np.empty(i.size, dtype=np.int64)
-    first_lo = np.cumsum(cnt_lo) - cnt_lo
-    rank[order] = np.arange(i.size) - first_lo[j[order]]
-    lower = indptr[j] + rank
-    indices = np.empty(indptr[-1], dtype=np.int64)
+    lower = np.empty(i.size, dtype=np.int64)
+    if i.size:
+        order = _by_second(i, j, n, cnt_up)  # (j, i) order: i already ascending within equal j
+        first_lo = np.cumsum(cnt_lo) - cnt_lo
+        jo = j[order]
+        lower[order] = indptr[jo] + (np.arange(i.size) - first_lo[jo])
+    idx_type = np.int32 if indptr[-1] < 2**31 - 1 else np.int64
+    indices = np.empty(indptr[-1], dtype=idx_type)
     indices[upper] = j
     indices[lower] = i
     indices[diagonal] = np.arange(n)
-    idx_type = np.int32 if indptr[-1] < 2**31 - 1 else np.int64
     return BlockPattern(
         n=n,
         indptr=indptr.astype(idx_type),
-        indices=indices.astype(idx_type),
+        indices=indices,
         upper=upper,
         lower=lower,
         diagonal=diagonal,
@@ -113,6 +206,29 @@ def contact_blocks(Bi: np.ndarray, Bj: np.ndarray, Kc: np.ndarray):
     return np.matmul(BiT, KBi), np.matmul(BiT, KBj), np.matmul(np.swapaxes(Bj, 1, 2), KBj)
 
 
+def _sum_by_key(diag: np.ndarray, keys: np.ndarray, vals: np.ndarray) -> None:
+    """``diag[k] += sum of the columns of vals (bb, m) with key k``, summed in column order.
+
+    One np.bincount per entry over the keys' range (or over the distinct keys
+    when the range is much wider than the chunk); 1.6x faster here than a
+    sparse incidence product and 2x faster than np.add.reduceat, and the keys
+    need not be sorted.
+    """
+    m = keys.shape[0]
+    k0 = int(keys.min())
+    L = int(keys.max()) - k0 + 1
+    if L <= 2 * m + 1024:
+        kk = keys - k0
+        rows = slice(k0, k0 + L)
+    else:  # a wide spread of keys (random numbering of a large packing)
+        rows, kk = np.unique(keys, return_inverse=True)
+        L = rows.size
+    acc = np.empty((L, vals.shape[0]))
+    for r in range(vals.shape[0]):
+        acc[:, r] = np.bincount(kk, weights=vals[r], minlength=L)
+    diag[rows] += acc
+
+
 def assemble_blocks(pattern: BlockPattern, i, j, Kii, Kij, Kjj, out: np.ndarray | None = None) -> np.ndarray:
     """Fill BSR block data from per-pair blocks; diagonal blocks are summed.
 
@@ -126,10 +242,231 @@ def assemble_blocks(pattern: BlockPattern, i, j, Kii, Kij, Kjj, out: np.ndarray 
     out[pattern.upper] = Kij
     out[pattern.lower] = np.swapaxes(Kij, 1, 2)
     diag = np.zeros((pattern.n, b * b))
-    ii, jj = Kii.reshape(C, b * b), Kjj.reshape(C, b * b)
-    for k in range(b * b):
-        diag[:, k] = np.bincount(i, weights=ii[:, k], minlength=pattern.n) + np.bincount(
-            j, weights=jj[:, k], minlength=pattern.n
-        )
-    out[pattern.diagonal] = diag.reshape(pattern.n, b, b)
+    if C:
+        i = np.asarray(i, dtype=np.int64)
+        j = np.asarray(j, dtype=np.int64)
+        _sum_by_key(diag, i, Kii.reshape(C, b * b).T)
+        _sum_by_key(diag, j, Kjj.reshape(C, b * b).T)
+    out.reshape(pattern.n_blocks, b * b)[pattern.diagonal] = diag
+    return out
+
+
+# ------------------------------------------------------------ closed form
+class _Work2D:
+    """Per-chunk buffers of the 2D kernel, allocated once per assembly and reused.
+
+    Blocks are built as (9, m) arrays, one row per entry, so that every store
+    is contiguous (a strided store into (m, 9) costs 2-3x more here).
+    """
+
+    def __init__(self, m: int):
+        self.q = np.empty((4, m))  # Q_r, Q_rc
+        self.t = np.empty((10, m))
+        self.s = np.empty(m)
+        self.ii = np.empty((9, m))
+        self.ij = np.empty((9, m))
+        self.jj = np.empty((9, m))
+
+
+def _lin(out, a, x, b, y, c, s):
+    """``out = a x + b y + c`` (contiguous 1-D arrays; s is scratch)."""
+    np.multiply(a, x, out=out)
+    np.multiply(b, y, out=s)
+    out += s
+    out += c
+
+
+def _blocks_2d(w: _Work2D, K: np.ndarray, ri: np.ndarray, rj: np.ndarray, m: int, symmetric: bool = False):
+    """Closed-form 2D blocks of a chunk of m contacts: K_ii, K_ij, K_jj as (9, m) views of w.
+
+    K : (9, m) entries of K^c row by row; ri, rj : (2, m) contact vectors r, r^c.
+    ``symmetric``: K^c is symmetric, so ``Q^T A + c = (A Q + b)^T``.
+    """
+    A00, A01, b0, A10, A11, b1, c0, c1, d = K
+    qi0, qi1, qj0, qj1 = (x[:m] for x in w.q)
+    np.negative(ri[1], out=qi0)  # Q_p = (-p2, p1): the rotation column of E(p)
+    qi1[:] = ri[0]
+    np.negative(rj[1], out=qj0)
+    qj1[:] = rj[0]
+    s = w.s[:m]
+    lj0, lj1, bi, bj = (x[:m] for x in w.t[:4])
+    ii, ij, jj = w.ii[:, :m], w.ij[:, :m], w.jj[:, :m]
+    ii[0], ii[1], ii[3], ii[4] = A00, A01, A10, A11
+    _lin(ii[2], A00, qi0, A01, qi1, b0, s)  # A Q + b
+    _lin(ii[5], A10, qi0, A11, qi1, b1, s)
+    jj[0], jj[1], jj[3], jj[4] = A00, A01, A10, A11
+    _lin(jj[2], A00, qj0, A01, qj1, b0, s)
+    _lin(jj[5], A10, qj0, A11, qj1, b1, s)
+    if symmetric:
+        ii[6], ii[7], jj[6], jj[7] = ii[2], ii[5], jj[2], jj[5]
+    else:
+        _lin(ii[6], qi0, A00, qi1, A10, c0, s)  # Q^T A + c
+        _lin(ii[7], qi0, A01, qi1, A11, c1, s)
+        _lin(jj[6], qj0, A00, qj1, A10, c0, s)
+        _lin(jj[7], qj0, A01, qj1, A11, c1, s)
+    _lin(bi, qi0, b0, qi1, b1, d, s)  # Q^T b + d
+    _lin(bj, qj0, b0, qj1, b1, d, s)
+    # corners (Q_p^T A + c) Q_q + Q_p^T b + d
+    _lin(ii[8], ii[6], qi0, ii[7], qi1, bi, s)
+    _lin(jj[8], jj[6], qj0, jj[7], qj1, bj, s)
+    _lin(ij[8], ii[6], qj0, ii[7], qj1, bi, s)
+    np.negative(jj[:6], out=ij[:6])
+    np.negative(ii[6:8], out=ij[6:8])
+    np.negative(ij[8], out=ij[8])
+    return ii, ij, jj
+
+
+def _rowcross(q: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``M Q_q`` for q (3, m), M (3, 3, m): row a is ``q x M[a, :]``."""
+    out = np.empty_like(M)
+    out[:, 0] = q[1] * M[:, 2] - q[2] * M[:, 1]
+    out[:, 1] = q[2] * M[:, 0] - q[0] * M[:, 2]
+    out[:, 2] = q[0] * M[:, 1] - q[1] * M[:, 0]
+    return out
+
+
+def _colcross(p: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``Q_p^T M`` for p (3, m), M (3, 3, m): column b is ``p x M[:, b]``."""
+    out = np.empty_like(M)
+    out[0] = p[1] * M[2] - p[2] * M[1]
+    out[1] = p[2] * M[0] - p[0] * M[2]
+    out[2] = p[0] * M[1] - p[1] * M[0]
+    return out
+
+
+def _blocks_3d(K: np.ndarray, ri: np.ndarray, rj: np.ndarray, coupled: bool, symmetric: bool = False):
+    """Closed-form 3D blocks of a chunk: K_ii, K_ij, K_jj as (36, m) arrays.
+
+    K : (6, 6, m) K^c; ri, rj : (3, m).  ``coupled=False`` when the
+    displacement-rotation blocks of K^c are zero (the spring form), which
+    skips their terms; ``symmetric``: K^c is symmetric, so ``Q^T A + c = (A Q + b)^T``.
+    """
+    A, B, C, D = K[:3, :3], K[:3, 3:], K[3:, :3], K[3:, 3:]
+    m = K.shape[2]
+    Kii = np.empty((6, 6, m))
+    Kij = np.empty((6, 6, m))
+    Kjj = np.empty((6, 6, m))
+    Ui, Li = Kii[:3, 3:], Kii[3:, :3]
+    Uj, Lj = Kjj[:3, 3:], Kjj[3:, :3]
+    Ui[:] = _rowcross(ri, A)
+    Uj[:] = _rowcross(rj, A)
+    if coupled:
+        Ui += B
+        Uj += B
+    if symmetric:
+        Li[:] = Ui.transpose(1, 0, 2)
+        Lj[:] = Uj.transpose(1, 0, 2)
+    else:
+        Li[:] = _colcross(ri, A)
+        Lj[:] = _colcross(rj, A)
+        if coupled:
+            Li += C
+            Lj += C
+    if coupled:
+        Bi = _colcross(ri, B)
+        Bi += D
+        Bj = _colcross(rj, B)
+        Bj += D
+    else:
+        Bi = Bj = D
+    Kii[:3, :3] = A
+    np.add(_rowcross(ri, Li), Bi, out=Kii[3:, 3:])
+    Kjj[:3, :3] = A
+    np.add(_rowcross(rj, Lj), Bj, out=Kjj[3:, 3:])
+    np.negative(Kjj[:3], out=Kij[:3])
+    np.negative(Li, out=Kij[3:, :3])
+    np.add(_rowcross(rj, Li), Bi, out=Kij[3:, 3:])
+    np.negative(Kij[3:, 3:], out=Kij[3:, 3:])
+    return Kii.reshape(36, m), Kij.reshape(36, m), Kjj.reshape(36, m)
+
+
+def assemble_contact_stiffness(
+    pattern: BlockPattern,
+    i: np.ndarray,
+    j: np.ndarray,
+    Kc: np.ndarray,
+    arm_i: np.ndarray,
+    arm_j: np.ndarray,
+    out: np.ndarray | None = None,
+    coupled: bool | None = None,
+    symmetric: bool | None = None,
+) -> np.ndarray:
+    """BSR block data of ``K = sum_c B_c^T K^c B_c`` for the contact operators of
+    :func:`grainpolar.kinematics.contact_operator`, in closed form.
+
+    Equal (to rounding) to ``assemble_blocks(pattern, i, j, *contact_blocks(*contact_operator(c), Kc))``
+    without its (C, b, b) temporaries: chunks of contacts are transformed in
+    cache (reused buffers) and written straight into the block slots; the
+    diagonal blocks are summed over sorted runs of ``i`` (and of ``j``
+    within the chunk).  Extra memory: one (N, b*b) diagonal buffer plus
+    per-chunk temporaries.
+
+    Parameters
+    ----------
+    pattern : BlockPattern
+        From :func:`block_pattern` for the same ``i, j``.
+    i, j : ndarray of int, shape (C,)
+        Contact particle rows, ``i < j``, sorted by ``(i, j)``.
+    Kc : ndarray, shape (C, 3, 3) or (C, 6, 6)
+        Generalized contact stiffness (any matrix, not only the spring form;
+        as in :func:`assemble_blocks`, block ``(j, i)`` is stored as ``K_ij^T``).
+    arm_i, arm_j : ndarray, shape (C, d)
+        Contact vectors ``r`` and ``r^c``.
+    out : ndarray, shape (n_blocks, b, b), optional
+        Reused storage.
+    coupled : bool, optional
+        Whether K^c couples displacements and rotations (nonzero off-diagonal
+        d x d blocks).  Found from Kc when not given; False (the spring form
+        of :func:`grainpolar.springs.contact_stiffness`) skips those terms.
+    symmetric : bool, optional
+        Whether every K^c is symmetric (found from Kc when not given).  True
+        (the spring form) skips the transposed terms and sums only the
+        distinct entries of the diagonal blocks (6 of 9, 21 of 36).
+
+    Returns
+    -------
+    ndarray, shape (n_blocks, b, b)
+    """
+    C, b, _ = Kc.shape
+    bb = b * b
+    if out is None:
+        out = np.empty((pattern.n_blocks, b, b))
+    flat = out.reshape(pattern.n_blocks, bb)
+    if C:
+        i = np.asarray(i, dtype=np.int64)
+        j = np.asarray(j, dtype=np.int64)
+        if np.any(i[1:] < i[:-1]):
+            msg = "assemble_contact_stiffness: contacts must be sorted by (i, j)"
+            raise ValueError(msg)
+        d = b // 2 if b == 6 else 2
+        if coupled is None:
+            coupled = bool(Kc[:, :d, d:].any() or Kc[:, d:, :d].any())
+        if symmetric is None:
+            symmetric = bool(np.array_equal(Kc, np.swapaxes(Kc, 1, 2)))
+        # diagonal sums over the distinct entries only when the blocks are symmetric
+        pq = np.arange(bb).reshape(b, b)
+        distinct = pq[np.triu_indices(b)] if symmetric else pq.ravel()
+        expand = np.searchsorted(distinct, np.minimum(pq, pq.T).ravel()) if symmetric else pq.ravel()
+        diag = np.zeros((pattern.n, distinct.size))
+        Kflat = Kc.reshape(C, bb)
+        step = _CHUNK[2 if b == 3 else 3]
+        work = _Work2D(step) if b == 3 else None
+        transpose = np.arange(bb).reshape(b, b).T.ravel()  # entry (p, q) -> (q, p)
+        for s in range(0, C, step):
+            e = min(s + step, C)
+            m = e - s
+            K = Kflat[s:e].T.copy()
+            ri = arm_i[s:e].T.copy()
+            rj = arm_j[s:e].T.copy()
+            if b == 3:
+                Kii, Kij, Kjj = _blocks_2d(work, K, ri, rj, m, symmetric)
+            else:
+                Kii, Kij, Kjj = _blocks_3d(K.reshape(6, 6, m), ri, rj, coupled, symmetric)
+            flat[pattern.upper[s:e]] = Kij.T
+            flat[pattern.lower[s:e]] = Kij[transpose].T
+            _sum_by_key(diag, i[s:e], Kii[distinct] if symmetric else Kii)
+            _sum_by_key(diag, j[s:e], Kjj[distinct] if symmetric else Kjj)
+        flat[pattern.diagonal] = diag[:, expand] if symmetric else diag
+    else:
+        flat[pattern.diagonal] = 0.0
     return out

@@ -83,7 +83,7 @@ class DemResult:
     extra: dict = field(default_factory=dict)
 
 
-def assemble_stiffness(packing: Packing, contacts: Contacts, springs: Springs, stiffness=None):
+def assemble_stiffness(packing: Packing, contacts: Contacts, springs: Springs, stiffness=None, *, spring_form=None):
     """Global DEM stiffness as a BSR matrix with the DOF block size.
 
     Parameters
@@ -93,17 +93,22 @@ def assemble_stiffness(packing: Packing, contacts: Contacts, springs: Springs, s
     springs : Springs
     stiffness : ndarray, shape (C, m, m), optional
         Precomputed K^c.
+    spring_form : bool, optional
+        ``stiffness`` is symmetric without displacement-rotation coupling (as
+        :func:`grainpolar.springs.contact_stiffness` makes it), which skips
+        terms; found from ``stiffness`` when not given (True without it).
 
     Returns
     -------
     scipy.sparse.bsr_matrix, shape (N * ndof, N * ndof)
     """
     Kc = spring_stiffness(contacts, springs) if stiffness is None else stiffness
+    if spring_form is None and stiffness is None:
+        spring_form = True
+    flags = {"coupled": False, "symmetric": True} if spring_form else {}
     pattern = block_pattern(contacts.i, contacts.j, packing.n)
     # closed-form blocks written straight into the BSR data (no (C, b, b) temporaries)
-    data = assemble_contact_stiffness(
-        pattern, contacts.i, contacts.j, Kc, contacts.arm_i, contacts.arm_j, coupled=False if stiffness is None else None
-    )
+    data = assemble_contact_stiffness(pattern, contacts.i, contacts.j, Kc, contacts.arm_i, contacts.arm_j, **flags)
     return pattern.matrix(data), pattern
 
 
@@ -258,7 +263,7 @@ def solve_dem(
     keep_c = ~drop[contacts.i] if drop.any() else slice(None)
     sub_contacts = contacts.subset(keep_c).renumber(new_index) if drop.any() else contacts
     Kc = spring_stiffness(contacts, springs)  # = contact_stiffness(contacts, springs), bit for bit
-    K, pattern = assemble_stiffness(sub, sub_contacts, springs, stiffness=Kc[keep_c])
+    K, pattern = assemble_stiffness(sub, sub_contacts, springs, stiffness=Kc[keep_c], spring_form=True)
     timings["assembly"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -266,7 +271,7 @@ def solve_dem(
     u_c[cdofs] = cvals
     kept_dofs = (keep_rows[:, None] * ndof + np.arange(ndof)).ravel()
     uc, fk, cm = u_c[kept_dofs], f[kept_dofs], constrained[kept_dofs]
-    rhs = fk - K @ uc
+    rhs = fk - K @ uc if uc.any() else fk.copy()  # K @ 0 = 0: skip the product
     _apply_dirichlet(K, pattern, cm, ndof)
     diag = K.data[pattern.diagonal].reshape(-1, ndof, ndof).diagonal(axis1=1, axis2=2).ravel()
     rhs[cm] = diag[cm] * uc[cm]
@@ -323,13 +328,20 @@ def _apply_dirichlet(K, pattern, constrained: np.ndarray, ndof: int) -> None:
     cm = constrained.reshape(-1, ndof)
     if not cm.any():
         return
-    rows = pattern.row_of_block()
     cols = K.indices
     diag_vals = K.data[pattern.diagonal].diagonal(axis1=1, axis2=2).copy()
     touched = cm.any(axis=1)
-    hit = np.flatnonzero(touched[rows] | touched[cols])
+    # the blocks in touched rows (contiguous ranges) or touched columns, without a
+    # row index for every stored block (np.repeat over all blocks: 0.3 s at 1e6 disks)
+    ptr = K.indptr
+    t_rows = np.flatnonzero(touched)
+    lengths = ptr[t_rows + 1] - ptr[t_rows]
+    starts = np.repeat(ptr[t_rows] - np.cumsum(lengths) + lengths, lengths)
+    in_rows = starts + np.arange(starts.size)
+    hit = np.union1d(in_rows, np.flatnonzero(touched[cols]))
+    rows_hit = np.searchsorted(ptr, hit, side="right") - 1
     blk = K.data[hit]
-    blk[cm[rows[hit]]] = 0.0  # rows
+    blk[cm[rows_hit]] = 0.0  # rows
     blk.transpose(0, 2, 1)[cm[cols[hit]]] = 0.0  # columns
     K.data[hit] = blk
     dd = K.data[pattern.diagonal]

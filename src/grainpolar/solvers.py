@@ -22,7 +22,7 @@ import scipy.sparse as sp
 
 from .errors import ParameterError, SingularSystemError
 
-__all__ = ["SolveInfo", "solve", "register_solver", "available_solvers", "choose_solver"]
+__all__ = ["SolveInfo", "solve", "register_solver", "available_solvers", "choose_solver", "SAPreconditioner", "pcg"]
 
 log = logging.getLogger(__name__)
 
@@ -98,19 +98,220 @@ def _superlu(K, f, near_null, rtol):
     return lu.solve(f), None
 
 
+class SAPreconditioner:
+    """Smoothed-aggregation AMG V-cycle for block-structured SPD matrices.
+
+    The hierarchy is built with PyAMG's aggregation kernels (standard
+    aggregation on the block graph, ``fit_candidates`` with the rigid-body
+    modes as near-null space) but the products in BSR with scipy's compiled
+    kernels: :func:`pyamg.smoothed_aggregation_solver` spends 60 % of its setup
+    in pure-Python parts here (scipy's BSR ``sum_duplicates`` loop, a block
+    pseudo-inverse by SVD, a dense pseudo-inverse of the coarsest level).
+    The cycle runs in float32 (half the memory traffic; the Krylov method
+    outside stays float64): a forward Gauss-Seidel sweep, the coarse-grid
+    correction, a backward sweep, so the V-cycle is symmetric.
+
+    Parameters
+    ----------
+    K : scipy.sparse.bsr_matrix
+        SPD, square blocks (b, b) with b the DOFs per node.
+    near_null : ndarray, shape (n, m)
+        Near-null-space vectors (rigid-body modes, zero at prescribed DOFs).
+    coarse_dofs : int, optional
+        Stop coarsening at this many unknowns; the coarsest level is solved
+        directly (dense Cholesky up to 3000 unknowns, else sparse LU).  Default
+        25000 for 3 DOFs a node (2D: a coarse 2D graph factors cheaply, 22440
+        unknowns in 0.7 s, and one level fewer saves iterations: 17 instead of
+        27 at 3e6 unknowns), 1500 for 6 (3D: coarse operators are dense, sparse
+        LU of 17496 unknowns took 3.5 s).
+    omega : float
+        Jacobi prolongation-smoothing weight, with the local (Gershgorin) row
+        weights ``1 / sum_j |a_ij|`` (no spectral-radius estimate needed).
+        Measured CG iterations to 1e-8 (2D 3e5 / 3D 5.9e5 unknowns): 4/3: 19 / -,
+        1.6: 17 / 17, 1.8: 16 / 15, 2.0: 15 / 14, 2.2: 15 / 13; on random
+        jammed packings with k_n over 3 decades unchanged from 1.6 to 2.2.
+    dtype : numpy dtype
+        Precision of the cycle.
+    """
+
+    def __init__(self, K, near_null, coarse_dofs: int | None = None, omega: float = 2.0, dtype=np.float32):
+        from pyamg.aggregation import fit_candidates, standard_aggregation
+
+        b = K.blocksize[0]
+        if coarse_dofs is None:
+            coarse_dofs = 25000 if b <= 3 else 1500
+        A = K
+        B = np.asarray(near_null, dtype=np.float64)
+        self.dtype = np.dtype(dtype)
+        self.levels = []  # (A csr, P csr) in the cycle's precision
+        self.sizes = [A.shape[0]]
+        self.nnz = [A.nnz]
+        while A.shape[0] > coarse_dofs and len(self.levels) < 12:
+            n = A.shape[0] // A.blocksize[0]
+            C = sp.csr_matrix((np.ones(A.indices.size), A.indices, A.indptr), shape=(n, n))
+            AggOp, _ = standard_aggregation(C)
+            del C
+            T, B_next = fit_candidates(AggOp, B)
+            del AggOp
+            if T.shape[1] >= A.shape[0]:  # no coarsening
+                break
+            # P = (I - omega D^-1 A) T with D the Gershgorin row weights
+            absA = sp.bsr_matrix((np.abs(A.data), A.indices, A.indptr), shape=A.shape, copy=False)
+            rowsum = absA @ np.ones(A.shape[0])
+            del absA
+            w = np.divide(omega, rowsum, out=np.zeros_like(rowsum), where=rowsum > 0)
+            AT = A @ T
+            nb = np.diff(AT.indptr)
+            AT.data *= np.repeat(w.reshape(-1, A.blocksize[0]), nb, axis=0)[:, :, None]
+            P = T - AT
+            del AT, T
+            P.sort_indices()  # sorted operands: the products below run 1.5x faster (measured)
+            AP = A @ P
+            Ac = P.T.tobsr(blocksize=(P.blocksize[1], P.blocksize[0])) @ AP
+            del AP
+            Ac.sort_indices()
+            self.levels.append((self._csr(A), self._csr(P)))
+            A, B = Ac, B_next
+            self.sizes.append(A.shape[0])
+            self.nnz.append(A.nnz)
+        self.levels.append((self._csr(A), None))
+        self._coarse = self._factor(A)
+        # per level: right-hand side, solution, residual
+        self.work = [tuple(np.empty(L.shape[0], self.dtype) for _ in range(3)) for L, _ in self.levels]
+
+    @property
+    def operator_complexity(self) -> float:
+        return float(sum(self.nnz)) / self.nnz[0]
+
+    def _csr(self, M, sort: bool = True):
+        M = M.tocsr() if M.dtype == self.dtype else M.astype(self.dtype).tocsr()
+        if sort:
+            M.sort_indices()
+        return M
+
+    def _factor(self, A):
+        """Direct solver of the coarsest level: dense Cholesky when small, else sparse LU.
+
+        Aggregates whose near-null vectors are rank deficient (e.g. at fully
+        prescribed particles) leave zero rows on the coarse level: those
+        unknowns are decoupled (unit diagonal); a coarse matrix that is still
+        singular gets a pseudo-inverse (dense) or a tiny diagonal shift (sparse).
+        """
+        import scipy.linalg as sl
+        from scipy.sparse.linalg import splu
+
+        n = A.shape[0]
+        if n == 0:
+            return lambda r: r
+        A = sp.csr_matrix(A, dtype=np.float64)
+        d = A.diagonal()
+        empty = ~(d > 0)
+        if empty.any():
+            A = A + sp.diags(empty.astype(np.float64) * (np.abs(d).max() if d.size and np.abs(d).max() > 0 else 1.0))
+        if n <= 3000:
+            M = A.toarray()
+            try:
+                c = sl.cho_factor(M)
+                return lambda r: sl.cho_solve(c, r)
+            except np.linalg.LinAlgError:
+                Minv = sl.pinvh(M)
+                return lambda r: Minv @ r
+        # a symmetric ordering: 3x fewer nonzeros in L + U than COLAMD here (22440 unknowns: 0.8 s vs 2.5 s)
+        opts = {"permc_spec": "MMD_AT_PLUS_A", "options": {"SymmetricMode": True}}
+        try:
+            lu = splu(A.tocsc(), **opts)
+        except RuntimeError:
+            shift = 1e-12 * float(np.abs(A.diagonal()).max())
+            lu = splu((A + sp.identity(n) * shift).tocsc(), **opts)
+        return lambda r: lu.solve(r)
+
+    def _cycle(self, k: int, b: np.ndarray, x: np.ndarray) -> None:
+        """x = V-cycle(b) on level k (x overwritten)."""
+        from pyamg import amg_core
+
+        A, P = self.levels[k]
+        if P is None:
+            x[:] = self._coarse(b.astype(np.float64))
+            return
+        n = A.shape[0]
+        r = self.work[k][2]
+        bc, xc, _ = self.work[k + 1]
+        x[:] = 0.0
+        amg_core.gauss_seidel(A.indptr, A.indices, A.data, x, b, 0, n, 1)
+        np.subtract(b, A @ x, out=r)
+        bc[:] = P.T @ r
+        self._cycle(k + 1, bc, xc)
+        x += P @ xc
+        amg_core.gauss_seidel(A.indptr, A.indices, A.data, x, b, n - 1, -1, -1)
+
+    def apply(self, r: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``out = M^-1 r`` (one V-cycle), float64 in and out."""
+        b, x, _ = self.work[0]
+        b[:] = r
+        self._cycle(0, b, x)
+        out[:] = x
+        return out
+
+
+def pcg(K, f, M, rtol: float, maxiter: int = 1000):
+    """Preconditioned conjugate gradients (flexible: Polak-Ribiere beta, for a float32 M).
+
+    Stops when ``|f - K x| <= rtol |f|`` (the recursive residual).
+
+    Returns
+    -------
+    x : ndarray
+    iterations : int
+    relres : float
+    """
+    n = f.shape[0]
+    x = np.zeros(n)
+    nf = float(np.linalg.norm(f))
+    if nf == 0.0:
+        return x, 0, 0.0
+    r = f.copy()
+    z = np.empty(n)
+    M(r, z)
+    p = z.copy()
+    z_old = z.copy()
+    tmp = np.empty(n)
+    rz = float(r @ z)
+    its = 0
+    relres = 1.0
+    while its < maxiter:
+        q = K @ p
+        alpha = rz / float(p @ q)
+        x += np.multiply(p, alpha, out=tmp)
+        r -= np.multiply(q, alpha, out=tmp)
+        its += 1
+        relres = float(np.linalg.norm(r)) / nf
+        if relres <= rtol or not np.isfinite(relres):
+            break
+        z_old[:] = z
+        M(r, z)
+        rz_new = float(r @ z)
+        beta = (rz_new - float(r @ z_old)) / rz
+        rz = rz_new
+        p *= beta
+        p += z
+    return x, its, relres
+
+
 @register_solver("amg")
 def _amg(K, f, near_null, rtol):
-    import pyamg
+    if near_null is None:  # translations of each DOF component as near-null space
+        b = K.blocksize[0] if K.format == "bsr" else 1
+        near_null = np.kron(np.ones((K.shape[0] // b, 1)), np.eye(b))
+    if K.format != "bsr":
+        K = K.tobsr()
+    M = SAPreconditioner(K, near_null)
+    x, its, relres = pcg(K, f, M.apply, rtol, maxiter=_AMG_MAXITER)
+    if not relres <= rtol:
+        log.warning("amg: CG stopped at relative residual %.2e after %d iterations (asked %.1e)", relres, its, rtol)
+    return x, its
 
-    ml = pyamg.smoothed_aggregation_solver(
-        K,
-        B=near_null,
-        symmetry="hermitian",
-        max_coarse=1000,
-    )
-    residuals: list[float] = []
-    x = ml.solve(f, tol=rtol, accel="cg", maxiter=2000, residuals=residuals)
-    return x, len(residuals) - 1
+
+_AMG_MAXITER = 1000
 
 
 @register_solver("pardiso")
@@ -128,16 +329,49 @@ def _pardiso(K, f, near_null, rtol):
     return x, None
 
 
+#: Largest system (unknowns) that "auto" sends to the direct solver, by dimension.
+#: Measured on the benchmark packings (2 cores, loaded; times of the solve
+#: alone, rtol 1e-10 for AMG):
+#:
+#: =====  =======  =======  ========  ========  ======
+#: dim    DOFs     cholmod  pardiso   superlu   amg
+#: =====  =======  =======  ========  ========  ======
+#: 2D       912     4 ms    350 ms      4 ms    18 ms
+#: 2D      2958    20 ms    400 ms     18 ms   300 ms
+#: 2D      9027    60 ms    450 ms     99 ms    60 ms
+#: 2D     29853   399 ms    605 ms    716 ms   116 ms
+#: 2D    299880   17 s      1.7 s      17 s     1.3 s
+#: 3D      1536    28 ms    378 ms     36 ms    13 ms
+#: 3D      5184   327 ms    491 ms    455 ms    50 ms
+#: 3D     17496   3.4 s     731 ms    5.0 s    269 ms
+#: 3D     65856    53 s     2.7 s      --      736 ms
+#: =====  =======  =======  ========  ========  ======
+#:
+#: PARDISO pays ~0.3 s a call (MKL start-up) and never won; it is the fallback
+#: when AMG does not converge (when importable).
+DIRECT_LIMIT = {2: 12_000, 3: 1_200}
+
+
 def choose_solver(n_dofs: int, dim: int) -> tuple[str, str]:
     """Pick a back end by size: returns ``(name, reason)``.
 
-    Direct Cholesky wins for small and medium systems; its fill grows fast in
-    3D, where multigrid takes over earlier.
+    Direct sparse Cholesky for small systems (exact, no setup to amortize);
+    smoothed-aggregation AMG with the rigid-body modes and CG above the
+    measured crossover (see :data:`DIRECT_LIMIT`), earlier in 3D where the
+    factor fills in faster.
     """
-    limit = 400_000 if dim == 2 else 60_000
+    limit = DIRECT_LIMIT.get(dim, DIRECT_LIMIT[3])
     if n_dofs <= limit:
-        return "cholmod", f"{n_dofs} DOFs <= {limit}: sparse direct Cholesky"
-    return "amg", f"{n_dofs} DOFs > {limit} ({dim}D): AMG-preconditioned CG scales better"
+        return "cholmod", f"{n_dofs} DOFs <= {limit} ({dim}D): sparse direct Cholesky is fastest (measured)"
+    return "amg", (
+        f"{n_dofs} DOFs > {limit} ({dim}D): smoothed-aggregation AMG + CG is fastest (measured: "
+        + ("3e5 DOFs 1.3 s vs PARDISO 1.7 s, CHOLMOD 17 s" if dim == 2 else "6.6e4 DOFs 0.7 s vs PARDISO 2.7 s, CHOLMOD 53 s")
+        + ")"
+    )
+
+
+def _fallback() -> str:
+    return "pardiso" if "pardiso" in available_solvers() else "cholmod"
 
 
 def solve(K, f, method: str = "auto", dim: int = 2, near_null=None, rtol: float = 1e-10):
@@ -149,7 +383,9 @@ def solve(K, f, method: str = "auto", dim: int = 2, near_null=None, rtol: float 
         CSR or BSR (BSR with the DOF block size helps AMG).
     f : ndarray, shape (n,)
     method : str
-        A registered back end or ``"auto"``.
+        A registered back end or ``"auto"``.  With ``"auto"``, an AMG solve that
+        misses ``rtol`` is redone by a direct solver (PARDISO when importable,
+        else CHOLMOD) and the reason says so.
     dim : int
         Spatial dimension, used by ``"auto"``.
     near_null : ndarray, shape (n, m), optional
@@ -162,7 +398,8 @@ def solve(K, f, method: str = "auto", dim: int = 2, near_null=None, rtol: float 
     x : ndarray, shape (n,)
     info : SolveInfo
     """
-    if method == "auto":
+    auto = method == "auto"
+    if auto:
         method, reason = choose_solver(K.shape[0], dim)
     else:
         reason = "asked for"
@@ -171,7 +408,23 @@ def solve(K, f, method: str = "auto", dim: int = 2, near_null=None, rtol: float 
         raise ParameterError(msg)
     log.info("solver %s (%s)", method, reason)
     t0 = time.perf_counter()
-    Kin = K if method == "amg" else K.tocsr()
-    x, its = _SOLVERS[method](Kin, np.asarray(f, dtype=float), near_null, rtol)
-    info = SolveInfo(method=method, reason=reason, seconds=time.perf_counter() - t0, iterations=its)
+    f = np.asarray(f, dtype=float)
+    if method == "amg":
+        b = 3 if dim == 2 else 6
+        Kin = K if K.format == "bsr" or K.shape[0] % b else K.tobsr(blocksize=(b, b))
+    else:
+        Kin = K.tocsr()
+    x, its = _SOLVERS[method](Kin, f, near_null, rtol)
+    extra = {}
+    if auto and method == "amg":
+        nf = float(np.linalg.norm(f)) or 1.0
+        relres = float(np.linalg.norm(f - Kin @ x)) / nf
+        extra["relative_residual"] = relres
+        if not relres <= max(10.0 * rtol, 1e-14):
+            alt = _fallback()
+            reason += f"; AMG reached only {relres:.1e} > rtol {rtol:.0e}, redone with {alt}"
+            log.warning("solver %s", reason)
+            method = alt
+            x, its = _SOLVERS[alt](K.tocsr(), f, near_null, rtol)
+    info = SolveInfo(method=method, reason=reason, seconds=time.perf_counter() - t0, iterations=its, extra=extra)
     return x, info
