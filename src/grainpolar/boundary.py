@@ -184,7 +184,7 @@ def _candidates_3d(packing: Packing, axis: int, sign: int, tangential) -> np.nda
     return np.flatnonzero(h_top >= lo - 1e-9 * r.max())
 
 
-def surface_envelope(packing: Packing, side: str, interval=None, interval2=None, resolution: int = 64):
+def surface_envelope(packing: Packing, side: str, interval=None, interval2=None, resolution: int | None = None):
     """The particles forming the outer envelope of a side, and their shares of it.
 
     The envelope is the surface a flexible membrane laid on the side would
@@ -200,9 +200,11 @@ def surface_envelope(packing: Packing, side: str, interval=None, interval2=None,
         Range along the side's first tangential axis (default: the extent).
     interval2 : (float, float), optional
         3D only: range along the second tangential axis (default: the extent).
-    resolution : int
-        Sample points per smallest radius.  In 2D the lengths are then refined
-        to the exact crossing points of neighbouring arcs.
+    resolution : int, optional
+        Sample points per smallest radius: default 64 in 2D, where the lengths
+        are then refined to the exact crossing points of neighbouring arcs,
+        and 12 in 3D, where each particle's area is a sum of sample cells
+        (about 1 % of a particle's share; the total is exact either way).
 
     Returns
     -------
@@ -223,6 +225,8 @@ def surface_envelope(packing: Packing, side: str, interval=None, interval2=None,
             raise ParameterError(msg)
         ranges.append((lo, hi))
     cand = _candidates(packing, axis, sign, tang)
+    if resolution is None:
+        resolution = 64 if d == 2 else 12
     h = packing.radii.min() / resolution
     if d == 2:
         return _envelope_2d(packing, axis, sign, tang, cand, ranges[0], h)
