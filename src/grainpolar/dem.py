@@ -19,7 +19,7 @@ from .boundary import constraints, load_vector
 from .contacts import Contacts
 from .diagnose import check_mechanisms, check_supported, contact_clusters
 from .errors import ParameterError, SingularSystemError
-from .kinematics import contact_forces, contact_operator, dofs_per_particle, relative_movements, rigid_body_modes
+from .kinematics import contact_forces, dofs_per_particle, relative_movements, rigid_body_modes
 from .micropolar import particle_stresses
 from .packing import Packing
 from .solvers import SolveInfo, solve

@@ -18,27 +18,7 @@ from grainpolar.case import METHODS, Case, CaseWarning, case_from_dict, case_ste
 from grainpolar.errors import CaseError, GrainpolarError, OutputError
 from grainpolar.results import particle_columns, write_results
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "yade_strip_small"
-
-HEAD = """\
-[packing]
-file = "packing.csv"
-box = [0.0, 0.0, 5.0, 4.5]
-
-[springs]
-kn = 1000.0
-ks = 400.0
-gt = 100.0
-
-[[support]]
-side = "bottom"
-ux = 0.0
-uy = 0.0
-
-[[support]]
-side = "left"
-ux = 0.0
-"""
+from casefiles import DATA, HEAD, write  # noqa: E402
 
 PRESSURE = """
 [[load]]
@@ -48,18 +28,6 @@ from = 0.0
 to = 1.33
 value = 75.0
 """
-
-
-@pytest.fixture
-def folder(tmp_path):
-    shutil.copy(DATA / "packing.csv", tmp_path / "packing.csv")
-    return tmp_path
-
-
-def write(folder: Path, text: str, name: str = "case.toml") -> Path:
-    p = folder / name
-    p.write_text(text, encoding="utf-8")
-    return p
 
 
 def error_of(folder, text) -> str:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -12,27 +11,7 @@ import pytest
 from grainpolar import cli
 from grainpolar import results as results_mod
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "yade_strip_small"
-
-HEAD = """\
-[packing]
-file = "packing.csv"
-box = [0.0, 0.0, 5.0, 4.5]
-
-[springs]
-kn = 1000.0
-ks = 400.0
-gt = 100.0
-
-[[support]]
-side = "bottom"
-ux = 0.0
-uy = 0.0
-
-[[support]]
-side = "left"
-ux = 0.0
-"""
+from casefiles import HEAD, write  # noqa: E402
 
 PRESSURE = """
 [[load]]
@@ -42,18 +21,6 @@ from = 0.05
 to = 1.33
 value = 75.0
 """
-
-
-@pytest.fixture
-def folder(tmp_path):
-    shutil.copy(DATA / "packing.csv", tmp_path / "packing.csv")
-    return tmp_path
-
-
-def write(folder: Path, text: str, name: str = "case.toml") -> Path:
-    p = folder / name
-    p.write_text(text, encoding="utf-8")
-    return p
 
 
 def run(capsys, *argv):

@@ -43,7 +43,6 @@ def pressure_nodal_forces(mesh: Mesh, side: str, value: float, interval, interva
     facets = mesh.side_facets(side)
     fe = mesh.element.facet_element
     X = mesh.nodes[facets.nodes]  # (F, nf, d)
-    F = X.shape[0]
     q = n_gauss or mesh.element.order + 2
     g, w = np.polynomial.legendre.leggauss(q)
     ranges = [interval] + ([interval2] if d == 3 else [])
