@@ -498,14 +498,28 @@ def constraints(packing: Packing, supports, side_tolerance: float = 0.05) -> tup
     return uniq, vals
 
 
-def load_vector(packing: Packing, loads) -> np.ndarray:
-    """Global load vector from pressures and point loads, shape (N * ndof,)."""
+def load_vector(packing: Packing, loads, exclude=None) -> np.ndarray:
+    """Global load vector from pressures and point loads, shape (N * ndof,).
+
+    Parameters
+    ----------
+    packing : Packing
+    loads : sequence of PressureLoad or PointLoad
+    exclude : ndarray of bool, shape (N,), optional
+        Particles left out of the system (e.g. rattlers): pressures act on
+        the envelope of the others.
+    """
     names = load_names(packing.dim)
     ndof = len(names)
     f = np.zeros((packing.n, ndof))
+    kept = None if exclude is None or not np.any(exclude) else np.flatnonzero(~np.asarray(exclude))
     for ld in loads:
         if isinstance(ld, PressureLoad):
-            rows, force = ld.forces(packing)
+            if kept is None:
+                rows, force = ld.forces(packing)
+            else:
+                rows, force = ld.forces(packing.subset(kept))
+                rows = kept[rows]
             np.add.at(f[:, : packing.dim], rows, force)
         else:
             rows = _check_rows(packing, ld.particles, "force load")

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .assembly import assemble_contact_stiffness, block_pattern, spring_stiffness
-from .boundary import constraints, load_vector
+from .boundary import PressureLoad, constraints, load_vector
 from .contacts import Contacts
 from .diagnose import check_mechanisms, check_supported, contact_clusters
 from .errors import ParameterError, SingularSystemError
@@ -239,10 +239,12 @@ def solve_dem(
     nd = packing.n * ndof
     t0 = time.perf_counter()
     cdofs, cvals = constraints(packing, supports, side_tolerance)
-    f = load_vector(packing, loads)
     constrained = np.zeros(nd, dtype=bool)
     constrained[cdofs] = True
-    drop = _remove_unsupported(packing, contacts, constrained, f, rattlers)
+    # removed particles carry no pressure (the envelope of the rest takes it); point loads on them are errors
+    point = [ld for ld in loads if not isinstance(ld, PressureLoad)]
+    drop = _remove_unsupported(packing, contacts, constrained, load_vector(packing, point), rattlers)
+    f = load_vector(packing, loads, exclude=drop)
     keep_rows = np.flatnonzero(~drop)
     n_cl, label = contact_clusters(packing.n, contacts.i, contacts.j)
     # relabel clusters of the kept particles compactly

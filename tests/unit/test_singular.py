@@ -45,3 +45,25 @@ def test_cli_reports_a_singular_case_with_exit_code_2(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "mechanism" in err and "Traceback" not in err
     assert not (tmp_path / "out").exists()  # nothing half-written
+
+
+def test_rattler_on_the_loaded_surface_is_removed_and_the_pressure_moves_on():
+    """A contact-less disk lying on the surface would carry part of the pressure; removed, it
+    passes its share to the envelope of the others, and the total load is kept."""
+    import warnings
+
+    from grainpolar import PressureLoad
+    from grainpolar.dem import RattlerWarning
+
+    x = np.c_[np.arange(6, dtype=float), np.zeros(6)]
+    x = np.r_[x, [[2.5, 1.5]]]  # a rattler above the row, no contact with it
+    P = Packing(x, np.full(7, 0.5), [-0.5, -0.5, 5.5, 2.2])
+    C = detect_contacts(P, 0.01)
+    sup = [Support({"ux": 0.0, "uy": 0.0, "rot": 0.0}, particles=[0, 5])]
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        r = solve_dem(P, C, Springs(1000.0, 400.0, 100.0), sup, [PressureLoad("top", 2.0, 1.0, 4.0)])
+    assert any(issubclass(x.category, RattlerWarning) for x in w)
+    assert r.removed[6] and r.residual < 1e-10
+    reactions = -r.out_of_balance[[0, 5], 1].sum()
+    assert reactions == pytest.approx(2.0 * 3.0, rel=1e-12)  # the whole pressure reached the supports
