@@ -66,13 +66,12 @@ class Springs:
             if v.shape != (n_contacts,):
                 msg = f"spring constant {name}: expected a scalar or {n_contacts} values (one per contact), got shape {v.shape}"
                 raise ParameterError(msg)
-            if not np.all(np.isfinite(v)) or np.any(v < 0):
-                msg = f"spring constant {name} must be finite and >= 0"
+            if not np.all(np.isfinite(v)) or np.any(v < 0) or (name == "kn" and np.any(v == 0)):
+                need = "> 0" if name == "kn" else ">= 0"
+                bad = v[~(np.isfinite(v) & (v > 0 if name == "kn" else v >= 0))][0]
+                msg = f"spring constant {name} must be finite and {need}, got {bad}"
                 raise ParameterError(msg)
             out[name] = v
-        if np.any(out["kn"] <= 0):
-            msg = "spring constant kn must be > 0"
-            raise ParameterError(msg)
         return out
 
 
