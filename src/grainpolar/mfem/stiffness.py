@@ -128,16 +128,30 @@ def element_stiffness(
     N, nen, d = dshape.shape
     ndof = (3 if d == 2 else 6) if rotation else d
     ne = nen * ndof
+    m = weighted_tensors.shape[1]
     Ce = np.zeros((n_elements, ne, ne))
-    chunk = max(1, _CHUNK_BYTES // (8 * ne * ne))
-    for s in range(0, N, chunk):
-        sel = np.arange(s, min(s + chunk, N))
-        B = strain_operator(shape[sel], dshape[sel], rotation)
+    # Particles sorted by element and padded to the fullest element's count, so that each
+    # element's sum is one matrix product B_e^T (M B)_e with a long inner dimension (BLAS)
+    # instead of a stack of tiny per-particle products.
+    order = np.argsort(cell, kind="stable")
+    counts = np.bincount(cell, minlength=n_elements)
+    first = np.cumsum(counts) - counts
+    slot = np.arange(N) - first[cell[order]]
+    n_max = max(int(counts.max()), 1)
+    per_element = 2 * 8 * n_max * m * ne
+    chunk = max(1, _CHUNK_BYTES // per_element)
+    for e0 in range(0, n_elements, chunk):
+        e1 = min(e0 + chunk, n_elements)
+        a, b = first[e0], first[e1 - 1] + counts[e1 - 1]
+        sel = order[a:b]
+        B = strain_operator(shape[sel], dshape[sel], rotation)  # (P, m, ne)
         MB = np.matmul(weighted_tensors[sel], B)
-        contrib = np.matmul(np.swapaxes(B, 1, 2), MB).reshape(sel.size, ne * ne)
-        # sum by element with a sparse indicator product (faster than reduceat on stacks)
-        ind = sp.csr_matrix((np.ones(sel.size), (cell[sel], np.arange(sel.size))), shape=(n_elements, sel.size))
-        Ce += (ind @ contrib).reshape(n_elements, ne, ne)
+        Bp = np.zeros((e1 - e0, n_max, m, ne))
+        MBp = np.zeros_like(Bp)
+        Bp[cell[sel] - e0, slot[a:b]] = B
+        MBp[cell[sel] - e0, slot[a:b]] = MB
+        Bp = Bp.reshape(e1 - e0, n_max * m, ne)
+        Ce[e0:e1] = np.matmul(np.swapaxes(Bp, 1, 2), MBp.reshape(e1 - e0, n_max * m, ne))
     return 0.5 * (Ce + np.swapaxes(Ce, 1, 2))
 
 
