@@ -164,7 +164,10 @@ def new_index_of(keep_rows: np.ndarray, n: int) -> np.ndarray:
 
 
 def _remove_unsupported(packing, contacts, constrained, f_ext, mode):
-    """Rattlers and clusters with no support: remove (with a warning) or raise."""
+    """Rattlers and clusters with no support: remove (with a warning) or raise.
+
+    Returns ``(drop (N,) bool, label (N,) cluster of each particle)``.
+    """
     ndof = dofs_per_particle(packing.dim)
     n_cl, label = contact_clusters(packing.n, contacts.i, contacts.j)
     held = np.bincount(label, weights=constrained.reshape(-1, ndof).any(axis=1), minlength=n_cl) > 0
@@ -173,7 +176,7 @@ def _remove_unsupported(packing, contacts, constrained, f_ext, mode):
     floating = ~held[label] & ~rattler
     drop = rattler | floating
     if not drop.any():
-        return drop
+        return drop, label
     loaded = np.abs(f_ext.reshape(packing.n, ndof)).sum(axis=1) > 0
     if mode == "error" or (drop & loaded).any():
         what = []
@@ -193,7 +196,7 @@ def _remove_unsupported(packing, contacts, constrained, f_ext, mode):
         RattlerWarning,
         stacklevel=3,
     )
-    return drop
+    return drop, label
 
 
 def solve_dem(
@@ -243,10 +246,9 @@ def solve_dem(
     constrained[cdofs] = True
     # removed particles carry no pressure (the envelope of the rest takes it); point loads on them are errors
     point = [ld for ld in loads if not isinstance(ld, PressureLoad)]
-    drop = _remove_unsupported(packing, contacts, constrained, load_vector(packing, point), rattlers)
+    drop, label = _remove_unsupported(packing, contacts, constrained, load_vector(packing, point), rattlers)
     f = load_vector(packing, loads, exclude=drop)
     keep_rows = np.flatnonzero(~drop)
-    n_cl, label = contact_clusters(packing.n, contacts.i, contacts.j)
     # relabel clusters of the kept particles compactly
     _, label_kept = np.unique(label[keep_rows], return_inverse=True)
     cmask_kept = constrained.reshape(packing.n, ndof)[keep_rows].ravel()

@@ -314,7 +314,7 @@ def _solve_constrained(K, f, T, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotat
     Z = sp.hstack(
         [
             sp.csr_matrix((np.ones(others.size), (others, np.arange(others.size))), shape=(nf, others.size)),
-            sp.csr_matrix(sp.coo_matrix(_embed(Zc, cols, nf))),
+            _rows_at(Zc, cols, nf),
         ]
     ).tocsr()
     x_p = np.zeros(nf)
@@ -328,10 +328,10 @@ def _solve_constrained(K, f, T, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotat
     return U, info, residual
 
 
-def _embed(Zc, cols, nf):
-    out = np.zeros((nf, Zc.shape[1]))
-    out[cols] = Zc
-    return out
+def _rows_at(Zc, cols, nf):
+    """Sparse (nf, k) matrix whose rows ``cols`` are those of the dense ``Zc`` (no dense nf x k copy)."""
+    r, c = np.nonzero(Zc)
+    return sp.csr_matrix((Zc[r, c], (cols[r], c)), shape=(nf, Zc.shape[1]))
 
 
 def _check_interpolation(cell, shape, counts):
