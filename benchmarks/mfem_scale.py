@@ -2,11 +2,22 @@
 
 The 2D strip load of ``benchmarks/run.py`` (jittered hexagonal lattice,
 bottom fixed, sides on rollers, pressure on the top near the left edge),
-solved by the DEM and by MFEM on quad9 elements holding about
-``--per-element`` particles each.  Both timings start after contact
-detection.  Usage::
+solved by the DEM and by MFEM on structured meshes whose elements hold at
+least ``--per-element`` particles.  Every timing starts after contact
+detection; both solvers work to the same relative residual (1e-8).
 
-    python benchmarks/mfem_scale.py --n 100000 [--n 1000000]
+Two figures per method:
+
+* ``solution``: to the particle movements (and so the settlement): for the
+  DEM everything but its post stage, for MFEM ``solve_mfem(..., post=False)``
+  (element sums, nodal solve, interpolation at the particles);
+* ``with post``: plus the contact forces, particle stresses and
+  out-of-balance forces of every particle (the DEM's ``solve_dem`` as a whole;
+  ``solve_mfem(..., post=True)``, which also projects stresses on the nodes).
+
+Usage::
+
+    python benchmarks/mfem_scale.py --n 100000 [--n 1000000] [--mesh quad9:150 --mesh quad4:100]
 """
 
 from __future__ import annotations
@@ -29,40 +40,68 @@ from grainpolar.dem import solve_dem  # noqa: E402
 from grainpolar.mfem import structured_mesh  # noqa: E402
 from grainpolar.mfem.method import solve_mfem  # noqa: E402
 
+ORDERS = {"quad4": 1, "quad9": 2, "quad16": 3}
+RTOL = 1e-8
 
-def case(n: int, per_element: int) -> dict:
+
+def _problem(P):
+    ext = P.extent
+    sup = [Support({"ux": 0.0, "rot": 0.0}, side="left"), Support({"ux": 0.0}, side="right"),
+           Support({"ux": 0.0, "uy": 0.0}, side="bottom")]
+    ld = [PressureLoad("top", 1.0, 0.0, 0.1 * (ext[2] - ext[0]))]
+    return sup, ld, ld[0].reference_particle(P)
+
+
+def _mesh(P, spec: str):
+    name, per = spec.split(":")
+    ne = max(int(np.sqrt(P.n / int(per))), 1)
+    return structured_mesh(P.extent, (ne, ne), ORDERS[name]), f"{ne}x{ne} {name}"
+
+
+def case(n: int, meshes: list[str], post_for_all: bool) -> dict:
     P = packing(2, n)
     t0 = time.perf_counter()
     C = detect_contacts(P, 0.01)
     t_contacts = time.perf_counter() - t0
     S = springs(2)
-    ext = P.extent
-    sup = [Support({"ux": 0.0, "rot": 0.0}, side="left"), Support({"ux": 0.0}, side="right"),
-           Support({"ux": 0.0, "uy": 0.0}, side="bottom")]
-    ld = [PressureLoad("top", 1.0, 0.0, 0.1 * (ext[2] - ext[0]))]
-    ref = ld[0].reference_particle(P)
-    ne = max(int(np.sqrt(P.n / per_element)), 1)
-    mesh = structured_mesh(ext, (ne, ne), 2)
+    sup, ld, ref = _problem(P)
+    out = {"n_particles": P.n, "n_contacts": C.n, "contacts_s": t_contacts, "mfem": []}
+    for k, spec in enumerate(meshes):
+        mesh, label = _mesh(P, spec)
+        t0 = time.perf_counter()
+        m = solve_mfem(P, C, S, mesh, sup, ld, rtol=RTOL, post=False)
+        t_sol = time.perf_counter() - t0
+        row = {
+            "mesh": label, "particles_per_element": float(np.mean(m.particles_per_element)),
+            "min_particles_per_element": int(m.particles_per_element.min()),
+            "dofs": m.dofs, "solver": m.solve_info.method, "solution_s": t_sol, "stages_s": m.timings,
+            "settlement": float(-m.movements[ref, 1]),
+        }
+        if post_for_all or k == 0:
+            t0 = time.perf_counter()
+            mp = solve_mfem(P, C, S, mesh, sup, ld, rtol=RTOL, post=True)
+            row["with_post_s"] = time.perf_counter() - t0
+            row["post_s"] = mp.timings["post"]
+        out["mfem"].append(row)
     t0 = time.perf_counter()
-    m = solve_mfem(P, C, S, mesh, sup, ld)
-    t_mfem = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    d = solve_dem(P, C, S, sup, ld, rtol=1e-8)
+    d = solve_dem(P, C, S, sup, ld, rtol=RTOL)
     t_dem = time.perf_counter() - t0
-    return {
-        "n_particles": P.n, "n_contacts": C.n, "contacts_s": t_contacts,
-        "mesh": f"{ne}x{ne} quad9", "particles_per_element": float(np.mean(m.particles_per_element)),
-        "mfem_dofs": m.dofs, "dem_dofs": d.dofs,
-        "mfem_s": t_mfem, "mfem_stages_s": m.timings, "dem_s": t_dem, "dem_stages_s": d.timings,
-        "dem_over_mfem": t_dem / t_mfem,
-        "settlement_mfem": float(-m.movements[ref, 1]), "settlement_dem": float(-d.movements[ref, 1]),
-        "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
-    }
+    out["dem"] = {"dofs": d.dofs, "with_post_s": t_dem, "solution_s": t_dem - d.timings["post"],
+                  "stages_s": d.timings, "settlement": float(-d.movements[ref, 1])}
+    for row in out["mfem"]:
+        row["dem_over_mfem_solution"] = out["dem"]["solution_s"] / row["solution_s"]
+        if "with_post_s" in row:
+            row["dem_over_mfem_with_post"] = t_dem / row["with_post_s"]
+        row["settlement_error"] = row["settlement"] / out["dem"]["settlement"] - 1.0
+    out["peak_rss_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    return out
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, action="append", help="particle counts (default 1e5)")
-    ap.add_argument("--per-element", type=int, default=150)
+    ap.add_argument("--mesh", action="append", help="element:particles-per-element (default quad9:150)")
+    ap.add_argument("--post-for-all", action="store_true", help="time the post-processing for every mesh")
     a = ap.parse_args()
-    print(json.dumps([case(n, a.per_element) for n in (a.n or [100_000])], indent=1))
+    meshes = a.mesh or ["quad9:150"]
+    print(json.dumps([case(n, meshes, a.post_for_all) for n in (a.n or [100_000])], indent=1))

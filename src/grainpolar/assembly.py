@@ -30,6 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from .errors import SingularSystemError
+
 __all__ = [
     "BlockPattern",
     "block_pattern",
@@ -37,6 +39,7 @@ __all__ = [
     "assemble_blocks",
     "assemble_contact_stiffness",
     "spring_stiffness",
+    "apply_dirichlet",
 ]
 
 #: contacts per chunk of the fast path: the chunk's temporaries (a few dozen
@@ -470,3 +473,63 @@ def assemble_contact_stiffness(
     else:
         flat[pattern.diagonal] = 0.0
     return out
+
+
+def apply_dirichlet(K: sp.bsr_matrix, pattern: BlockPattern, f: np.ndarray, constrained: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Prescribe DOFs of a BSR system in place; returns the right-hand side.
+
+    Rows and columns of prescribed DOFs are zeroed, their diagonal kept, and
+    ``rhs = f - K u_c`` on the free DOFs, ``rhs = diag * u_c`` on the
+    prescribed ones, so the solution holds the prescribed values.  This keeps
+    the block structure (good for AMG) and the symmetry, and needs no copy of
+    the matrix.
+
+    Parameters
+    ----------
+    K : scipy.sparse.bsr_matrix, shape (n b, n b)
+        With the pattern ``pattern`` (diagonal blocks stored).
+    pattern : BlockPattern
+    f : ndarray, shape (n b,)
+    constrained : ndarray of bool, shape (n b,)
+    values : ndarray, shape (n b,)
+        Prescribed values (read where ``constrained``).
+
+    Returns
+    -------
+    ndarray, shape (n b,)
+
+    Raises
+    ------
+    SingularSystemError
+        A prescribed DOF without stiffness.
+    """
+    ndof = K.blocksize[0]
+    uc = np.where(constrained, values, 0.0)
+    rhs = f - K @ uc if uc.any() else np.array(f, dtype=float)  # K @ 0 = 0: skip the product
+    cm = constrained.reshape(-1, ndof)
+    if not cm.any():
+        return rhs
+    cols = K.indices
+    diag_vals = K.data[pattern.diagonal].diagonal(axis1=1, axis2=2).copy()
+    if np.any(diag_vals[cm] <= 0):
+        raise SingularSystemError("a supported DOF has no stiffness")
+    touched = cm.any(axis=1)
+    # the blocks in touched rows (contiguous ranges) or touched columns, without a
+    # row index for every stored block (np.repeat over all blocks: 0.3 s at 1e6 disks)
+    ptr = K.indptr
+    t_rows = np.flatnonzero(touched)
+    lengths = ptr[t_rows + 1] - ptr[t_rows]
+    starts = np.repeat(ptr[t_rows] - np.cumsum(lengths) + lengths, lengths)
+    in_rows = starts + np.arange(starts.size)
+    hit = np.union1d(in_rows, np.flatnonzero(touched[cols]))
+    rows_hit = np.searchsorted(ptr, hit, side="right") - 1
+    blk = K.data[hit]
+    blk[cm[rows_hit]] = 0.0  # rows
+    blk.transpose(0, 2, 1)[cm[cols[hit]]] = 0.0  # columns
+    K.data[hit] = blk
+    dd = K.data[pattern.diagonal]
+    p, k = np.nonzero(cm)
+    dd[p, k, k] = diag_vals[p, k]
+    K.data[pattern.diagonal] = dd
+    rhs[constrained] = diag_vals.ravel()[constrained] * uc[constrained]
+    return rhs

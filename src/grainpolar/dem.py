@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .assembly import assemble_contact_stiffness, block_pattern, spring_stiffness
+from .assembly import apply_dirichlet, assemble_contact_stiffness, block_pattern, spring_stiffness
 from .boundary import PressureLoad, constraints, load_vector
 from .contacts import Contacts
 from .diagnose import check_mechanisms, check_supported, contact_clusters
@@ -275,10 +275,7 @@ def solve_dem(
     u_c[cdofs] = cvals
     kept_dofs = (keep_rows[:, None] * ndof + np.arange(ndof)).ravel()
     uc, fk, cm = u_c[kept_dofs], f[kept_dofs], constrained[kept_dofs]
-    rhs = fk - K @ uc if uc.any() else fk.copy()  # K @ 0 = 0: skip the product
-    _apply_dirichlet(K, pattern, cm, ndof)
-    diag = K.data[pattern.diagonal].reshape(-1, ndof, ndof).diagonal(axis1=1, axis2=2).ravel()
-    rhs[cm] = diag[cm] * uc[cm]
+    rhs = apply_dirichlet(K, pattern, fk, cm, uc)
     near_null = rigid_body_modes(sub.centres)
     near_null[cm] = 0.0
     timings["constraints"] = time.perf_counter() - t0
@@ -322,36 +319,3 @@ def solve_dem(
         solve_info=info,
         timings=timings,
     )
-
-
-def _apply_dirichlet(K, pattern, constrained: np.ndarray, ndof: int) -> None:
-    """Zero the rows and columns of prescribed DOFs in place, keeping their diagonal.
-
-    Keeps the BSR block structure (good for AMG) and the matrix symmetric.
-    """
-    cm = constrained.reshape(-1, ndof)
-    if not cm.any():
-        return
-    cols = K.indices
-    diag_vals = K.data[pattern.diagonal].diagonal(axis1=1, axis2=2).copy()
-    touched = cm.any(axis=1)
-    # the blocks in touched rows (contiguous ranges) or touched columns, without a
-    # row index for every stored block (np.repeat over all blocks: 0.3 s at 1e6 disks)
-    ptr = K.indptr
-    t_rows = np.flatnonzero(touched)
-    lengths = ptr[t_rows + 1] - ptr[t_rows]
-    starts = np.repeat(ptr[t_rows] - np.cumsum(lengths) + lengths, lengths)
-    in_rows = starts + np.arange(starts.size)
-    hit = np.union1d(in_rows, np.flatnonzero(touched[cols]))
-    rows_hit = np.searchsorted(ptr, hit, side="right") - 1
-    blk = K.data[hit]
-    blk[cm[rows_hit]] = 0.0  # rows
-    blk.transpose(0, 2, 1)[cm[cols[hit]]] = 0.0  # columns
-    K.data[hit] = blk
-    dd = K.data[pattern.diagonal]
-    p, k = np.nonzero(cm)
-    v = diag_vals[p, k]
-    dd[p, k, k] = np.where(v > 0, v, 1.0)
-    K.data[pattern.diagonal] = dd
-    if np.any(diag_vals[cm] <= 0):
-        raise SingularSystemError("a supported DOF has no stiffness")  # unreachable after rattler removal

@@ -20,7 +20,9 @@ Each contact is seen twice, once from each particle: from ``i`` with
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
+from ._grouping import group_order
 from .contacts import Contacts
 from .packing import Packing
 from .springs import Springs, contact_stiffness
@@ -31,6 +33,8 @@ __all__ = [
     "fabric_operator",
     "incidences",
     "constitutive_tensors",
+    "tensor_factors",
+    "factors_to_tensors",
     "assembly_tensor",
     "particle_stresses",
     "average_stress",
@@ -165,43 +169,103 @@ def constitutive_tensors(packing: Packing, contacts: Contacts, springs: Springs)
     return _constitutive_tensors_general(packing, contacts, springs)
 
 
-def _constitutive_tensors_2d(packing: Packing, contacts: Contacts, springs: Springs) -> np.ndarray:
-    """2D closed form of eqn 36, without forming L per contact.
+#: Distinct entries of the symmetric factors of ``L^T K L = Q (x) (l l^T)`` in 2D.
+Q_PAIRS = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
+LL_PAIRS = ((0, 0), (0, 1), (1, 1))
+_CHUNK_INCIDENCES = 2**14  # incidences per chunk of the factor sums (cache-sized temporaries)
+
+
+def tensor_factors(packing: Packing, contacts: Contacts, springs: Springs) -> np.ndarray:
+    """2D particle tensors in Kronecker-factored form, ``2 V^a A^a = sum_c Q_c (x) (l l^T)_c``.
 
     In 2D ``L = M (x) l^T`` acting on the strain ordered by column,
     ``(e_j1, e_j2, g_j3)``, with ``M = [[1, 0, -rc2], [0, 1, rc1], [0, 0, 1]]``,
-    so ``L^T K L = (M^T K M) (x) (l l^T)``: six entries of ``Q = M^T K M``
-    times three of ``l l^T`` per incidence, summed by particle.
+    so ``L^T K L = (M^T K M) (x) (l l^T)`` (eqn 36 without forming L): six
+    entries of ``Q = M^T K M`` times three of ``l l^T`` per incidence, summed
+    by particle.  The ``k`` block of ``Q`` and ``l l^T`` are the same from both
+    particles of a contact; only the rotation entries depend on the
+    neighbour's contact vector ``r^c``.
+
+    Parameters
+    ----------
+    packing, contacts, springs
+        A 2D packing, its contacts and springs.
+
+    Returns
+    -------
+    ndarray, shape (N, 6, 3)
+        ``S[a, q, l] = sum_c Q_q l_l`` over the contacts of particle ``a``, with
+        ``q`` in :data:`Q_PAIRS` and ``l`` in :data:`LL_PAIRS`
+        [force * length, force * length^2, force * length^3 by entry].
     """
-    v = springs.values(contacts.n, 2)
-    particle, branch, arm, _ = incidences(contacts)
-    n = np.concatenate([contacts.normal, -contacts.normal])
-    kn, ks, gt = (np.concatenate([v[k], v[k]]) for k in ("kn", "ks", "gt"))
-    # k = kn nn + ks ss with s = (-n2, n1)
-    k11 = kn * n[:, 0] ** 2 + ks * n[:, 1] ** 2
-    k22 = kn * n[:, 1] ** 2 + ks * n[:, 0] ** 2
-    k12 = (kn - ks) * n[:, 0] * n[:, 1]
-    rc1, rc2 = arm[:, 0], arm[:, 1]
-    qa = -k11 * rc2 + k12 * rc1
-    qb = -k12 * rc2 + k22 * rc1
-    Q = {(0, 0): k11, (0, 1): k12, (1, 1): k22, (0, 2): qa, (1, 2): qb, (2, 2): -rc2 * qa + rc1 * qb + gt}
-    l1, l2 = branch[:, 0], branch[:, 1]
-    ll = {(0, 0): l1 * l1, (0, 1): l1 * l2, (1, 1): l2 * l2}
+    if packing.dim != 2:
+        raise ValueError("tensor_factors is the 2D closed form")
+    v = springs.values(contacts.n, 2, broadcast=False)  # scalars stay scalars: nothing to gather
     N = packing.n
-    sums = {}
-    for qk, qv in Q.items():
-        for lk, lv in ll.items():
-            sums[qk, lk] = np.bincount(particle, weights=qv * lv, minlength=N)
+    S = np.zeros((N, 6, 3))
+    # from i the neighbour is j (r^c = arm_j), from j it is i (r^c = arm_i)
+    for keys, arm in ((contacts.i, contacts.arm_j), (contacts.j, contacts.arm_i)):
+        _add_factor_sums(S, keys, arm, contacts, v)
+    return S
+
+
+def _add_factor_sums(S, keys, arm, contacts, v) -> None:
+    """Add one side's incidences to ``S`` (N, 6, 3), in chunks grouped by particle.
+
+    A grouped chunk touches a contiguous range of particles, so its 18 weighted
+    ``bincount`` sums are short and stay in cache, and every per-contact
+    quantity is computed inside the chunk (no contact-length temporaries: fresh
+    memory is slow to touch).  Measured at 1e6 disks: 0.55 s, against 1.6 s for
+    sums over the whole packing at once, 0.85 s for scipy sparse products
+    (per-call overhead) and 0.9 s for jagged-diagonal slots (every input gathered).
+    """
+    N = S.shape[0]
+    order = None
+    if not np.all(keys[1:] >= keys[:-1]):  # the i side comes sorted: slices, no gathers
+        order, _ = group_order(keys, N)
+    per_contact = {k: x for k, x in v.items() if np.ndim(x)}
+    for s0 in range(0, keys.size, _CHUNK_INCIDENCES):
+        c = slice(s0, s0 + _CHUNK_INCIDENCES) if order is None else order[s0 : s0 + _CHUNK_INCIDENCES]
+        p = keys[c]
+        lo, hi = int(p[0]), int(p[-1]) + 1
+        loc = p - lo
+        kn, ks, gt = (per_contact[k][c] if k in per_contact else v[k] for k in ("kn", "ks", "gt"))
+        nrm, br, rc = contacts.normal[c], contacts.branch[c], arm[c]
+        n1, n2 = nrm[:, 0], nrm[:, 1]
+        # k = kn nn + ks ss with s = (-n2, n1): the same for n and -n
+        n11, n12, n22 = n1 * n1, n1 * n2, n2 * n2
+        k11 = kn * n11 + ks * n22
+        k12 = (kn - ks) * n12
+        k22 = kn * n22 + ks * n11
+        r1, r2 = rc[:, 0], rc[:, 1]
+        qa = k12 * r1 - k11 * r2
+        qb = k22 * r1 - k12 * r2
+        q22 = r1 * qb - r2 * qa + gt
+        l1, l2 = br[:, 0], br[:, 1]
+        target = S[lo:hi]
+        for li, x in enumerate((l1 * l1, l1 * l2, l2 * l2)):
+            for q, w in enumerate((k11, k12, k22, qa, qb, q22)):
+                target[:, q, li] += np.bincount(loc, weights=w * x, minlength=hi - lo)
+
+
+def factors_to_tensors(S: np.ndarray) -> np.ndarray:
+    """Expand :func:`tensor_factors` into full (N, 6, 6) matrices in the project's component order."""
+    N = S.shape[0]
+    A = np.empty((N, 6, 6))
     # project order: e_ji at 2 j + i (i = column a < 2), g_j3 at 4 + j
     idx = lambda a, j: 2 * j + a if a < 2 else 4 + j  # noqa: E731
-    A = np.empty((N, 6, 6))
     for a in range(3):
         for b in range(3):
+            q = Q_PAIRS.index((min(a, b), max(a, b)))
             for j in range(2):
                 for k in range(2):
-                    qk = (min(a, b), max(a, b))
-                    lk = (min(j, k), max(j, k))
-                    A[:, idx(a, j), idx(b, k)] = sums[qk, lk]
+                    A[:, idx(a, j), idx(b, k)] = S[:, q, LL_PAIRS.index((min(j, k), max(j, k)))]
+    return A
+
+
+def _constitutive_tensors_2d(packing: Packing, contacts: Contacts, springs: Springs) -> np.ndarray:
+    """2D closed form of eqn 36 (see :func:`tensor_factors`)."""
+    A = factors_to_tensors(tensor_factors(packing, contacts, springs))
     return A / (2.0 * packing.particle_volumes)[:, None, None]
 
 

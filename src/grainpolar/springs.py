@@ -42,8 +42,11 @@ class Springs:
     gn: float | np.ndarray | None = None
     gs: float | np.ndarray | None = None
 
-    def values(self, n_contacts: int, dim: int) -> dict[str, np.ndarray]:
+    def values(self, n_contacts: int, dim: int, broadcast: bool = True) -> dict[str, np.ndarray]:
         """The constants as arrays of shape (C,), checked.
+
+        With ``broadcast=False`` a constant given as a scalar stays a 0-d array
+        (for kernels that need not gather it per contact).
 
         Raises
         ------
@@ -61,14 +64,14 @@ class Springs:
         out = {}
         for name in _NAMES_2D if dim == 2 else _NAMES_3D:
             v = np.asarray(raw[name], dtype=float)
-            if v.ndim == 0:
+            if v.ndim == 0 and broadcast:
                 v = np.full(n_contacts, float(v))
-            if v.shape != (n_contacts,):
+            if v.shape != (n_contacts,) and not (v.ndim == 0 and not broadcast):
                 msg = f"spring constant {name}: expected a scalar or {n_contacts} values (one per contact), got shape {v.shape}"
                 raise ParameterError(msg)
             if not np.all(np.isfinite(v)) or np.any(v < 0) or (name == "kn" and np.any(v == 0)):
                 need = "> 0" if name == "kn" else ">= 0"
-                bad = v[~(np.isfinite(v) & (v > 0 if name == "kn" else v >= 0))][0]
+                bad = np.atleast_1d(v)[~(np.isfinite(np.atleast_1d(v)) & (np.atleast_1d(v) > 0 if name == "kn" else np.atleast_1d(v) >= 0))][0]
                 msg = f"spring constant {name} must be finite and {need}, got {bad}"
                 raise ParameterError(msg)
             out[name] = v

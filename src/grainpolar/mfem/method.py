@@ -21,10 +21,11 @@ import scipy.sparse as sp
 
 from ..boundary import PointLoad, PressureLoad, constraints, dof_names, load_vector, side_axis
 from ..contacts import Contacts
+from ..assembly import apply_dirichlet
 from ..dem import DemResult, assemble_stiffness, contact_results, out_of_balance
 from ..errors import MeshError, ParameterError, SingularSystemError
 from ..kinematics import dofs_per_particle, rigid_body_modes
-from ..micropolar import constitutive_tensors
+from ..micropolar import constitutive_tensors, tensor_factors
 from ..packing import Packing
 from ..solvers import solve
 from ..springs import Springs, contact_stiffness
@@ -32,7 +33,8 @@ from .loads import pressure_nodal_forces
 from .locate import locate
 from .mesh import Mesh
 from .post import equilibrium_residuals, nodal_projection
-from .stiffness import assemble_elements, element_stiffness, element_zero_modes, interpolation_matrix
+from .moments import moment_stiffness
+from .stiffness import assemble_elements, interpolate, deficient_elements, element_pattern, element_stiffness, interpolation_matrix
 
 __all__ = ["MfemResult", "solve_mfem", "KINEMATICS"]
 
@@ -69,14 +71,15 @@ class MfemResult(DemResult):
     equilibrium: dict = field(default_factory=dict)
 
 
-def _check_elements(Ce, counts, n_rigid, rotation):
-    zero = element_zero_modes(Ce)
-    bad = np.flatnonzero(zero > n_rigid)
+def _check_elements(Ce, node_coords, counts, rotation):
+    bad, zero = deficient_elements(Ce, node_coords, rotation)
     if bad.size:
         e = int(bad[0])
+        d = node_coords.shape[-1]
+        n_rigid = (3 if d == 2 else 6) if rotation else d
         what = "" if rotation else " (without rotation)"
         msg = (
-            f"element {e} holds {int(counts[e])} particle(s): its stiffness{what} has {int(zero[e])} zero modes, "
+            f"element {e} holds {int(counts[e])} particle(s): its stiffness{what} has {int(zero[0])} zero modes, "
             f"more than the {n_rigid} rigid-body ones ({bad.size} such element(s)); use fewer or lower-order elements"
         )
         raise MeshError(msg)
@@ -95,6 +98,7 @@ def solve_mfem(
     support_mode: str = "nodes",
     solver: str = "auto",
     rtol: float = 1e-10,
+    post: bool = True,
 ) -> MfemResult:
     """Solve a boundary value problem by MFEM.
 
@@ -120,6 +124,14 @@ def solve_mfem(
     support_mode : {"nodes", "particles"}
     solver : str
         Linear solver back end.
+    rtol : float
+        Relative residual target of iterative solvers.
+    post : bool
+        Compute the particle-level fields (contact forces and particle stresses
+        from the interpolated movements, out-of-balance forces, nodal stresses,
+        eqn 48/49 residuals).  With ``False`` only the nodal solution, the
+        particle movements, the energy and the residual are set, and
+        ``relative``, ``forces``, ``stresses`` and ``out_of_balance`` are None.
 
     Returns
     -------
@@ -143,30 +155,47 @@ def solve_mfem(
 
     t0 = time.perf_counter()
     cell, xi = locate(mesh, packing.centres)
-    shape, dshape = mesh.element.shape(xi), mesh.physical_grad(cell, xi)
     counts = np.bincount(cell, minlength=E)
     if np.any(counts == 0):
         e = int(np.flatnonzero(counts == 0)[0])
         msg = f"{int(np.sum(counts == 0))} element(s) hold no particle (first: element {e}): the stiffness is singular"
         raise MeshError(msg)
+    shape = mesh.element.shape(xi)
+    # structured 2D meshes: element sums by moments (same numbers, no per-particle operators)
+    by_moments = mesh.structured is not None and d == 2 and kinematics == "affine"
+    dshape = None if by_moments else mesh.physical_grad(cell, xi)
     timings["locate"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    Kc = contact_stiffness(contacts, springs)
-    A = constitutive_tensors(packing, contacts, springs)
-    weighted = A * packing.particle_volumes[:, None, None]  # V^a A^a
-    Ce = element_stiffness(cell, shape, dshape, weighted, E, rotation=rotation)
-    n_rigid = (3 if d == 2 else 6) if rotation else d
-    _check_elements(Ce, counts, n_rigid, rotation)
+    if by_moments:
+        factors = tensor_factors(packing, contacts, springs)
+        Ce = moment_stiffness(cell, xi, factors, mesh.element, mesh.structured.spacing, E, rotation=rotation)
+        _check_elements(Ce, mesh.nodes[mesh.cells[0]], counts, rotation)
+    else:
+        A = constitutive_tensors(packing, contacts, springs)
+        weighted = A * packing.particle_volumes[:, None, None]  # V^a A^a
+        Ce = element_stiffness(cell, shape, dshape, weighted, E, rotation=rotation)
+        _check_elements(Ce, mesh.nodes[mesh.cells], counts, rotation)
     if kinematics == "interpolated":
         _check_interpolation(cell, shape, counts)
-    T_full = interpolation_matrix(mesh.cells[cell], shape, M, nd_full)
     node_dofs = (np.arange(M)[:, None] * nd_full + np.arange(ndof)).ravel()
-    T = T_full[:, node_dofs] if not rotation else T_full
+    T_cache = {}
+
+    def interpolation():
+        """Sparse T of eqn 53 over the solved nodal DOFs (built only when needed)."""
+        if "T" not in T_cache:
+            T_full = interpolation_matrix(mesh.cells[cell], shape, M, nd_full)
+            T_cache["T"] = T_full[:, node_dofs] if not rotation else T_full
+        return T_cache["T"]
+
+    pattern = None
     if kinematics == "affine":
-        K = assemble_elements(mesh.cells, Ce, M, ndof)
+        if "pattern" not in mesh._cache:
+            mesh._cache["pattern"] = element_pattern(mesh.cells, M)
+        K, pattern = assemble_elements(mesh.cells, Ce, M, ndof, mesh._cache["pattern"])
     else:
-        Kd, _ = assemble_stiffness(packing, contacts, springs, stiffness=Kc)
+        Kd, _ = assemble_stiffness(packing, contacts, springs)
+        T = interpolation()
         K = (T.T @ (Kd.tocsr() @ T)).tocsr()
     timings["assembly"] = time.perf_counter() - t0
 
@@ -174,9 +203,8 @@ def solve_mfem(
     t0 = time.perf_counter()
     f = np.zeros(M * ndof)
     point = [ld for ld in loads if isinstance(ld, PointLoad)]
-    f_particles = load_vector(packing, loads)  # the DEM-equivalent particle loads (for the balance)
     if point:
-        f += T.T @ load_vector(packing, point)
+        f += interpolation().T @ load_vector(packing, point)
     for ld in loads:
         if isinstance(ld, PressureLoad):
             iv, iv2 = ld.interval(packing)
@@ -220,58 +248,94 @@ def solve_mfem(
     timings["boundary"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    U, info, residual = _solve_constrained(K, f, T, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol)
+    T = interpolation() if pdofs.size else None
+    U, info, residual = _solve_constrained(K, pattern, f, T, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol)
     timings["solve"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     Un = U.reshape(M, ndof)
     nodal = np.zeros((M, nd_full))
     nodal[:, :ndof] = Un
-    movements = (T_full @ nodal.ravel()).reshape(packing.n, nd_full)
-    D, F, S, contact_energy = contact_results(packing, contacts, springs, movements, stiffness=Kc)
-    net = out_of_balance(packing, contacts, F, f_particles)
+    movements = interpolate(mesh, cell, shape, nodal)  # eqn 53 at the particle centres
+    Ue = Un[mesh.cells].reshape(E, -1)  # element DOFs node-major
+    if kinematics == "affine":  # K may hold the prescribed rows by now: the energy from the elements
+        energy = 0.5 * float(np.einsum("ei,eij,ej->", Ue, Ce, Ue, optimize=True))
+    else:
+        energy = 0.5 * float(U @ (K @ U))
+    timings["movements"] = time.perf_counter() - t0
+    result = MfemResult(
+        movements=movements,
+        relative=None,
+        forces=None,
+        stresses=None,
+        residual=residual,
+        energy=energy,
+        out_of_balance=None,
+        removed=np.zeros(packing.n, dtype=bool),
+        dofs=int(M * ndof),
+        seconds=0.0,
+        solve_info=info,
+        timings=timings,
+        extra={"kinematics": kinematics, "rotation": rotation},
+        mesh=mesh,
+        nodal=nodal,
+        particles_per_element=counts,
+    )
+    if post:
+        t0 = time.perf_counter()
+        if dshape is None:
+            dshape = mesh.physical_grad(cell, xi)
+        _post_process(result, packing, contacts, springs, loads, cell, shape, dshape)
+        timings["post"] = time.perf_counter() - t0
+    result.seconds = time.perf_counter() - t_start
+    log.info("MFEM (%s%s): %d DOFs, %.2f s", kinematics, "" if rotation else ", no rotation", U.size, result.seconds)
+    return result
+
+
+def _post_process(result, packing, contacts, springs, loads, cell, shape, dshape) -> None:
+    """Particle-level fields of an MFEM solution: contact forces from the interpolated
+    movements, particle stresses, out-of-balance forces, nodal stresses, eqn 48/49 residuals."""
+    d = packing.dim
+    Kc = contact_stiffness(contacts, springs)
+    D, F, S, contact_energy = contact_results(packing, contacts, springs, result.movements, stiffness=Kc)
+    net = out_of_balance(packing, contacts, F, load_vector(packing, loads))
     mean_f = float(np.mean(np.linalg.norm(F[:, :d], axis=1))) if contacts.n else 1.0
     force_net = np.linalg.norm(net[:, :d], axis=1)
-    balance = {
+    result.balance = {
         "max": float(force_net.max() / mean_f) if mean_f > 0 else 0.0,
         "rms": float(np.sqrt(np.mean(force_net**2)) / mean_f) if mean_f > 0 else 0.0,
     }
-    nodal_S = nodal_projection(mesh, cell, shape, packing.particle_volumes, S)
-    equilibrium = equilibrium_residuals(mesh, cell, shape, dshape, nodal_S, packing)
-    energy = 0.5 * float(U @ (K @ U))
-    timings["post"] = time.perf_counter() - t0
-    log.info("MFEM (%s%s): %d DOFs, %.2f s", kinematics, "" if rotation else ", no rotation", U.size, time.perf_counter() - t_start)
-    return MfemResult(
-        movements=movements,
-        relative=D,
-        forces=F,
-        stresses=S,
-        residual=residual,
-        energy=energy,
-        out_of_balance=net,
-        removed=np.zeros(packing.n, dtype=bool),
-        dofs=int(M * ndof),
-        seconds=time.perf_counter() - t_start,
-        solve_info=info,
-        timings=timings,
-        extra={"contact_energy": contact_energy, "kinematics": kinematics, "rotation": rotation},
-        mesh=mesh,
-        nodal=nodal,
-        nodal_stresses=nodal_S,
-        particles_per_element=counts,
-        balance=balance,
-        equilibrium=equilibrium,
-    )
+    result.relative, result.forces, result.stresses, result.out_of_balance = D, F, S, net
+    result.nodal_stresses = nodal_projection(result.mesh, cell, shape, packing.particle_volumes, S)
+    result.equilibrium = equilibrium_residuals(result.mesh, cell, shape, dshape, result.nodal_stresses, packing)
+    result.extra["contact_energy"] = contact_energy
 
 
-def _solve_constrained(K, f, T, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol):
+def _solve_constrained(K, pattern, f, T, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol):
     """Solve ``K U = f`` with nodal DOFs prescribed and particle constraints ``T_s U = g``.
 
-    Nodal constraints are eliminated; particle constraints by a null-space
+    Nodal constraints are applied in place when ``K`` is a BSR matrix with its
+    ``pattern`` (the matrix is changed), else eliminated; particle constraints by a null-space
     basis from the SVD of their (dense) rows over the columns they touch.
     Returns ``(U, info, residual)``.
     """
     n = K.shape[0]
+    near = rigid_body_modes(mesh.nodes)
+    if not rotation:  # only the translations remain rigid motions when w = 0
+        near = near.reshape(mesh.num_nodes, -1, near.shape[1])[:, :d, :d].reshape(-1, d)
+    if pdofs.size == 0 and pattern is not None:
+        # prescribed nodal DOFs in place: the BSR block structure stays (AMG works per node)
+        constrained = np.zeros(n, dtype=bool)
+        constrained[cdofs] = True
+        values = np.zeros(n)
+        values[cdofs] = cvals
+        rhs = apply_dirichlet(K, pattern, f, constrained, values)
+        near[cdofs] = 0.0
+        _check_free_modes(K, near, ndof)
+        U, info = solve(K, rhs, method=solver, dim=d, near_null=near, rtol=rtol)
+        residual = float(np.linalg.norm(K @ U - rhs) / (np.linalg.norm(rhs) or 1.0))
+        return U, info, residual
+    K = K.tocsr()
     U = np.zeros(n)
     U[cdofs] = cvals
     free = np.ones(n, dtype=bool)
@@ -280,9 +344,6 @@ def _solve_constrained(K, f, T, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotat
     Kff = K[fidx][:, fidx].tocsr()
     rhs = f[fidx] - K[fidx] @ U
     if pdofs.size == 0:
-        near = rigid_body_modes(mesh.nodes)
-        if not rotation:  # only the translations remain rigid motions when w = 0
-            near = near.reshape(mesh.num_nodes, -1, near.shape[1])[:, :d, :d].reshape(-1, d)
         _check_free_modes(Kff, near[fidx], ndof)
         x, info = solve(Kff, rhs, method=solver, dim=d, near_null=near[fidx], rtol=rtol)
         U[fidx] = x

@@ -15,14 +15,20 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from .._grouping import group_order, segment_products
+from ..assembly import block_pattern
+from ..kinematics import dofs_per_particle, rigid_body_modes
 from ..micropolar import n_components
 
 __all__ = [
+    "interpolate",
     "interpolation_matrix",
     "strain_operator",
     "element_stiffness",
     "assemble_elements",
+    "element_pattern",
     "element_zero_modes",
+    "deficient_elements",
 ]
 
 _CHUNK_BYTES = 64 * 2**20  # bound on the per-chunk (P, ne, ne) work array
@@ -51,6 +57,27 @@ def interpolation_matrix(cells: np.ndarray, shape: np.ndarray, n_nodes: int, ndo
     cols = cells[:, :, None] * ndof + np.arange(ndof)[None, None, :]
     vals = np.broadcast_to(shape[:, :, None], (N, nen, ndof))
     return sp.csr_matrix((vals.ravel(), (rows.ravel(), cols.ravel())), shape=(N * ndof, n_nodes * ndof))
+
+
+def interpolate(mesh, cell: np.ndarray, shape: np.ndarray, nodal: np.ndarray) -> np.ndarray:
+    """Nodal values interpolated at the particles, ``sum_p Phi^p(x_a) v^p`` (eqn 53).
+
+    Parameters
+    ----------
+    mesh : Mesh
+    cell : ndarray of int, shape (N,)
+    shape : ndarray, shape (N, nen)
+        Shape functions at the particle centres.
+    nodal : ndarray, shape (M, k)
+
+    Returns
+    -------
+    ndarray, shape (N, k)
+    """
+    N, nen = shape.shape
+    # one sparse product (rows need no sorting) instead of an (N, nen, k) gather
+    T0 = sp.csr_matrix((shape.ravel(), mesh.cells[cell].ravel(), np.arange(0, N * nen + 1, nen)), shape=(N, mesh.num_nodes))
+    return np.asarray(T0 @ nodal)
 
 
 def strain_operator(shape: np.ndarray, dshape: np.ndarray, rotation: bool = True) -> np.ndarray:
@@ -130,50 +157,75 @@ def element_stiffness(
     ne = nen * ndof
     m = weighted_tensors.shape[1]
     Ce = np.zeros((n_elements, ne, ne))
-    # Particles sorted by element and padded to the fullest element's count, so that each
-    # element's sum is one matrix product B_e^T (M B)_e with a long inner dimension (BLAS)
-    # instead of a stack of tiny per-particle products.
-    order = np.argsort(cell, kind="stable")
-    counts = np.bincount(cell, minlength=n_elements)
-    first = np.cumsum(counts) - counts
-    slot = np.arange(N) - first[cell[order]]
-    n_max = max(int(counts.max()), 1)
-    per_element = 2 * 8 * n_max * m * ne
-    chunk = max(1, _CHUNK_BYTES // per_element)
-    for e0 in range(0, n_elements, chunk):
-        e1 = min(e0 + chunk, n_elements)
-        a, b = first[e0], first[e1 - 1] + counts[e1 - 1]
-        sel = order[a:b]
+    order, counts = group_order(cell, n_elements)
+    ends = np.cumsum(counts)
+    # element ranges whose particles' operators (B and (V A) B) fit the chunk budget
+    per_chunk = max(1, _CHUNK_BYTES // (2 * 8 * m * ne))
+    e0 = 0
+    while e0 < n_elements:
+        lo = ends[e0] - counts[e0]
+        e1 = max(e0 + 1, int(np.searchsorted(ends, lo + per_chunk, side="right")))
+        sel = order[lo : ends[e1 - 1]]
         B = strain_operator(shape[sel], dshape[sel], rotation)  # (P, m, ne)
-        MB = np.matmul(weighted_tensors[sel], B)
-        Bp = np.zeros((e1 - e0, n_max, m, ne))
-        MBp = np.zeros_like(Bp)
-        Bp[cell[sel] - e0, slot[a:b]] = B
-        MBp[cell[sel] - e0, slot[a:b]] = MB
-        Bp = Bp.reshape(e1 - e0, n_max * m, ne)
-        Ce[e0:e1] = np.matmul(np.swapaxes(Bp, 1, 2), MBp.reshape(e1 - e0, n_max * m, ne))
+        Ce[e0:e1] = segment_products(cell[sel] - e0, B, np.matmul(weighted_tensors[sel], B), e1 - e0)
+        e0 = e1
     return 0.5 * (Ce + np.swapaxes(Ce, 1, 2))
 
 
-def assemble_elements(cells: np.ndarray, Ce: np.ndarray, n_nodes: int, ndof: int) -> sp.csr_matrix:
-    """Global stiffness from element matrices (one COO -> CSR pass sums duplicates).
+def element_pattern(cells: np.ndarray, n_nodes: int):
+    """BSR block pattern of a mesh's stiffness and where each element block goes.
+
+    Parameters
+    ----------
+    cells : ndarray of int, shape (E, nen)
+    n_nodes : int
+
+    Returns
+    -------
+    pattern : grainpolar.assembly.BlockPattern
+        Node pairs sharing an element, plus the diagonal.
+    slots : ndarray of int, shape (E, nen, nen)
+        Storage slot of the block (node a, node b) of each element.
+    """
+    E, nen = cells.shape
+    p = np.broadcast_to(cells[:, :, None], (E, nen, nen)).ravel()
+    q = np.broadcast_to(cells[:, None, :], (E, nen, nen)).ravel()
+    lo, hi = np.minimum(p, q), np.maximum(p, q)
+    off = lo != hi
+    pairs, inverse = np.unique(lo[off] * n_nodes + hi[off], return_inverse=True)
+    pattern = block_pattern(pairs // n_nodes, pairs % n_nodes, n_nodes)
+    slots = pattern.diagonal[p]
+    slots[off] = np.where(p[off] < q[off], pattern.upper[inverse], pattern.lower[inverse])
+    return pattern, slots.reshape(E, nen, nen)
+
+
+def assemble_elements(cells: np.ndarray, Ce: np.ndarray, n_nodes: int, ndof: int, pattern=None):
+    """Global stiffness from element matrices, as BSR with the nodal DOF block size.
 
     Parameters
     ----------
     cells : ndarray of int, shape (E, nen)
     Ce : ndarray, shape (E, nen * ndof, nen * ndof)
+        Local DOFs node-major.
     n_nodes, ndof : int
+    pattern : tuple, optional
+        :func:`element_pattern` of ``cells`` (it depends on the mesh only: pass
+        it to reuse it).
 
     Returns
     -------
-    scipy.sparse.csr_matrix, shape (M * ndof, M * ndof)
+    K : scipy.sparse.bsr_matrix, shape (M * ndof, M * ndof)
+        Sorted indices, every diagonal block stored.
+    pattern : grainpolar.assembly.BlockPattern
     """
     E, nen = cells.shape
-    dofs = (cells[:, :, None] * ndof + np.arange(ndof)).reshape(E, -1)
-    rows = np.broadcast_to(dofs[:, :, None], Ce.shape).ravel()
-    cols = np.broadcast_to(dofs[:, None, :], Ce.shape).ravel()
-    n = n_nodes * ndof
-    return sp.coo_matrix((Ce.ravel(), (rows, cols)), shape=(n, n)).tocsr()
+    bp, slots = pattern if pattern is not None else element_pattern(cells, n_nodes)
+    blocks = Ce.reshape(E, nen, ndof, nen, ndof).transpose(0, 1, 3, 2, 4).reshape(-1, ndof * ndof)
+    flat = slots.ravel()
+    data = np.empty((bp.n_blocks, ndof * ndof))
+    for k in range(ndof * ndof):
+        data[:, k] = np.bincount(flat, weights=blocks[:, k], minlength=bp.n_blocks)
+    return bp.matrix(data.reshape(-1, ndof, ndof)), bp
 
 
 def element_zero_modes(Ce: np.ndarray, rel_tol: float = 1e-9) -> np.ndarray:
@@ -181,3 +233,53 @@ def element_zero_modes(Ce: np.ndarray, rel_tol: float = 1e-9) -> np.ndarray:
     w = np.linalg.eigvalsh(Ce)
     scale = np.maximum(np.abs(w).max(axis=1), np.finfo(float).tiny)
     return np.sum(w <= rel_tol * scale[:, None], axis=1)
+
+
+def deficient_elements(Ce: np.ndarray, node_coords: np.ndarray, rotation: bool, rel_tol: float = 1e-9):
+    """Elements whose stiffness has zero modes beyond the rigid-body motions.
+
+    The rigid modes ``R`` of each element's nodes are added with a penalty,
+    ``Ce + s R R^T``: that matrix is positive definite exactly when the rigid
+    modes are the only zero modes.  A batched Cholesky (10x cheaper than the
+    eigenvalues) screens all elements; the eigenvalues of the few that fail it
+    or show a pivot below ``rel_tol`` decide.
+
+    Parameters
+    ----------
+    Ce : ndarray, shape (E, ne, ne)
+        Element matrices, local DOFs node-major.
+    node_coords : ndarray, shape (E, nen, d) or (nen, d)
+        Node coordinates of each element (one set for congruent elements).
+    rotation : bool
+        Whether the nodal DOFs include rotations.
+    rel_tol : float
+
+    Returns
+    -------
+    bad : ndarray of int
+        Deficient elements.
+    zero : ndarray of int, shape (bad.size,)
+        Their numbers of zero modes (rigid ones included).
+    """
+    E, ne, _ = Ce.shape
+    x = np.broadcast_to(node_coords, (E,) + node_coords.shape[-2:])
+    nen, d = x.shape[1:]
+    R = rigid_body_modes(x.reshape(-1, d) - np.repeat(x.mean(axis=1), nen, axis=0))
+    nd = dofs_per_particle(d)
+    R = R.reshape(E, nen, nd, -1)
+    if not rotation:
+        R = R[:, :, :d, :d]
+    R = np.linalg.qr(R.reshape(E, ne, -1))[0]
+    scale = np.abs(np.diagonal(Ce, axis1=1, axis2=2)).max(axis=1)
+    P = Ce + scale[:, None, None] * np.matmul(R, np.swapaxes(R, 1, 2))
+    try:
+        L = np.linalg.cholesky(P)
+        piv = np.diagonal(L, axis1=1, axis2=2) ** 2
+        suspect = np.flatnonzero(piv.min(axis=1) <= 10 * rel_tol * scale)
+    except np.linalg.LinAlgError:
+        suspect = np.arange(E)
+    if suspect.size == 0:
+        return suspect, suspect
+    zero = element_zero_modes(Ce[suspect], rel_tol)
+    keep = zero > R.shape[2]
+    return suspect[keep], zero[keep]
