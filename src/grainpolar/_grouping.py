@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["group_order", "padded_groups", "segment_products"]
+__all__ = ["group_order", "add_by_key", "padded_groups", "segment_products"]
 
+_CHUNK_ROWS = 2**14  # rows per chunk of add_by_key: its temporaries stay in cache
 _CHUNK_BYTES = 8 * 2**20  # one chunk's padded work arrays: reused by the allocator, near the cache
 
 
@@ -36,6 +37,43 @@ def group_order(keys: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarray]:
     m = sp.csr_matrix((np.arange(P, dtype=np.int64), keys, np.arange(P + 1)), shape=(P, n_keys), copy=False)
     t = m.tocsc()
     return np.asarray(t.data, dtype=np.int64), np.diff(t.indptr).astype(np.int64)
+
+
+def add_by_key(out: np.ndarray, keys: np.ndarray, values) -> None:
+    """``out[keys[k], col] += value_col(k)`` for per-row values computed chunk by chunk.
+
+    Rows are taken in chunks grouped by key, so each chunk touches a
+    contiguous range of ``out`` and its weighted ``bincount`` sums are short and
+    stay in cache; the values are computed inside the chunk, so no
+    temporaries as long as ``keys`` exist (fresh memory is slow to touch).
+    Keys that come sorted (the ``i`` side of contacts) are read in slices,
+    without gathers.
+
+    Parameters
+    ----------
+    out : ndarray, shape (n, K)
+        Accumulated in place.
+    keys : ndarray of int, shape (P,)
+        Values in ``[0, n)``.
+    values : callable
+        ``values(rows)`` with ``rows`` a slice or an index array into the
+        ``P`` rows; returns (or yields) ``K`` arrays of the chunk's length (or
+        scalars), column by column.
+    """
+    n = out.shape[0]
+    if keys.size == 0:
+        return
+    order = None if np.all(keys[1:] >= keys[:-1]) else group_order(keys, n)[0]
+    for s0 in range(0, keys.size, _CHUNK_ROWS):
+        rows = slice(s0, s0 + _CHUNK_ROWS) if order is None else order[s0 : s0 + _CHUNK_ROWS]
+        p = keys[rows]
+        lo, hi = int(p[0]), int(p[-1]) + 1
+        loc = p - lo
+        target = out[lo:hi]
+        for col, w in enumerate(values(rows)):
+            if np.ndim(w) == 0:
+                w = np.full(loc.size, float(w))
+            target[:, col] += np.bincount(loc, weights=w, minlength=hi - lo)
 
 
 def padded_groups(keys: np.ndarray, n_keys: int, row_bytes: int, chunk_bytes: int = _CHUNK_BYTES):

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._grouping import add_by_key
 from .assembly import apply_dirichlet, assemble_contact_stiffness, block_pattern, spring_stiffness
 from .boundary import PressureLoad, constraints, load_vector
 from .contacts import Contacts
@@ -123,19 +124,24 @@ def out_of_balance(packing: Packing, contacts: Contacts, forces: np.ndarray, f_e
     ndarray, shape (N, ndof)
     """
     d = packing.dim
-    f, m = forces[:, :d], forces[:, d:]
-    if d == 2:
-        mi = m[:, 0] + contacts.arm_i[:, 0] * f[:, 1] - contacts.arm_i[:, 1] * f[:, 0]
-        mj = -m[:, 0] - (contacts.arm_j[:, 0] * f[:, 1] - contacts.arm_j[:, 1] * f[:, 0])
-        on_i = np.concatenate([f, mi[:, None]], axis=1)
-        on_j = np.concatenate([-f, mj[:, None]], axis=1)
-    else:
-        on_i = np.concatenate([f, m + np.cross(contacts.arm_i, f)], axis=1)
-        on_j = np.concatenate([-f, -m - np.cross(contacts.arm_j, f)], axis=1)
     net = f_ext.reshape(packing.n, -1).copy()
-    for k in range(net.shape[1]):
-        net[:, k] += np.bincount(contacts.i, weights=on_i[:, k], minlength=packing.n)
-        net[:, k] += np.bincount(contacts.j, weights=on_j[:, k], minlength=packing.n)
+
+    def side(arm, sign):
+        def values(c):
+            f, m, r = forces[c, :d], forces[c, d:], arm[c]
+            for k in range(d):
+                yield sign * f[:, k]
+            if d == 2:
+                yield sign * (m[:, 0] + r[:, 0] * f[:, 1] - r[:, 1] * f[:, 0])
+            else:
+                mr = m + np.cross(r, f)
+                for k in range(3):
+                    yield sign * mr[:, k]
+
+        return values
+
+    add_by_key(net, contacts.i, side(contacts.arm_i, 1.0))
+    add_by_key(net, contacts.j, side(contacts.arm_j, -1.0))
     return net
 
 

@@ -20,9 +20,8 @@ Each contact is seen twice, once from each particle: from ``i`` with
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
-from ._grouping import group_order
+from ._grouping import add_by_key
 from .contacts import Contacts
 from .packing import Packing
 from .springs import Springs, contact_stiffness
@@ -172,7 +171,6 @@ def constitutive_tensors(packing: Packing, contacts: Contacts, springs: Springs)
 #: Distinct entries of the symmetric factors of ``L^T K L = Q (x) (l l^T)`` in 2D.
 Q_PAIRS = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
 LL_PAIRS = ((0, 0), (0, 1), (1, 1))
-_CHUNK_INCIDENCES = 2**14  # incidences per chunk of the factor sums (cache-sized temporaries)
 
 
 def tensor_factors(packing: Packing, contacts: Contacts, springs: Springs) -> np.ndarray:
@@ -201,51 +199,35 @@ def tensor_factors(packing: Packing, contacts: Contacts, springs: Springs) -> np
     if packing.dim != 2:
         raise ValueError("tensor_factors is the 2D closed form")
     v = springs.values(contacts.n, 2, broadcast=False)  # scalars stay scalars: nothing to gather
-    N = packing.n
-    S = np.zeros((N, 6, 3))
-    # from i the neighbour is j (r^c = arm_j), from j it is i (r^c = arm_i)
-    for keys, arm in ((contacts.i, contacts.arm_j), (contacts.j, contacts.arm_i)):
-        _add_factor_sums(S, keys, arm, contacts, v)
-    return S
-
-
-def _add_factor_sums(S, keys, arm, contacts, v) -> None:
-    """Add one side's incidences to ``S`` (N, 6, 3), in chunks grouped by particle.
-
-    A grouped chunk touches a contiguous range of particles, so its 18 weighted
-    ``bincount`` sums are short and stay in cache, and every per-contact
-    quantity is computed inside the chunk (no contact-length temporaries: fresh
-    memory is slow to touch).  Measured at 1e6 disks: 0.55 s, against 1.6 s for
-    sums over the whole packing at once, 0.85 s for scipy sparse products
-    (per-call overhead) and 0.9 s for jagged-diagonal slots (every input gathered).
-    """
-    N = S.shape[0]
-    order = None
-    if not np.all(keys[1:] >= keys[:-1]):  # the i side comes sorted: slices, no gathers
-        order, _ = group_order(keys, N)
     per_contact = {k: x for k, x in v.items() if np.ndim(x)}
-    for s0 in range(0, keys.size, _CHUNK_INCIDENCES):
-        c = slice(s0, s0 + _CHUNK_INCIDENCES) if order is None else order[s0 : s0 + _CHUNK_INCIDENCES]
-        p = keys[c]
-        lo, hi = int(p[0]), int(p[-1]) + 1
-        loc = p - lo
-        kn, ks, gt = (per_contact[k][c] if k in per_contact else v[k] for k in ("kn", "ks", "gt"))
-        nrm, br, rc = contacts.normal[c], contacts.branch[c], arm[c]
-        n1, n2 = nrm[:, 0], nrm[:, 1]
-        # k = kn nn + ks ss with s = (-n2, n1): the same for n and -n
-        n11, n12, n22 = n1 * n1, n1 * n2, n2 * n2
-        k11 = kn * n11 + ks * n22
-        k12 = (kn - ks) * n12
-        k22 = kn * n22 + ks * n11
-        r1, r2 = rc[:, 0], rc[:, 1]
-        qa = k12 * r1 - k11 * r2
-        qb = k22 * r1 - k12 * r2
-        q22 = r1 * qb - r2 * qa + gt
-        l1, l2 = br[:, 0], br[:, 1]
-        target = S[lo:hi]
-        for li, x in enumerate((l1 * l1, l1 * l2, l2 * l2)):
-            for q, w in enumerate((k11, k12, k22, qa, qb, q22)):
-                target[:, q, li] += np.bincount(loc, weights=w * x, minlength=hi - lo)
+    S = np.zeros((packing.n, 18))
+
+    def side(arm):
+        def values(c):
+            kn, ks, gt = (per_contact[k][c] if k in per_contact else v[k] for k in ("kn", "ks", "gt"))
+            nrm, br, rc = contacts.normal[c], contacts.branch[c], arm[c]
+            n1, n2 = nrm[:, 0], nrm[:, 1]
+            # k = kn nn + ks ss with s = (-n2, n1): the same for n and -n
+            n11, n12, n22 = n1 * n1, n1 * n2, n2 * n2
+            k11 = kn * n11 + ks * n22
+            k12 = (kn - ks) * n12
+            k22 = kn * n22 + ks * n11
+            r1, r2 = rc[:, 0], rc[:, 1]
+            qa = k12 * r1 - k11 * r2
+            qb = k22 * r1 - k12 * r2
+            q22 = r1 * qb - r2 * qa + gt
+            l1, l2 = br[:, 0], br[:, 1]
+            ll = (l1 * l1, l1 * l2, l2 * l2)
+            for w in (k11, k12, k22, qa, qb, q22):  # column q * 3 + l
+                for x in ll:
+                    yield w * x
+
+        return values
+
+    # from i the neighbour is j (r^c = arm_j), from j it is i (r^c = arm_i)
+    add_by_key(S, contacts.i, side(contacts.arm_j))
+    add_by_key(S, contacts.j, side(contacts.arm_i))
+    return S.reshape(-1, 6, 3)
 
 
 def factors_to_tensors(S: np.ndarray) -> np.ndarray:
@@ -312,22 +294,31 @@ def particle_stresses(packing: Packing, contacts: Contacts, forces: np.ndarray) 
         [force/length^(d-1) and force/length^(d-2)].
     """
     d = packing.dim
-    particle, branch, arm, sign = incidences(contacts)
-    F = np.concatenate([forces, -forces])
-    f, mom = F[:, :d], F[:, d:]
-    sig = branch[:, :, None] * f[:, None, :]  # l_j f_k
-    if d == 2:
-        # (r^c x f)_3 = rc1 f2 - rc2 f1
-        couple = mom[:, 0] + arm[:, 0] * f[:, 1] - arm[:, 1] * f[:, 0]
-        mu = branch * couple[:, None]  # m_j3 = l_j (...)
-        vals = np.concatenate([sig.reshape(-1, 4), mu], axis=1)
-    else:
-        couple = mom + np.cross(arm, f)
-        mu = branch[:, :, None] * couple[:, None, :]
-        vals = np.concatenate([sig.reshape(-1, 9), mu.reshape(-1, 9)], axis=1)
-    S = np.zeros((packing.n, vals.shape[1]))
-    for c in range(vals.shape[1]):
-        S[:, c] = np.bincount(particle, weights=vals[:, c], minlength=packing.n)
+    n_sig = d * d
+    S = np.zeros((packing.n, 2 * n_sig if d == 3 else 6))
+
+    def side(arm):
+        # s_jk = l_j f_k is the same from both particles ((-l)(-f)); the couple term
+        # m_jk = l_j (m + r^c x f)_k uses the neighbour's contact vector r^c
+        def values(c):
+            l, f, mom, rc = contacts.branch[c], forces[c, :d], forces[c, d:], arm[c]
+            for j in range(d):
+                for k in range(d):
+                    yield l[:, j] * f[:, k]
+            if d == 2:
+                couple = mom[:, 0] + rc[:, 0] * f[:, 1] - rc[:, 1] * f[:, 0]
+                for j in range(2):
+                    yield l[:, j] * couple
+            else:
+                couple = mom + np.cross(rc, f)
+                for j in range(3):
+                    for k in range(3):
+                        yield l[:, j] * couple[:, k]
+
+        return values
+
+    add_by_key(S, contacts.i, side(contacts.arm_j))
+    add_by_key(S, contacts.j, side(contacts.arm_i))
     return S / (2.0 * packing.particle_volumes)[:, None]
 
 

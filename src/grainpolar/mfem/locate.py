@@ -131,7 +131,7 @@ def _locate_general(mesh: Mesh, points: np.ndarray, tol: float, k: int):
 
 def _locate_chunk(mesh, points, tol, k, data, cell, xi) -> None:
     """Fill the views ``cell`` (-1 where not found) and ``xi`` for one chunk of points."""
-    P, E = len(points), mesh.num_cells
+    E = mesh.num_cells
 
     # pass 1: the k nearest centres, nearest first; most points sit in the
     # cell of the nearest centre, so later ranks see only the few left over

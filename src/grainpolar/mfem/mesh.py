@@ -281,6 +281,8 @@ class Mesh:
         """
         cell_idx, xi = self._points(cell_idx, xi)
         grad_ref = self.element.grad(xi)
+        if self.structured is not None:  # every cell the same axis-aligned box: J = diag(h / 2)
+            return grad_ref * (2.0 / self.structured.spacing)
         jac = self._jacobian(cell_idx, grad_ref)
         det = np.linalg.det(jac)
         scale = np.max(np.abs(jac), axis=(1, 2)) ** self.dim

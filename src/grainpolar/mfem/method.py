@@ -21,14 +21,14 @@ import scipy.sparse as sp
 
 from ..boundary import PointLoad, PressureLoad, constraints, dof_names, load_vector, side_axis
 from ..contacts import Contacts
-from ..assembly import apply_dirichlet
+from ..assembly import apply_dirichlet, spring_stiffness
 from ..dem import DemResult, assemble_stiffness, contact_results, out_of_balance
 from ..errors import MeshError, ParameterError, SingularSystemError
 from ..kinematics import dofs_per_particle, rigid_body_modes
 from ..micropolar import constitutive_tensors, tensor_factors
 from ..packing import Packing
 from ..solvers import solve
-from ..springs import Springs, contact_stiffness
+from ..springs import Springs
 from .loads import pressure_nodal_forces
 from .locate import locate
 from .mesh import Mesh
@@ -296,7 +296,7 @@ def _post_process(result, packing, contacts, springs, loads, cell, shape, dshape
     """Particle-level fields of an MFEM solution: contact forces from the interpolated
     movements, particle stresses, out-of-balance forces, nodal stresses, eqn 48/49 residuals."""
     d = packing.dim
-    Kc = contact_stiffness(contacts, springs)
+    Kc = spring_stiffness(contacts, springs)  # = contact_stiffness, bit for bit, faster
     D, F, S, contact_energy = contact_results(packing, contacts, springs, result.movements, stiffness=Kc)
     net = out_of_balance(packing, contacts, F, load_vector(packing, loads))
     mean_f = float(np.mean(np.linalg.norm(F[:, :d], axis=1))) if contacts.n else 1.0

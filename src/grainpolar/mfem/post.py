@@ -6,7 +6,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
+from .._grouping import segment_products
 from .mesh import Mesh
+from .stiffness import assemble_elements, element_pattern, particle_matrix
 
 __all__ = ["nodal_projection", "equilibrium_residuals"]
 
@@ -30,13 +32,15 @@ def nodal_projection(mesh: Mesh, cell, shape, weights, values) -> np.ndarray:
     ndarray, shape (M, k)
     """
     N, nen = shape.shape
-    T0 = sp.csr_matrix(
-        (shape.ravel(), (np.repeat(np.arange(N), nen), mesh.cells[cell].ravel())), shape=(N, mesh.num_nodes)
-    )
-    W = sp.diags(weights)
-    G = (T0.T @ W @ T0).tocsc()
+    # the Gram matrix by element sums, assembled on the mesh's (cached) block pattern
+    Ge = segment_products(cell, (weights[:, None] * shape)[:, None, :], shape[:, None, :], mesh.num_cells)
+    if "pattern" not in mesh._cache:
+        mesh._cache["pattern"] = element_pattern(mesh.cells, mesh.num_nodes)
+    G, _ = assemble_elements(mesh.cells, Ge, mesh.num_nodes, 1, mesh._cache["pattern"])
+    G = G.tocsc()
     ridge = 1e-10 * G.diagonal().max()
     lu = splu((G + ridge * sp.identity(G.shape[0])).tocsc())
+    T0 = particle_matrix(mesh, cell, shape)
     return lu.solve(np.asarray(T0.T @ (weights[:, None] * values)))
 
 
@@ -62,9 +66,9 @@ def equilibrium_residuals(mesh: Mesh, cell, shape, dshape, nodal_stresses, packi
         RMS Cauchy stress (eqn 49).  Both dimensionless.
     """
     d = mesh.dim
-    S = nodal_stresses[mesh.cells[cell]]  # (N, nen, k)
-    grad = np.einsum("pni,pnk->pik", dshape, S)  # d_i S_k at the particles
-    vals = np.einsum("pn,pnk->pk", shape, S)
+    vals = np.asarray(particle_matrix(mesh, cell, shape) @ nodal_stresses)
+    # d_i S_k at the particles, shape (N, d, k)
+    grad = np.stack([np.asarray(particle_matrix(mesh, cell, dshape[:, :, i]) @ nodal_stresses) for i in range(d)], axis=1)
     ext = packing.extent
     L = float(np.max(ext[d:] - ext[:d]))
     if d == 2:

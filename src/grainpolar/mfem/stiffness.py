@@ -21,6 +21,7 @@ from ..kinematics import dofs_per_particle, rigid_body_modes
 from ..micropolar import n_components
 
 __all__ = [
+    "particle_matrix",
     "interpolate",
     "interpolation_matrix",
     "strain_operator",
@@ -59,6 +60,24 @@ def interpolation_matrix(cells: np.ndarray, shape: np.ndarray, n_nodes: int, ndo
     return sp.csr_matrix((vals.ravel(), (rows.ravel(), cols.ravel())), shape=(N * ndof, n_nodes * ndof))
 
 
+def particle_matrix(mesh, cell: np.ndarray, weights: np.ndarray) -> sp.csr_matrix:
+    """Sparse (N, M) matrix with ``weights[a, p]`` at (particle a, node cells[cell[a], p]).
+
+    With the shape functions as weights it maps nodal values to the particles
+    (eqn 53); with their gradients, nodal values to gradients at the particles.
+    Rows need no sorting, so it is built without a sort.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    cell : ndarray of int, shape (N,)
+    weights : ndarray, shape (N, nen)
+    """
+    N, nen = weights.shape
+    indptr = np.arange(0, N * nen + 1, nen)
+    return sp.csr_matrix((weights.ravel(), mesh.cells[cell].ravel(), indptr), shape=(N, mesh.num_nodes))
+
+
 def interpolate(mesh, cell: np.ndarray, shape: np.ndarray, nodal: np.ndarray) -> np.ndarray:
     """Nodal values interpolated at the particles, ``sum_p Phi^p(x_a) v^p`` (eqn 53).
 
@@ -74,10 +93,8 @@ def interpolate(mesh, cell: np.ndarray, shape: np.ndarray, nodal: np.ndarray) ->
     -------
     ndarray, shape (N, k)
     """
-    N, nen = shape.shape
-    # one sparse product (rows need no sorting) instead of an (N, nen, k) gather
-    T0 = sp.csr_matrix((shape.ravel(), mesh.cells[cell].ravel(), np.arange(0, N * nen + 1, nen)), shape=(N, mesh.num_nodes))
-    return np.asarray(T0 @ nodal)
+    # one sparse product instead of an (N, nen, k) gather
+    return np.asarray(particle_matrix(mesh, cell, shape) @ nodal)
 
 
 def strain_operator(shape: np.ndarray, dshape: np.ndarray, rotation: bool = True) -> np.ndarray:
