@@ -38,6 +38,7 @@ __all__ = [
     "contact_blocks",
     "assemble_blocks",
     "assemble_contact_stiffness",
+    "assemble_spring_stiffness",
     "spring_stiffness",
     "apply_dirichlet",
 ]
@@ -90,12 +91,44 @@ class BlockPattern:
         return np.repeat(np.arange(self.n), np.diff(self.indptr))
 
 
+def _spring_rows(v: dict, frame: list, s: int, e: int, d: int, out: np.ndarray) -> np.ndarray:
+    """K^c of contacts ``s:e`` in the spring form, as (b*b, m) rows (one row per entry).
+
+    The products of :func:`grainpolar.springs.contact_stiffness` in its order
+    (``k_n (n_a n_b) + k_s (s_a s_b) [+ k_t (t_a t_b)]``), so the numbers are the
+    same bit for bit.  ``v``: spring constants (scalars or per-contact arrays);
+    ``frame``: the normal and tangents, each (C, d); ``out``: (b*b, >= m) buffer
+    whose zero entries stay zero.
+    """
+    b = 3 if d == 2 else 6
+    m = e - s
+    w = out[:, :m].reshape(b, b, m)
+    vecs = [np.ascontiguousarray(f[s:e].T) for f in frame]  # (d, m) each
+    groups = [(("kn", "ks"), 0)] if d == 2 else [(("kn", "ks", "kt"), 0), (("gn", "gs", "gt"), 3)]
+    for names, off in groups:
+        ks = [v[name] if np.ndim(v[name]) == 0 else v[name][s:e] for name in names]
+        for a in range(d):
+            for c in range(a, d):
+                val = ks[0] * (vecs[0][a] * vecs[0][c])
+                for k, vec in zip(ks[1:], vecs[1:]):
+                    val = val + k * (vec[a] * vec[c])
+                w[off + a, off + c] = val
+                if c != a:
+                    w[off + c, off + a] = val
+    if d == 2:
+        w[2, 2] = v["gt"] if np.ndim(v["gt"]) == 0 else v["gt"][s:e]
+    return out[:, :m]
+
+
+def _frame(contacts) -> list:
+    return [contacts.normal] + [contacts.tangents[:, k] for k in range(contacts.dim - 1)]
+
+
 def spring_stiffness(contacts, springs) -> np.ndarray:
     """K^c of :func:`grainpolar.springs.contact_stiffness`, bit for bit, 4-5x faster.
 
-    The same products in the same order (``k_n (n_a n_b) + k_s (s_a s_b)
-    [+ k_t (t_a t_b)]``), entry by entry over chunks of contacts that stay in
-    cache, instead of (C, d, d) outer-product temporaries.
+    The same products in the same order, entry by entry over chunks of
+    contacts that stay in cache, instead of (C, d, d) outer-product temporaries.
 
     Returns
     -------
@@ -103,34 +136,15 @@ def spring_stiffness(contacts, springs) -> np.ndarray:
     """
     d = contacts.dim
     C = contacts.n
-    v = springs.values(C, d)
+    v = springs.values(C, d, broadcast=False)
     b = 3 if d == 2 else 6
     K = np.empty((C, b, b))
-    frame = [contacts.normal] + [contacts.tangents[:, k] for k in range(d - 1)]
-    if d == 2:
-        groups = [(("kn", "ks"), 0)]
-    else:
-        groups = [(("kn", "ks", "kt"), 0), (("gn", "gs", "gt"), 3)]
     step = 8192
-    buf = np.zeros((min(step, C), b, b))  # zero blocks stay zero; the rest is overwritten
+    buf = np.zeros((b * b, min(step, C)))  # zero blocks stay zero; the rest is overwritten
+    frame = _frame(contacts)
     for s in range(0, C, step):
         e = min(s + step, C)
-        m = e - s
-        w = buf[:m]
-        vecs = [np.ascontiguousarray(f[s:e].T) for f in frame]  # (d, m) each
-        for names, off in groups:
-            ks = [v[name][s:e] for name in names]
-            for a in range(d):
-                for c in range(a, d):
-                    val = ks[0] * (vecs[0][a] * vecs[0][c])
-                    for k, vec in zip(ks[1:], vecs[1:]):
-                        val = val + k * (vec[a] * vec[c])
-                    w[:, off + a, off + c] = val
-                    if c != a:
-                        w[:, off + c, off + a] = val
-        if d == 2:
-            w[:, 2, 2] = v["gt"][s:e]
-        K[s:e] = w
+        K[s:e] = _spring_rows(v, frame, s, e, d, buf).T.reshape(e - s, b, b)
     return K
 
 
@@ -209,13 +223,15 @@ def contact_blocks(Bi: np.ndarray, Bj: np.ndarray, Kc: np.ndarray):
     return np.matmul(BiT, KBi), np.matmul(BiT, KBj), np.matmul(np.swapaxes(Bj, 1, 2), KBj)
 
 
-def _sum_by_key(diag: np.ndarray, keys: np.ndarray, vals: np.ndarray) -> None:
-    """``diag[k] += sum of the columns of vals (bb, m) with key k``, summed in column order.
+def _sum_by_key(diag: np.ndarray, keys: np.ndarray, vals: np.ndarray, expand: np.ndarray | None = None) -> None:
+    """``diag[k] += sum of the columns of vals (r, m) with key k``, summed in column order.
 
-    One np.bincount per entry over the keys' range (or over the distinct keys
-    when the range is much wider than the chunk); 1.6x faster here than a
-    sparse incidence product and 2x faster than np.add.reduceat, and the keys
-    need not be sorted.
+    One np.bincount per row of ``vals`` over the keys' range (or over the
+    distinct keys when the range is much wider than the chunk); 1.6x faster
+    here than a sparse incidence product and 2x faster than np.add.reduceat,
+    and the keys need not be sorted.  With ``expand``, column ``q`` of ``diag``
+    takes the sum of row ``expand[q]`` (symmetric blocks: each distinct entry
+    summed once, written to both of its places).
     """
     m = keys.shape[0]
     k0 = int(keys.min())
@@ -226,9 +242,10 @@ def _sum_by_key(diag: np.ndarray, keys: np.ndarray, vals: np.ndarray) -> None:
     else:  # a wide spread of keys (random numbering of a large packing)
         rows, kk = np.unique(keys, return_inverse=True)
         L = rows.size
-    acc = np.empty((L, vals.shape[0]))
-    for r in range(vals.shape[0]):
-        acc[:, r] = np.bincount(kk, weights=vals[r], minlength=L)
+    sums = [np.bincount(kk, weights=v, minlength=L) for v in vals]
+    acc = np.empty((L, diag.shape[1]))
+    for q in range(diag.shape[1]):
+        acc[:, q] = sums[q if expand is None else expand[q]]
     diag[rows] += acc
 
 
@@ -431,6 +448,44 @@ def assemble_contact_stiffness(
     ndarray, shape (n_blocks, b, b)
     """
     C, b, _ = Kc.shape
+    d = b // 2 if b == 6 else 2
+    if C:
+        if coupled is None:
+            coupled = bool(Kc[:, :d, d:].any() or Kc[:, d:, :d].any())
+        if symmetric is None:
+            symmetric = bool(np.array_equal(Kc, np.swapaxes(Kc, 1, 2)))
+    Kflat = Kc.reshape(C, b * b)
+    return _assemble(pattern, i, j, lambda s, e: Kflat[s:e].T.copy(), b, arm_i, arm_j, out, coupled, symmetric)
+
+
+def assemble_spring_stiffness(pattern: BlockPattern, contacts, springs, out: np.ndarray | None = None) -> np.ndarray:
+    """:func:`assemble_contact_stiffness` for the spring form, with K^c made chunk by chunk.
+
+    The same numbers as ``assemble_contact_stiffness(pattern, i, j,
+    spring_stiffness(contacts, springs), arm_i, arm_j)`` (bit for bit), without
+    the (C, b, b) array of K^c: each chunk's K^c is built in cache from the
+    contact frames and the spring constants (scalars are not spread per contact).
+
+    Parameters
+    ----------
+    pattern : BlockPattern
+    contacts : Contacts
+        Sorted by ``(i, j)``.
+    springs : Springs
+    out : ndarray, shape (n_blocks, b, b), optional
+    """
+    d = contacts.dim
+    b = 3 if d == 2 else 6
+    v = springs.values(contacts.n, d, broadcast=False)
+    frame = _frame(contacts)
+    buf = np.zeros((b * b, _CHUNK[d]))
+    return _assemble(pattern, contacts.i, contacts.j, lambda s, e: _spring_rows(v, frame, s, e, d, buf),
+                     b, contacts.arm_i, contacts.arm_j, out, False, True)
+
+
+def _assemble(pattern, i, j, chunk_K, b, arm_i, arm_j, out, coupled, symmetric) -> np.ndarray:
+    """The chunk loop: ``chunk_K(s, e)`` gives K^c of contacts s:e as (b*b, m) rows."""
+    C = i.shape[0]
     bb = b * b
     if out is None:
         out = np.empty((pattern.n_blocks, b, b))
@@ -441,24 +496,18 @@ def assemble_contact_stiffness(
         if np.any(i[1:] < i[:-1]):
             msg = "assemble_contact_stiffness: contacts must be sorted by (i, j)"
             raise ValueError(msg)
-        d = b // 2 if b == 6 else 2
-        if coupled is None:
-            coupled = bool(Kc[:, :d, d:].any() or Kc[:, d:, :d].any())
-        if symmetric is None:
-            symmetric = bool(np.array_equal(Kc, np.swapaxes(Kc, 1, 2)))
         # diagonal sums over the distinct entries only when the blocks are symmetric
         pq = np.arange(bb).reshape(b, b)
         distinct = pq[np.triu_indices(b)] if symmetric else pq.ravel()
-        expand = np.searchsorted(distinct, np.minimum(pq, pq.T).ravel()) if symmetric else pq.ravel()
-        diag = np.zeros((pattern.n, distinct.size))
-        Kflat = Kc.reshape(C, bb)
+        expand = np.searchsorted(distinct, np.minimum(pq, pq.T).ravel()) if symmetric else None
+        diag = np.zeros((pattern.n, bb))
         step = _CHUNK[2 if b == 3 else 3]
         work = _Work2D(step) if b == 3 else None
         transpose = np.arange(bb).reshape(b, b).T.ravel()  # entry (p, q) -> (q, p)
         for s in range(0, C, step):
             e = min(s + step, C)
             m = e - s
-            K = Kflat[s:e].T.copy()
+            K = chunk_K(s, e)
             ri = arm_i[s:e].T.copy()
             rj = arm_j[s:e].T.copy()
             if b == 3:
@@ -466,10 +515,15 @@ def assemble_contact_stiffness(
             else:
                 Kii, Kij, Kjj = _blocks_3d(K.reshape(6, 6, m), ri, rj, coupled, symmetric)
             flat[pattern.upper[s:e]] = Kij.T
-            flat[pattern.lower[s:e]] = Kij[transpose].T
-            _sum_by_key(diag, i[s:e], Kii[distinct] if symmetric else Kii)
-            _sum_by_key(diag, j[s:e], Kjj[distinct] if symmetric else Kjj)
-        flat[pattern.diagonal] = diag[:, expand] if symmetric else diag
+            # block (j, i) = K_ij^T: in 2D from the 9 rows permuted (0.16 s vs 0.26 s at 1e6
+            # disks), in 3D from a transposed view (no gathered copy of 36 rows: 0.06 vs 0.15 s)
+            if b == 3:
+                flat[pattern.lower[s:e]] = Kij[transpose].T
+            else:
+                out[pattern.lower[s:e]] = Kij.reshape(b, b, m).transpose(2, 1, 0)
+            _sum_by_key(diag, i[s:e], Kii[distinct] if symmetric else Kii, expand)
+            _sum_by_key(diag, j[s:e], Kjj[distinct] if symmetric else Kjj, expand)
+        flat[pattern.diagonal] = diag
     else:
         flat[pattern.diagonal] = 0.0
     return out

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._grouping import add_by_key
-from .assembly import apply_dirichlet, assemble_contact_stiffness, block_pattern, spring_stiffness
+from .assembly import apply_dirichlet, assemble_contact_stiffness, assemble_spring_stiffness, block_pattern, spring_stiffness
 from .boundary import PressureLoad, constraints, load_vector
 from .contacts import Contacts
 from .diagnose import check_mechanisms, check_supported, contact_clusters
@@ -103,13 +103,15 @@ def assemble_stiffness(packing: Packing, contacts: Contacts, springs: Springs, s
     -------
     scipy.sparse.bsr_matrix, shape (N * ndof, N * ndof)
     """
-    Kc = spring_stiffness(contacts, springs) if stiffness is None else stiffness
-    if spring_form is None and stiffness is None:
-        spring_form = True
-    flags = {"coupled": False, "symmetric": True} if spring_form else {}
     pattern = block_pattern(contacts.i, contacts.j, packing.n)
     # closed-form blocks written straight into the BSR data (no (C, b, b) temporaries)
-    data = assemble_contact_stiffness(pattern, contacts.i, contacts.j, Kc, contacts.arm_i, contacts.arm_j, **flags)
+    if stiffness is None:  # K^c of the springs, made chunk by chunk inside the kernel
+        data = assemble_spring_stiffness(pattern, contacts, springs)
+    else:
+        flags = {"coupled": False, "symmetric": True} if spring_form else {}
+        data = assemble_contact_stiffness(
+            pattern, contacts.i, contacts.j, stiffness, contacts.arm_i, contacts.arm_j, **flags
+        )
     return pattern.matrix(data), pattern
 
 

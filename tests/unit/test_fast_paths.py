@@ -7,6 +7,7 @@ import scipy.sparse as sp
 from grainpolar.assembly import (
     assemble_blocks,
     assemble_contact_stiffness,
+    assemble_spring_stiffness,
     block_pattern,
     contact_blocks,
     spring_stiffness,
@@ -77,6 +78,17 @@ def test_spring_stiffness_is_contact_stiffness_bit_for_bit(dim):
         Springs(kn=rng.random(c.n) + 1, ks=rng.random(c.n), gt=rng.random(c.n), kt=rng.random(c.n), gn=rng.random(c.n)),
     ):
         assert np.array_equal(spring_stiffness(c, s), contact_stiffness(c, s))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_spring_assembly_without_kc_array_is_bit_for_bit(dim):
+    p = _lattice(dim, 40 if dim == 2 else 12)  # several chunks of contacts
+    c = detect_contacts(p, 0.01)
+    rng = np.random.default_rng(3)
+    pat = block_pattern(c.i, c.j, p.n)
+    for s in (Springs(kn=1e3, ks=400.0, gt=25.0), Springs(kn=rng.random(c.n) + 1, ks=rng.random(c.n), gt=rng.random(c.n))):
+        ref = assemble_contact_stiffness(pat, c.i, c.j, spring_stiffness(c, s), c.arm_i, c.arm_j, coupled=False, symmetric=True)
+        assert np.array_equal(assemble_spring_stiffness(pat, c, s), ref)
 
 
 def test_block_pattern_random_numbering():
