@@ -1,9 +1,9 @@
 """MFEM against the DEM on large packings: time, memory and settlement, as JSON.
 
 The 2D strip load of ``benchmarks/run.py`` (jittered hexagonal lattice,
-bottom fixed, sides on rollers, pressure on the top near the left edge),
-solved by the DEM and by MFEM on structured meshes whose elements hold at
-least ``--per-element`` particles.  Every timing starts after contact
+bottom fixed, sides on rollers, pressure on the middle fifth of the top;
+``packings.strip_problem``), solved by the DEM and by MFEM on structured
+meshes of about ``per-element`` particles an element.  Every timing starts after contact
 detection; both solvers work to the same relative residual (1e-8).
 
 Two figures per method:
@@ -32,9 +32,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from packings import packing, springs  # noqa: E402
+from packings import packing, springs, strip_problem  # noqa: E402
 
-from grainpolar.boundary import PressureLoad, Support  # noqa: E402
 from grainpolar.contacts import detect_contacts  # noqa: E402
 from grainpolar.dem import solve_dem  # noqa: E402
 from grainpolar.mfem import structured_mesh  # noqa: E402
@@ -45,10 +44,7 @@ RTOL = 1e-8
 
 
 def _problem(P):
-    ext = P.extent
-    sup = [Support({"ux": 0.0, "rot": 0.0}, side="left"), Support({"ux": 0.0}, side="right"),
-           Support({"ux": 0.0, "uy": 0.0}, side="bottom")]
-    ld = [PressureLoad("top", 1.0, 0.0, 0.1 * (ext[2] - ext[0]))]
+    sup, ld = strip_problem(P)
     return sup, ld, ld[0].reference_particle(P)
 
 
@@ -58,7 +54,7 @@ def _mesh(P, spec: str):
     return structured_mesh(P.extent, (ne, ne), ORDERS[name]), f"{ne}x{ne} {name}"
 
 
-def case(n: int, meshes: list[str], post_for_all: bool) -> dict:
+def case(n: int, meshes: list[str], post_for_all: bool = False) -> dict:
     P = packing(2, n)
     t0 = time.perf_counter()
     C = detect_contacts(P, 0.01)

@@ -6,6 +6,9 @@ Usage::
     python benchmarks/run.py --quick      # the 1e4 sizes only (a smoke test, < 60 s)
     python benchmarks/run.py --no-write   # print the JSON, do not write benchmarks/results.json
 
+MFEM against the DEM (benchmarks/mfem_scale.py) runs on the 2D 1e6 packing
+(1e4 with --quick) for the meshes of ``MFEM_MESHES``.
+
 Each run of each size is a fresh subprocess (so its peak RSS is its own and
 no page or cache warmed by another size helps it): it writes the packing as
 CSV, reads it back, detects the contacts, solves a strip-load problem with
@@ -59,7 +62,14 @@ TARGETS = {
     "asm_mem_2d": ("assembly 2D 1e6 peak extra / matrix", ("2d_1e6", "assembly_extra_over_matrix"), 2.0, "<="),
     "asm_mem_3d": ("assembly 3D 1e5 peak extra / matrix", ("3d_1e5", "assembly_extra_over_matrix"), 2.0, "<="),
     "superlu_ratio": ("obvious scipy SuperLU code / grainpolar at 2D 1e5 (assembly + solve)", ("baseline", "speedup_assembly_solve"), 10.0, ">="),
+    "mfem_ratio": (
+        "DEM / MFEM at 2D 1e6, quad4 elements of >= 100 particles, after contacts, to the particle movements",
+        ("mfem", "dem_over_mfem_solution"), 10.0, ">=",
+    ),
 }
+
+#: MFEM meshes (element:particles per element); the first is the one of the target
+MFEM_MESHES = ["quad4:100", "quad9:150", "quad16:400"]
 
 
 # ------------------------------------------------------------------ worker
@@ -169,6 +179,19 @@ def worker(spec: dict) -> dict:
     gc.collect()
     out.update(_assembly_alone(packing, contacts, springs))
     return out
+
+
+def mfem(spec: dict) -> dict:
+    """MFEM against the DEM on one packing (benchmarks/mfem_scale.py), the first mesh flattened."""
+    sys.path.insert(0, str(HERE))
+    import mfem_scale
+
+    out = mfem_scale.case(spec["n"], spec["meshes"])
+    first = out["mfem"][0]
+    flat = {k: v for k, v in first.items() if not isinstance(v, dict)}
+    flat.update({"dem_solution_s": out["dem"]["solution_s"], "dem_with_post_s": out["dem"]["with_post_s"],
+                 "dem_settlement": out["dem"]["settlement"], "peak_rss_gb": out["peak_rss_gb"]})
+    return {**flat, "detail": out}
 
 
 def baseline(spec: dict) -> dict:
@@ -299,6 +322,7 @@ def main(argv=None) -> int:
     ap.add_argument("--output", default=str(HERE / "results.json"))
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--baseline", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--mfem", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
 
     if args.worker is not None:
@@ -306,6 +330,9 @@ def main(argv=None) -> int:
         return 0
     if args.baseline is not None:
         print(json.dumps(baseline(json.loads(args.baseline))))
+        return 0
+    if args.mfem is not None:
+        print(json.dumps(mfem(json.loads(args.mfem))))
         return 0
 
     names = [c[0] for c in CASES]
@@ -333,13 +360,14 @@ def main(argv=None) -> int:
         print(f"# {name}: {json.dumps(result['cases'][name]['median'])}", file=sys.stderr, flush=True)
     bl = {"dim": 2, "n": 10_000 if args.quick else 100_000, "solver": args.solver}
     result["baseline"] = _spawn("baseline", bl, timeout=1800)
+    result["mfem"] = _spawn("mfem", {"n": 10_000 if args.quick else 1_000_000, "meshes": MFEM_MESHES}, timeout=1800)
     result["loadavg_end"] = list(os.getloadavg())
     result["total_s"] = time.perf_counter() - t_start
 
     targets = {}
     for key, (desc, (case, field), limit, sense) in TARGETS.items():
-        src = result["baseline"] if case == "baseline" else result["cases"].get(case, {}).get("median", {})
-        if case == "baseline" and args.quick:
+        src = result[case] if case in ("baseline", "mfem") else result["cases"].get(case, {}).get("median", {})
+        if case in ("baseline", "mfem") and args.quick:
             src = {}
         val = src.get(field)
         met = None if val is None else (val <= limit if sense == "<=" else val >= limit)

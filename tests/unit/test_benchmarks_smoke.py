@@ -44,3 +44,9 @@ def test_quick_benchmark_runs_and_reports():
     assert base["scipy_total_s"] > 0 and base["speedup_assembly_solve"] > 0
     for t in out["targets"].values():
         assert {"target", "limit", "measured", "met"} <= set(t)
+    mf = out["mfem"]
+    assert "error" not in mf, mf
+    assert mf["min_particles_per_element"] >= 100 and mf["dofs"] > 0
+    assert abs(mf["settlement_error"]) < 0.05  # MFEM settles within 5 % of the DEM even at 1e4 disks
+    assert mf["solution_s"] > 0 and mf["dem_solution_s"] > 0
+    assert out["targets"]["mfem_ratio"]["measured"] is None  # judged at 1e6 only
