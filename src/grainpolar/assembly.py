@@ -500,10 +500,14 @@ def _assemble(pattern, i, j, chunk_K, b, arm_i, arm_j, out, coupled, symmetric) 
         pq = np.arange(bb).reshape(b, b)
         distinct = pq[np.triu_indices(b)] if symmetric else pq.ravel()
         expand = np.searchsorted(distinct, np.minimum(pq, pq.T).ravel()) if symmetric else None
-        diag = np.zeros((pattern.n, bb))
+        # the distinct sums go to all their places in the chunk in 2D (the final write is a
+        # plain row copy); in 3D (21 of 36) once at the end, cheaper than 36 columns a chunk
+        late = b == 6 and symmetric
+        diag = np.zeros((pattern.n, distinct.size if late else bb))
         step = _CHUNK[2 if b == 3 else 3]
         work = _Work2D(step) if b == 3 else None
         transpose = np.arange(bb).reshape(b, b).T.ravel()  # entry (p, q) -> (q, p)
+        lower_rows = np.empty((bb, step)) if b == 6 else None
         for s in range(0, C, step):
             e = min(s + step, C)
             m = e - s
@@ -515,15 +519,19 @@ def _assemble(pattern, i, j, chunk_K, b, arm_i, arm_j, out, coupled, symmetric) 
             else:
                 Kii, Kij, Kjj = _blocks_3d(K.reshape(6, 6, m), ri, rj, coupled, symmetric)
             flat[pattern.upper[s:e]] = Kij.T
-            # block (j, i) = K_ij^T: in 2D from the 9 rows permuted (0.16 s vs 0.26 s at 1e6
-            # disks), in 3D from a transposed view (no gathered copy of 36 rows: 0.06 vs 0.15 s)
+            # block (j, i) = K_ij^T: in 2D from the 9 rows permuted; in 3D its 36 rows copied
+            # block-transposed into a reused buffer first (per chunk of 4096: 0.34 ms against
+            # 0.51 ms permuted and 0.68 ms from a transposed view)
             if b == 3:
                 flat[pattern.lower[s:e]] = Kij[transpose].T
             else:
-                out[pattern.lower[s:e]] = Kij.reshape(b, b, m).transpose(2, 1, 0)
-            _sum_by_key(diag, i[s:e], Kii[distinct] if symmetric else Kii, expand)
-            _sum_by_key(diag, j[s:e], Kjj[distinct] if symmetric else Kjj, expand)
-        flat[pattern.diagonal] = diag
+                rows = lower_rows[:, :m]
+                np.copyto(rows.reshape(b, b, m), Kij.reshape(b, b, m).transpose(1, 0, 2))
+                flat[pattern.lower[s:e]] = rows.T
+            now = None if late else expand
+            _sum_by_key(diag, i[s:e], Kii[distinct] if symmetric else Kii, now)
+            _sum_by_key(diag, j[s:e], Kjj[distinct] if symmetric else Kjj, now)
+        flat[pattern.diagonal] = diag[:, expand] if late else diag
     else:
         flat[pattern.diagonal] = 0.0
     return out
