@@ -7,7 +7,8 @@ Usage::
     python benchmarks/run.py --no-write   # print the JSON, do not write benchmarks/results.json
 
 MFEM against the DEM (benchmarks/mfem_scale.py) runs on the 2D 1e6 packing
-(1e4 with --quick) for the meshes of ``MFEM_MESHES``.
+(1e4 with --quick) for the meshes of ``MFEM_MESHES``, in ``--repeats-large``
+fresh processes (medians reported; the details are those of the first run).
 
 Each run of each size is a fresh subprocess (so its peak RSS is its own and
 no page or cache warmed by another size helps it): it writes the packing as
@@ -360,7 +361,10 @@ def main(argv=None) -> int:
         print(f"# {name}: {json.dumps(result['cases'][name]['median'])}", file=sys.stderr, flush=True)
     bl = {"dim": 2, "n": 10_000 if args.quick else 100_000, "solver": args.solver}
     result["baseline"] = _spawn("baseline", bl, timeout=1800)
-    result["mfem"] = _spawn("mfem", {"n": 10_000 if args.quick else 1_000_000, "meshes": MFEM_MESHES}, timeout=1800)
+    mfem_spec = {"n": 10_000 if args.quick else 1_000_000, "meshes": MFEM_MESHES}
+    mfem_runs = [_spawn("mfem", mfem_spec, timeout=1800) for _ in range(1 if args.quick else args.repeats_large)]
+    result["mfem"] = {**_median(mfem_runs), "runs": len(mfem_runs),
+                      "all": [{k: v for k, v in r.items() if k != "detail"} for r in mfem_runs]}
     result["loadavg_end"] = list(os.getloadavg())
     result["total_s"] = time.perf_counter() - t_start
 
