@@ -91,21 +91,43 @@ class BlockPattern:
         return np.repeat(np.arange(self.n), np.diff(self.indptr))
 
 
-def _spring_rows(v: dict, frame: list, s: int, e: int, d: int, out: np.ndarray) -> np.ndarray:
+def _spring_rows(v: dict, frame: list, s: int, e: int, d: int, out: np.ndarray, exact: bool = True) -> np.ndarray:
     """K^c of contacts ``s:e`` in the spring form, as (b*b, m) rows (one row per entry).
 
-    The products of :func:`grainpolar.springs.contact_stiffness` in its order
-    (``k_n (n_a n_b) + k_s (s_a s_b) [+ k_t (t_a t_b)]``), so the numbers are the
-    same bit for bit.  ``v``: spring constants (scalars or per-contact arrays);
+    With ``exact`` the products of :func:`grainpolar.springs.contact_stiffness` in
+    its order (``k_n (n_a n_b) + k_s (s_a s_b) [+ k_t (t_a t_b)]``), so the numbers
+    are the same bit for bit.  Without it, equal scalar tangential springs use
+    ``k_s I + (k_n - k_s) n n^T`` (and ``g I`` for equal rotation springs): the
+    same in exact arithmetic (``n, s, t`` orthonormal), a few ulps apart, 3x fewer
+    operations.  ``v``: spring constants (scalars or per-contact arrays);
     ``frame``: the normal and tangents, each (C, d); ``out``: (b*b, >= m) buffer
     whose zero entries stay zero.
     """
     b = 3 if d == 2 else 6
     m = e - s
     w = out[:, :m].reshape(b, b, m)
-    vecs = [np.ascontiguousarray(f[s:e].T) for f in frame]  # (d, m) each
     groups = [(("kn", "ks"), 0)] if d == 2 else [(("kn", "ks", "kt"), 0), (("gn", "gs", "gt"), 3)]
+    scalar = {name: float(v[name]) for names, _ in groups for name in names if np.ndim(v[name]) == 0}
+    n_only = None
     for names, off in groups:
+        if not exact and all(nm in scalar for nm in names) and all(scalar[nm] == scalar[names[1]] for nm in names[1:]):
+            # isotropic in the tangent plane: k_t I + (k_n - k_t) n n^T
+            if n_only is None:
+                n_only = np.ascontiguousarray(frame[0][s:e].T)
+            kt, dk = scalar[names[1]], scalar[names[0]] - scalar[names[1]]
+            for a in range(d):
+                for c in range(a, d):
+                    if dk:
+                        val = dk * (n_only[a] * n_only[c])
+                        if c == a:
+                            val += kt
+                    else:
+                        val = kt if c == a else 0.0
+                    w[off + a, off + c] = val
+                    if c != a:
+                        w[off + c, off + a] = val
+            continue
+        vecs = [np.ascontiguousarray(f[s:e].T) for f in frame]  # (d, m) each
         ks = [v[name] if np.ndim(v[name]) == 0 else v[name][s:e] for name in names]
         for a in range(d):
             for c in range(a, d):
@@ -462,9 +484,11 @@ def assemble_spring_stiffness(pattern: BlockPattern, contacts, springs, out: np.
     """:func:`assemble_contact_stiffness` for the spring form, with K^c made chunk by chunk.
 
     The same numbers as ``assemble_contact_stiffness(pattern, i, j,
-    spring_stiffness(contacts, springs), arm_i, arm_j)`` (bit for bit), without
-    the (C, b, b) array of K^c: each chunk's K^c is built in cache from the
-    contact frames and the spring constants (scalars are not spread per contact).
+    spring_stiffness(contacts, springs), arm_i, arm_j)`` (bit for bit with
+    per-contact springs, to a few ulps with equal scalar tangential springs,
+    whose K^c is formed as ``k_s I + (k_n - k_s) n n^T``), without the (C, b, b)
+    array of K^c: each chunk's K^c is built in cache from the contact frames
+    and the spring constants (scalars are not spread per contact).
 
     Parameters
     ----------
@@ -479,7 +503,7 @@ def assemble_spring_stiffness(pattern: BlockPattern, contacts, springs, out: np.
     v = springs.values(contacts.n, d, broadcast=False)
     frame = _frame(contacts)
     buf = np.zeros((b * b, _CHUNK[d]))
-    return _assemble(pattern, contacts.i, contacts.j, lambda s, e: _spring_rows(v, frame, s, e, d, buf),
+    return _assemble(pattern, contacts.i, contacts.j, lambda s, e: _spring_rows(v, frame, s, e, d, buf, exact=False),
                      b, contacts.arm_i, contacts.arm_j, out, False, True)
 
 

@@ -81,14 +81,23 @@ def test_spring_stiffness_is_contact_stiffness_bit_for_bit(dim):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_spring_assembly_without_kc_array_is_bit_for_bit(dim):
+def test_spring_assembly_without_kc_array_equals_the_kc_path(dim):
     p = _lattice(dim, 40 if dim == 2 else 12)  # several chunks of contacts
     c = detect_contacts(p, 0.01)
     rng = np.random.default_rng(3)
     pat = block_pattern(c.i, c.j, p.n)
-    for s in (Springs(kn=1e3, ks=400.0, gt=25.0), Springs(kn=rng.random(c.n) + 1, ks=rng.random(c.n), gt=rng.random(c.n))):
+    cases = (
+        (Springs(kn=1e3, ks=400.0, gt=25.0), 1e-15),  # isotropic tangent plane: ks I + (kn - ks) nn
+        (Springs(kn=1e3, ks=400.0, kt=300.0, gt=25.0, gn=10.0, gs=15.0), 0.0),  # anisotropic: the exact sums
+        (Springs(kn=1e3, ks=400.0, kt=400.0, gt=25.0, gn=10.0), 1e-15),
+        (Springs(kn=rng.random(c.n) + 1, ks=rng.random(c.n), gt=rng.random(c.n)), 0.0),  # bit for bit
+    )
+    for s, tol in cases:
+        if dim == 2 and s.kt is not None:
+            continue
         ref = assemble_contact_stiffness(pat, c.i, c.j, spring_stiffness(c, s), c.arm_i, c.arm_j, coupled=False, symmetric=True)
-        assert np.array_equal(assemble_spring_stiffness(pat, c, s), ref)
+        new = assemble_spring_stiffness(pat, c, s)
+        assert np.abs(new - ref).max() <= tol * np.abs(ref).max()
 
 
 def test_block_pattern_random_numbering():
