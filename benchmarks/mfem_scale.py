@@ -2,8 +2,9 @@
 
 The 2D strip load of ``benchmarks/run.py`` (jittered hexagonal lattice,
 bottom fixed, sides on rollers, pressure on the middle fifth of the top;
-``packings.strip_problem``), solved by the DEM and by MFEM on structured
-meshes of about ``per-element`` particles an element.  Every timing starts after contact
+``packings.strip_problem``), solved by the DEM and by MFEM on the finest
+square structured meshes whose every element holds at least ``per-element``
+particles.  Every timing starts after contact
 detection; both solvers work to the same relative residual (1e-8).
 
 Two figures per method:
@@ -37,6 +38,7 @@ from packings import packing, springs, strip_problem  # noqa: E402
 from grainpolar.contacts import detect_contacts  # noqa: E402
 from grainpolar.dem import solve_dem  # noqa: E402
 from grainpolar.mfem import structured_mesh  # noqa: E402
+from grainpolar.mfem.locate import locate  # noqa: E402
 from grainpolar.mfem.method import solve_mfem  # noqa: E402
 
 ORDERS = {"quad4": 1, "quad9": 2, "quad16": 3}
@@ -49,8 +51,15 @@ def _problem(P):
 
 
 def _mesh(P, spec: str):
+    """The finest square structured mesh whose every element holds at least ``per`` particles."""
     name, per = spec.split(":")
-    ne = max(int(np.sqrt(P.n / int(per))), 1)
+    per = int(per)
+    ne = max(int(np.sqrt(P.n / per)), 1)
+    while ne > 1:
+        mesh = structured_mesh(P.extent, (ne, ne), ORDERS[name])
+        if np.bincount(locate(mesh, P.centres)[0], minlength=mesh.num_cells).min() >= per:
+            break
+        ne -= 1
     return structured_mesh(P.extent, (ne, ne), ORDERS[name]), f"{ne}x{ne} {name}"
 
 
