@@ -79,7 +79,7 @@ def case(n: int, meshes: list[str], post_for_all: bool = False) -> dict:
         row = {
             "mesh": label, "particles_per_element": float(np.mean(m.particles_per_element)),
             "min_particles_per_element": int(m.particles_per_element.min()),
-            "dofs": m.dofs, "solver": m.solve_info.method, "solution_s": t_sol, "stages_s": m.timings,
+            "dofs": m.dofs, "solver": m.solve_info.method, "iterations": m.solve_info.iterations, "solution_s": t_sol, "stages_s": m.timings,
             "settlement": float(-m.movements[ref, 1]),
         }
         if post_for_all or k == 0:
