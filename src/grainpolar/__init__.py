@@ -12,7 +12,7 @@ only numpy and scipy.
 from . import io, mfem
 from .boundary import PointLoad, PressureLoad, Support
 from .contacts import Contacts, contacts_from_pairs, detect_contacts
-from .dem import DemResult, solve_dem
+from .dem import DemResult, solve_dem, solve_dem_cases
 from .errors import GrainpolarError
 from .mfem.method import MfemResult, solve_mfem
 from .micropolar import assembly_tensor, constitutive_tensors, particle_stresses
@@ -33,6 +33,7 @@ __all__ = [
     "PressureLoad",
     "PointLoad",
     "solve_dem",
+    "solve_dem_cases",
     "DemResult",
     "solve_mfem",
     "MfemResult",

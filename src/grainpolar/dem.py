@@ -23,10 +23,10 @@ from .errors import ParameterError, SingularSystemError
 from .kinematics import contact_forces, dofs_per_particle, relative_movements, rigid_body_modes
 from .micropolar import particle_stresses
 from .packing import Packing
-from .solvers import SolveInfo, solve
+from .solvers import PreparedSolver, SolveInfo
 from .springs import Springs, contact_stiffness
 
-__all__ = ["RattlerWarning", "SolveWarning", "DemResult", "assemble_stiffness", "solve_dem", "contact_results", "out_of_balance"]
+__all__ = ["RattlerWarning", "SolveWarning", "DemResult", "assemble_stiffness", "solve_dem", "solve_dem_cases", "contact_results", "out_of_balance"]
 
 log = logging.getLogger(__name__)
 
@@ -202,7 +202,7 @@ def _remove_unsupported(packing, contacts, constrained, f_ext, mode):
         f"removed {int(rattler.sum())} rattler(s) (no contacts) and {int(floating.sum())} particle(s) in "
         "clusters not connected to any support",
         RattlerWarning,
-        stacklevel=3,
+        stacklevel=4,
     )
     return drop, label
 
@@ -240,6 +240,46 @@ def solve_dem(
     -------
     DemResult
     """
+    return _solve(packing, contacts, springs, supports, [loads], side_tolerance, solver, rattlers, rtol)[0]
+
+
+def solve_dem_cases(
+    packing: Packing,
+    contacts: Contacts,
+    springs: Springs,
+    supports=(),
+    load_cases=((),),
+    side_tolerance: float = 0.05,
+    solver: str = "auto",
+    rattlers: str = "remove",
+    rtol: float = 1e-10,
+) -> list[DemResult]:
+    """:func:`solve_dem` for several load cases on the same packing and supports.
+
+    The stiffness is assembled and constrained once and the solver set up once
+    (CHOLMOD factor, AMG hierarchy, ...); each case then costs one solve with
+    the kept factor or hierarchy plus its post-processing.
+
+    Parameters
+    ----------
+    load_cases : sequence of sequences of PressureLoad or PointLoad
+        One list of loads per case.
+    packing, contacts, springs, supports, side_tolerance, solver, rattlers, rtol
+        As for :func:`solve_dem`.  A particle removed as a rattler must carry
+        no point load in any case.
+
+    Returns
+    -------
+    list of DemResult
+        One per case, in order.  ``timings`` repeat the shared stages
+        (boundary, assembly, constraints); ``solve`` includes the solver setup in
+        the first case only; ``seconds`` is the wall time from the start of the
+        call to the end of that case.
+    """
+    return _solve(packing, contacts, springs, supports, list(load_cases), side_tolerance, solver, rattlers, rtol)
+
+
+def _solve(packing, contacts, springs, supports, load_cases, side_tolerance, solver, rattlers, rtol) -> list[DemResult]:
     if rattlers not in ("remove", "error"):
         msg = f"rattlers must be 'remove' or 'error', got {rattlers!r}"
         raise ParameterError(msg)
@@ -253,9 +293,11 @@ def solve_dem(
     constrained = np.zeros(nd, dtype=bool)
     constrained[cdofs] = True
     # removed particles carry no pressure (the envelope of the rest takes it); point loads on them are errors
-    point = [ld for ld in loads if not isinstance(ld, PressureLoad)]
+    if not load_cases:
+        raise ParameterError("load_cases: expected at least one load case")
+    point = [ld for loads in load_cases for ld in loads if not isinstance(ld, PressureLoad)]
     drop, label = _remove_unsupported(packing, contacts, constrained, load_vector(packing, point), rattlers)
-    f = load_vector(packing, loads, exclude=drop)
+    fs = [load_vector(packing, loads, exclude=drop) for loads in load_cases]
     keep_rows = np.flatnonzero(~drop)
     # relabel clusters of the kept particles compactly
     _, label_kept = np.unique(label[keep_rows], return_inverse=True)
@@ -282,13 +324,28 @@ def solve_dem(
     u_c = np.zeros(nd)
     u_c[cdofs] = cvals
     kept_dofs = (keep_rows[:, None] * ndof + np.arange(ndof)).ravel()
-    uc, fk, cm = u_c[kept_dofs], f[kept_dofs], constrained[kept_dofs]
-    rhs = apply_dirichlet(K, pattern, fk, cm, uc)
+    uc, cm = u_c[kept_dofs], constrained[kept_dofs]
+    f0 = fs[0][kept_dofs]
+    rhs0 = apply_dirichlet(K, pattern, f0, cm, uc)  # K now holds the prescribed rows
     near_null = rigid_body_modes(sub.centres)
     near_null[cm] = 0.0
     timings["constraints"] = time.perf_counter() - t0
+    prepared = PreparedSolver(K, solver, d, near_null, rtol)
+    results = []
+    for f in fs:
+        # f - K u_c on the free DOFs, diag * u_c on the prescribed ones: only f changes
+        rhs = rhs0 + np.where(cm, 0.0, f[kept_dofs] - f0)
+        results.append(_solve_case(prepared, rhs, f, dict(timings), packing, contacts, springs, Kc, drop, constrained,
+                                   u_c, kept_dofs, cm, rtol, t_start))
+    return results
 
-    x, info = solve(K, rhs, method=solver, dim=d, near_null=near_null, rtol=rtol)
+
+def _solve_case(prepared, rhs, f, timings, packing, contacts, springs, Kc, drop, constrained, u_c, kept_dofs, cm, rtol,
+                t_start) -> DemResult:
+    """Solve one right-hand side with the prepared solver and post-process it."""
+    nd = constrained.size
+    ndof = dofs_per_particle(packing.dim)
+    x, info = prepared.solve(rhs)
     timings["solve"] = info.seconds
     if not np.all(np.isfinite(x)):
         msg = f"the {info.method} solve returned NaN or infinite movements: the system is singular or a mechanism"
@@ -310,7 +367,7 @@ def solve_dem(
             f"the DEM solve ({info.method}) left a relative residual of {residual:.1e}: the system is "
             "ill-conditioned or the iterative solver did not converge",
             SolveWarning,
-            stacklevel=2,
+            stacklevel=4,
         )
     log.info("DEM: %d DOFs, residual %.2e, %.2f s", nd, residual, time.perf_counter() - t_start)
     return DemResult(
@@ -322,7 +379,7 @@ def solve_dem(
         energy=energy,
         out_of_balance=net,
         removed=drop,
-        dofs=int(keep_rows.size * ndof),
+        dofs=int(kept_dofs.size),
         seconds=time.perf_counter() - t_start,
         solve_info=info,
         timings=timings,

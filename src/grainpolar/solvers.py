@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import time
+import weakref
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -22,7 +23,7 @@ import scipy.sparse as sp
 
 from .errors import ParameterError, SingularSystemError
 
-__all__ = ["SolveInfo", "solve", "register_solver", "available_solvers", "choose_solver", "SAPreconditioner", "pcg"]
+__all__ = ["SolveInfo", "PreparedSolver", "solve", "register_solver", "available_solvers", "choose_solver", "SAPreconditioner", "pcg"]
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +43,11 @@ _SOLVERS: dict[str, Callable] = {}
 
 
 def register_solver(name: str):
-    """Decorator registering ``fn(K, f, near_null, rtol) -> (x, iterations)`` as a back end."""
+    """Decorator registering a back end ``fn(K, near_null, rtol) -> apply``.
+
+    ``fn`` does the setup (factorization, AMG hierarchy) once; ``apply(f)``
+    returns ``(x, iterations)`` for one right-hand side and can be called again.
+    """
 
     def deco(fn):
         _SOLVERS[name] = fn
@@ -65,7 +70,7 @@ def available_solvers() -> list[str]:
 
 
 @register_solver("cholmod")
-def _cholmod(K, f, near_null, rtol):
+def _cholmod(K, near_null, rtol):
     import cholespy
 
     L = sp.tril(K, format="coo")  # CHOLMOD reads the lower triangle
@@ -80,14 +85,18 @@ def _cholmod(K, f, near_null, rtol):
     except ValueError as exc:
         msg = "CHOLMOD found the stiffness matrix not positive definite (a free rigid motion or a mechanism)"
         raise SingularSystemError(msg) from exc
-    b = np.ascontiguousarray(f, dtype=np.float64)
-    x = np.zeros_like(b)
-    solver.solve(b, x)
-    return x, None
+
+    def apply(f):
+        b = np.ascontiguousarray(f, dtype=np.float64)
+        x = np.zeros_like(b)
+        solver.solve(b, x)
+        return x, None
+
+    return apply
 
 
 @register_solver("superlu")
-def _superlu(K, f, near_null, rtol):
+def _superlu(K, near_null, rtol):
     from scipy.sparse.linalg import splu
 
     try:
@@ -95,7 +104,7 @@ def _superlu(K, f, near_null, rtol):
     except RuntimeError as exc:
         msg = f"SuperLU: the stiffness matrix is singular ({exc})"
         raise SingularSystemError(msg) from exc
-    return lu.solve(f), None
+    return lambda f: (lu.solve(f), None)
 
 
 class SAPreconditioner:
@@ -298,24 +307,28 @@ def pcg(K, f, M, rtol: float, maxiter: int = 1000):
 
 
 @register_solver("amg")
-def _amg(K, f, near_null, rtol):
+def _amg(K, near_null, rtol):
     if near_null is None:  # translations of each DOF component as near-null space
         b = K.blocksize[0] if K.format == "bsr" else 1
         near_null = np.kron(np.ones((K.shape[0] // b, 1)), np.eye(b))
     if K.format != "bsr":
         K = K.tobsr()
-    M = SAPreconditioner(K, near_null)
-    x, its, relres = pcg(K, f, M.apply, rtol, maxiter=_AMG_MAXITER)
-    if not relres <= rtol:
-        log.warning("amg: CG stopped at relative residual %.2e after %d iterations (asked %.1e)", relres, its, rtol)
-    return x, its
+    M = SAPreconditioner(K, near_null)  # the hierarchy, kept for every right-hand side
+
+    def apply(f):
+        x, its, relres = pcg(K, f, M.apply, rtol, maxiter=_AMG_MAXITER)
+        if not relres <= rtol:
+            log.warning("amg: CG stopped at relative residual %.2e after %d iterations (asked %.1e)", relres, its, rtol)
+        return x, its
+
+    return apply
 
 
 _AMG_MAXITER = 1000
 
 
 @register_solver("pardiso")
-def _pardiso(K, f, near_null, rtol):
+def _pardiso(K, near_null, rtol):
     try:
         import pypardiso
     except ImportError as exc:
@@ -324,9 +337,13 @@ def _pardiso(K, f, near_null, rtol):
     solver = pypardiso.PyPardisoSolver(mtype=2)  # real symmetric positive definite
     U = sp.triu(K, format="csr")
     U.sort_indices()
-    x = solver.solve(U, f)
-    solver.free_memory(everything=True)
-    return x, None
+    solver.factorize(U)
+
+    def apply(f):
+        return solver.solve(U, np.asarray(f, dtype=np.float64)), None  # the factor is reused for U
+
+    weakref.finalize(apply, solver.free_memory, True)  # MKL's memory goes with the last reference
+    return apply
 
 
 #: Largest system (unknowns) that "auto" sends to the direct solver, by dimension.
@@ -374,18 +391,17 @@ def _fallback() -> str:
     return "pardiso" if "pardiso" in available_solvers() else "cholmod"
 
 
-def solve(K, f, method: str = "auto", dim: int = 2, near_null=None, rtol: float = 1e-10):
-    """Solve ``K x = f`` for a symmetric positive definite sparse K.
+class PreparedSolver:
+    """A back end set up for one matrix (factor or AMG hierarchy), for many right-hand sides.
 
     Parameters
     ----------
     K : scipy sparse matrix, shape (n, n)
-        CSR or BSR (BSR with the DOF block size helps AMG).
-    f : ndarray, shape (n,)
+        CSR or BSR (BSR with the DOF block size helps AMG), SPD.
     method : str
-        A registered back end or ``"auto"``.  With ``"auto"``, an AMG solve that
-        misses ``rtol`` is redone by a direct solver (PARDISO when importable,
-        else CHOLMOD) and the reason says so.
+        A registered back end or ``"auto"`` (chosen by :func:`choose_solver`).
+        With ``"auto"``, an AMG solve that misses ``rtol`` is redone by a direct
+        solver (PARDISO when importable, else CHOLMOD), which is then kept.
     dim : int
         Spatial dimension, used by ``"auto"``.
     near_null : ndarray, shape (n, m), optional
@@ -393,38 +409,65 @@ def solve(K, f, method: str = "auto", dim: int = 2, near_null=None, rtol: float 
     rtol : float
         Relative residual target of iterative back ends.
 
+    Attributes
+    ----------
+    method, reason : str
+    setup_seconds : float
+    """
+
+    def __init__(self, K, method: str = "auto", dim: int = 2, near_null=None, rtol: float = 1e-10):
+        self.auto = method == "auto"
+        if self.auto:
+            method, reason = choose_solver(K.shape[0], dim)
+        else:
+            reason = "asked for"
+        if method not in _SOLVERS:
+            msg = f"unknown solver {method!r}; expected one of {['auto'] + list(_SOLVERS)}"
+            raise ParameterError(msg)
+        log.info("solver %s (%s)", method, reason)
+        t0 = time.perf_counter()
+        if method == "amg":
+            b = 3 if dim == 2 else 6
+            self.K = K if K.format == "bsr" or K.shape[0] % b else K.tobsr(blocksize=(b, b))
+        else:
+            self.K = K.tocsr()
+        self._K_original, self.near_null, self.rtol = K, near_null, rtol
+        self.method, self.reason = method, reason
+        self._apply = _SOLVERS[method](self.K, near_null, rtol)
+        self.setup_seconds = time.perf_counter() - t0
+        self._first = True
+
+    def solve(self, f) -> tuple[np.ndarray, SolveInfo]:
+        """``x`` with ``K x = f``; the info's seconds include the setup on the first call."""
+        t0 = time.perf_counter()
+        f = np.asarray(f, dtype=float)
+        x, its = self._apply(f)
+        extra = {}
+        if self.auto and self.method == "amg":
+            nf = float(np.linalg.norm(f)) or 1.0
+            relres = float(np.linalg.norm(f - self.K @ x)) / nf
+            extra["relative_residual"] = relres
+            if not relres <= max(10.0 * self.rtol, 1e-14):
+                alt = _fallback()
+                self.reason += f"; AMG reached only {relres:.1e} > rtol {self.rtol:.0e}, redone with {alt}"
+                log.warning("solver %s", self.reason)
+                self.method = alt
+                self.K = self._K_original.tocsr()
+                self._apply = _SOLVERS[alt](self.K, self.near_null, self.rtol)
+                x, its = self._apply(f)
+        seconds = time.perf_counter() - t0 + (self.setup_seconds if self._first else 0.0)
+        self._first = False
+        return x, SolveInfo(method=self.method, reason=self.reason, seconds=seconds, iterations=its, extra=extra)
+
+
+def solve(K, f, method: str = "auto", dim: int = 2, near_null=None, rtol: float = 1e-10):
+    """Solve ``K x = f`` for a symmetric positive definite sparse K.
+
+    One :class:`PreparedSolver` used once; see it for the parameters.
+
     Returns
     -------
     x : ndarray, shape (n,)
     info : SolveInfo
     """
-    auto = method == "auto"
-    if auto:
-        method, reason = choose_solver(K.shape[0], dim)
-    else:
-        reason = "asked for"
-    if method not in _SOLVERS:
-        msg = f"unknown solver {method!r}; expected one of {['auto'] + list(_SOLVERS)}"
-        raise ParameterError(msg)
-    log.info("solver %s (%s)", method, reason)
-    t0 = time.perf_counter()
-    f = np.asarray(f, dtype=float)
-    if method == "amg":
-        b = 3 if dim == 2 else 6
-        Kin = K if K.format == "bsr" or K.shape[0] % b else K.tobsr(blocksize=(b, b))
-    else:
-        Kin = K.tocsr()
-    x, its = _SOLVERS[method](Kin, f, near_null, rtol)
-    extra = {}
-    if auto and method == "amg":
-        nf = float(np.linalg.norm(f)) or 1.0
-        relres = float(np.linalg.norm(f - Kin @ x)) / nf
-        extra["relative_residual"] = relres
-        if not relres <= max(10.0 * rtol, 1e-14):
-            alt = _fallback()
-            reason += f"; AMG reached only {relres:.1e} > rtol {rtol:.0e}, redone with {alt}"
-            log.warning("solver %s", reason)
-            method = alt
-            x, its = _SOLVERS[alt](K.tocsr(), f, near_null, rtol)
-    info = SolveInfo(method=method, reason=reason, seconds=time.perf_counter() - t0, iterations=its, extra=extra)
-    return x, info
+    return PreparedSolver(K, method, dim, near_null, rtol).solve(f)
