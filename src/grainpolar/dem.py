@@ -332,20 +332,22 @@ def _solve(packing, contacts, springs, supports, load_cases, side_tolerance, sol
     timings["constraints"] = time.perf_counter() - t0
     prepared = PreparedSolver(K, solver, d, near_null, rtol)
     results = []
-    for f in fs:
+    for k, f in enumerate(fs):
         # f - K u_c on the free DOFs, diag * u_c on the prescribed ones: only f changes
         rhs = rhs0 + np.where(cm, 0.0, f[kept_dofs] - f0)
-        results.append(_solve_case(prepared, rhs, f, dict(timings), packing, contacts, springs, Kc, drop, constrained,
-                                   u_c, kept_dofs, cm, rtol, t_start))
+        x, info = prepared.solve(rhs)
+        if k == len(fs) - 1:
+            del prepared, K  # the hierarchy or factor goes before the last post stage (peak memory)
+        results.append(_post_case(x, info, rhs, f, dict(timings), packing, contacts, springs, Kc, drop, constrained,
+                                  u_c, kept_dofs, cm, rtol, t_start))
     return results
 
 
-def _solve_case(prepared, rhs, f, timings, packing, contacts, springs, Kc, drop, constrained, u_c, kept_dofs, cm, rtol,
-                t_start) -> DemResult:
-    """Solve one right-hand side with the prepared solver and post-process it."""
+def _post_case(x, info, rhs, f, timings, packing, contacts, springs, Kc, drop, constrained, u_c, kept_dofs, cm, rtol,
+               t_start) -> DemResult:
+    """Movements, contact forces, stresses and residual of one solved case."""
     nd = constrained.size
     ndof = dofs_per_particle(packing.dim)
-    x, info = prepared.solve(rhs)
     timings["solve"] = info.seconds
     if not np.all(np.isfinite(x)):
         msg = f"the {info.method} solve returned NaN or infinite movements: the system is singular or a mechanism"
