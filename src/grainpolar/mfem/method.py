@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from ..assembly import apply_dirichlet, spring_stiffness
 from ..boundary import PointLoad, PressureLoad, constraints, dof_names, load_vector, side_axis
 from ..contacts import Contacts
-from ..assembly import apply_dirichlet, spring_stiffness
 from ..dem import DemResult, assemble_stiffness, contact_results, out_of_balance
 from ..errors import MeshError, ParameterError, SingularSystemError
 from ..kinematics import dofs_per_particle, rigid_body_modes
@@ -32,9 +32,16 @@ from ..springs import Springs
 from .loads import pressure_nodal_forces
 from .locate import locate
 from .mesh import Mesh
-from .post import equilibrium_residuals, nodal_projection
 from .moments import moment_stiffness
-from .stiffness import assemble_elements, interpolate, deficient_elements, element_pattern, element_stiffness, interpolation_matrix
+from .post import equilibrium_residuals, nodal_projection
+from .stiffness import (
+    assemble_elements,
+    deficient_elements,
+    element_pattern,
+    element_stiffness,
+    interpolate,
+    interpolation_matrix,
+)
 
 __all__ = ["MfemResult", "solve_mfem", "KINEMATICS"]
 
@@ -249,7 +256,9 @@ def solve_mfem(
 
     t0 = time.perf_counter()
     T = interpolation() if pdofs.size else None
-    U, info, residual = _solve_constrained(K, pattern, f, T, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol)
+    U, info, residual = _solve_constrained(
+        K, pattern, f, T, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol
+    )
     timings["solve"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
