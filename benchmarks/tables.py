@@ -76,7 +76,8 @@ def mfem(r: dict) -> str:
     rows.append(f"| DEM ({dem['dofs']} DOFs) | - | {dem['dofs']} | {dem['solution_s']:.1f} | 1 | {dem['with_post_s']:.1f} | "
                 f"settlement {dem['settlement']:.4g} |")
     runs = ", ".join(f"{x['dem_over_mfem_solution']:.1f}" for x in m.get("all", []))
-    return "\n".join(rows) + f"\n\nFirst mesh, DEM / MFEM in each run: {runs} (median {m['dem_over_mfem_solution']:.1f})."
+    return "\n".join(rows) + (f"\n\nThe table is the first of {m.get('runs', 1)} runs.  First mesh, DEM / MFEM in each run: "
+                               f"{runs} (median {m['dem_over_mfem_solution']:.1f}).")
 
 
 if __name__ == "__main__":
