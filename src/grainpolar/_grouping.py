@@ -102,7 +102,8 @@ def padded_groups(keys: np.ndarray, n_keys: int, row_bytes: int, chunk_bytes: in
     for k0 in range(0, n_keys, chunk):
         k1 = min(k0 + chunk, n_keys)
         pad = slot >= counts[k0:k1, None]
-        src = order[np.where(pad, first[k0:k1, None], first[k0:k1, None] + slot)]
+        # (a padded slot repeats a row of the packing; min() keeps trailing empty groups in range)
+        src = order[np.minimum(np.where(pad, first[k0:k1, None], first[k0:k1, None] + slot), keys.size - 1)]
         yield k0, k1, src, pad
 
 

@@ -90,13 +90,13 @@ def test_group_order_is_a_stable_grouping():
 def test_segment_products_equal_scattered_sums():
     rng = np.random.default_rng(2)
     keys = rng.integers(0, 40, 3000)
-    keys[keys == 7] = 8  # an empty group
+    keys[keys == 7] = 8  # an empty group, and two empty ones at the end (42 groups)
     a, b = rng.normal(size=(3000, 2, 5)), rng.normal(size=(3000, 2, 4))
-    ref = np.zeros((40, 5, 4))
+    ref = np.zeros((42, 5, 4))
     np.add.at(ref, keys, np.einsum("kri,krj->kij", a, b))
-    out = segment_products(keys, a, b, 40)
+    out = segment_products(keys, a, b, 42)
     assert np.allclose(out, ref, rtol=0, atol=1e-12)
-    assert not out[7].any()
+    assert not out[7].any() and not out[40:].any()
 
 
 def test_bsr_element_assembly_equals_coo_sums():

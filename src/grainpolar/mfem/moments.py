@@ -14,8 +14,8 @@ is then linear in the *moments* of the particle tensors over the element,
 with ``S^a`` the 18 Kronecker factors of ``2 V^a A^a``
 (:func:`grainpolar.micropolar.tensor_factors`) and ``m, n <= 2p``.  So
 ``C_e = M_e . G`` with one constant matrix ``G`` per mesh: the same numbers
-as summing ``B^T A B`` particle by particle (up to rounding), for 43 numbers
-a particle instead of two ``(6, 27)`` operators.
+as summing ``B^T A B`` particle by particle (up to rounding), for 18 + 25
+numbers a particle (quad9) instead of two ``(6, 27)`` operators.
 """
 
 from __future__ import annotations
@@ -28,19 +28,7 @@ from .._grouping import padded_groups
 from ..micropolar import LL_PAIRS, Q_PAIRS
 from .elements import LagrangeElement, element_for
 
-__all__ = ["moment_stiffness", "moment_operator", "monomials"]
-
-
-def monomials(xi: np.ndarray, degree: int) -> np.ndarray:
-    """Products ``xi^m eta^n`` for ``m, n <= degree``, shape (P, (degree + 1)^2), m-major, C order."""
-    P = xi.shape[0]
-    powers = np.empty((2, P, degree + 1))
-    powers[:, :, 0] = 1.0
-    for k in range(1, degree + 1):
-        np.multiply(powers[:, :, k - 1], xi.T, out=powers[:, :, k])
-    out = np.empty((P, degree + 1, degree + 1))
-    np.multiply(powers[0][:, :, None], powers[1][:, None, :], out=out)
-    return out.reshape(P, -1)
+__all__ = ["moment_stiffness", "moment_operator"]
 
 
 def _powers(x: np.ndarray, degree: int) -> list[np.ndarray]:
