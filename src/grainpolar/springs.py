@@ -71,7 +71,8 @@ class Springs:
                 raise ParameterError(msg)
             if not np.all(np.isfinite(v)) or np.any(v < 0) or (name == "kn" and np.any(v == 0)):
                 need = "> 0" if name == "kn" else ">= 0"
-                bad = np.atleast_1d(v)[~(np.isfinite(np.atleast_1d(v)) & (np.atleast_1d(v) > 0 if name == "kn" else np.atleast_1d(v) >= 0))][0]
+                flat = np.atleast_1d(v)  # a scalar stays 0-d with broadcast=False
+                bad = flat[~(np.isfinite(flat) & (flat > 0 if name == "kn" else flat >= 0))][0]
                 msg = f"spring constant {name} must be finite and {need}, got {bad}"
                 raise ParameterError(msg)
             out[name] = v
