@@ -248,10 +248,10 @@ def solve_mfem(
     cvals = cvals[first]
     pdofs, pvals = constraints(packing, particle_supports, side_tolerance)
     if not rotation:
-        p, k = np.divmod(pdofs, nd_full)
-        keep = k < d
-        pdofs, pvals = p[keep] * ndof + k[keep], pvals[keep]
-        # particle rotations are zero without rotation: a prescribed non-zero one cannot hold
+        # particle DOFs keep their full numbering p * nd_full + k: T has nd_full rows per
+        # particle; particle rotations are zero without rotation, so their supports drop out
+        keep = pdofs % nd_full < d
+        pdofs, pvals = pdofs[keep], pvals[keep]
     timings["boundary"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
