@@ -1,0 +1,24 @@
+"""Contact laws: Coulomb sliding, no-tension opening, rolling and twisting resistance.
+
+The data flow is packing -> contacts -> laws -> (DEM | MFEM): a
+:class:`ContactLaw` is bound to a contact list (:meth:`ContactLaw.bind`), a
+:class:`ContactState` holds each contact's movements, forces and flags, and
+:func:`update` maps a step's increments of relative movement to the new state,
+the forces and the consistent tangent.
+"""
+
+from .law import BoundLaw, ContactLaw, components
+from .state import ContactState, initial_state
+from .update import dissipation, stored_energy, update, update_local
+
+__all__ = [
+    "ContactLaw",
+    "BoundLaw",
+    "ContactState",
+    "components",
+    "initial_state",
+    "update",
+    "update_local",
+    "stored_energy",
+    "dissipation",
+]

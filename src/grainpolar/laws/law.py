@@ -1,0 +1,195 @@
+"""Contact law parameters and their per-contact constants in the contact frame.
+
+A :class:`ContactLaw` holds what the user chooses (springs, Coulomb friction,
+no-tension, rolling and twisting resistance); :meth:`ContactLaw.bind` turns it
+into a :class:`BoundLaw` for one packing and contact list: the diagonal local
+stiffness, the frame rotation ``R`` (local components ``D_loc = R D``) and the
+caps of the cones, all as arrays with the contact on the leading axis.
+
+Local components (the frame of :mod:`grainpolar.contacts`: ``n``, ``s``, ``t``)
+
+* 2D, m = 3: ``(u_n, u_s, theta)``, forces ``(f_n, f_s, m)``; stiffness ``(k_n, k_s, g_t)``.
+* 3D, m = 6: ``(u_n, u_s, u_t, theta_n, theta_s, theta_t)``, forces
+  ``(f_n, f_s, f_t, m_n, m_s, m_t)``; stiffness ``(k_n, k_s, k_t, g_n, g_s, g_t)``.
+
+Signs as in :mod:`grainpolar.kinematics`: ``u_n > 0`` separates the particles
+and ``f_n > 0`` is tension; the compressive normal force is ``p = -f_n``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..contacts import Contacts
+from ..errors import ParameterError
+from ..packing import Packing
+from ..springs import Springs
+
+__all__ = ["ContactLaw", "BoundLaw", "components"]
+
+
+def components(dim: int) -> dict[str, list[int]]:
+    """Local component indices of each part of the law.
+
+    Returns
+    -------
+    dict
+        ``normal``, ``tangential`` (sliding), ``rolling`` and ``twisting``
+        (empty in 2D) -> list of indices into the m local components.
+    """
+    if dim == 2:
+        return {"normal": [0], "tangential": [1], "rolling": [2], "twisting": []}
+    return {"normal": [0], "tangential": [1, 2], "rolling": [4, 5], "twisting": [3]}
+
+
+def _coefficient(value, name: str, allow_none: bool) -> float:
+    if value is None and allow_none:
+        return math.inf
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        msg = f"contact law {name}: expected a number >= 0 (or inf), got {value!r}"
+        raise ParameterError(msg) from exc
+    if math.isnan(v) or v < 0:
+        msg = f"contact law {name}: expected a number >= 0 (or inf), got {value!r}"
+        raise ParameterError(msg)
+    return v
+
+
+@dataclass(frozen=True)
+class ContactLaw:
+    """Elastic springs with optional Coulomb sliding, no-tension opening and rolling resistance.
+
+    Every option is off by default, so the default law is the linear spring
+    law of :func:`grainpolar.springs.contact_stiffness`.
+
+    Parameters
+    ----------
+    springs : Springs
+        Stiffness ``k_n, k_s (, k_t)`` [force/length] and ``g_t (, g_n, g_s)``
+        [force*length/rad], as for the linear DEM.
+    friction : float
+        Coulomb coefficient ``mu >= 0``: ``|f_s| <= mu p`` (2D) or
+        ``|(f_s, f_t)| <= mu p`` (3D circular cone), ``p = max(-f_n, 0)``.
+        ``inf`` (default): no sliding.  A contact in tension (``tension=True``,
+        ``f_n > 0``) has ``p = 0`` and carries no shear when ``mu`` is finite.
+    tension : bool
+        ``True`` (default): the normal spring also pulls.  ``False``: a contact
+        with ``u_n > 0`` is open and carries nothing (shear and moments
+        included); its elastic tangential and rotational movements are reset, so
+        it closes again with no shear.
+    rolling : float or None
+        ``eta >= 0``: elastic-perfectly plastic rolling resistance
+        ``|m_r| <= eta r* p`` (EPSD model, Ai et al. 2011; YADE's CohFrictMat
+        ``etaRoll``), ``r* = 2 r_i r_j / (r_i + r_j)`` the harmonic mean radius.
+        ``None`` (default) or ``inf``: the rotation spring never yields.
+    twisting : float or None
+        3D: ``eta_t``: ``|m_n| <= eta_t r* p`` for the twisting moment.
+    """
+
+    springs: Springs
+    friction: float = math.inf
+    tension: bool = True
+    rolling: float | None = None
+    twisting: float | None = None
+
+    def __post_init__(self):
+        if not isinstance(self.springs, Springs):
+            msg = f"contact law springs: expected a grainpolar.Springs, got {type(self.springs).__name__}"
+            raise ParameterError(msg)
+        object.__setattr__(self, "friction", _coefficient(self.friction, "friction", False))
+        object.__setattr__(self, "rolling", _coefficient(self.rolling, "rolling", True))
+        object.__setattr__(self, "twisting", _coefficient(self.twisting, "twisting", True))
+        if not isinstance(self.tension, (bool, np.bool_)):
+            msg = f"contact law tension: expected true or false, got {self.tension!r}"
+            raise ParameterError(msg)
+
+    @property
+    def linear(self) -> bool:
+        """True when the law is the linear spring law (nothing slides, opens or rolls)."""
+        return self.tension and math.isinf(self.friction) and math.isinf(self.rolling) and math.isinf(self.twisting)
+
+    def bind(self, packing: Packing, contacts: Contacts) -> "BoundLaw":
+        """Per-contact constants of this law for a packing's contacts.
+
+        Raises
+        ------
+        ParameterError
+            For spring constants of the wrong length or value.
+        """
+        d = contacts.dim
+        C = contacts.n
+        v = self.springs.values(C, d)
+        names = ("kn", "ks", "gt") if d == 2 else ("kn", "ks", "kt", "gn", "gs", "gt")
+        stiffness = np.stack([v[nm] for nm in names], axis=1)
+        m = stiffness.shape[1]
+        R = np.zeros((C, m, m))
+        if d == 2:
+            R[:, 0, :2] = contacts.normal
+            R[:, 1, :2] = contacts.tangents[:, 0]
+            R[:, 2, 2] = 1.0
+        else:
+            Q = np.concatenate([contacts.normal[:, None, :], contacts.tangents], axis=1)  # rows n, s, t
+            R[:, :3, :3] = Q
+            R[:, 3:, 3:] = Q
+        ri, rj = packing.radii[contacts.i], packing.radii[contacts.j]
+        rstar = 2.0 * ri * rj / (ri + rj)
+        return BoundLaw(
+            dim=d,
+            stiffness=stiffness,
+            frame=R,
+            friction=self.friction,
+            tension=bool(self.tension),
+            roll_cap=self.rolling * rstar if math.isfinite(self.rolling) else None,
+            twist_cap=self.twisting * rstar if (d == 3 and math.isfinite(self.twisting)) else None,
+            rstar=rstar,
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class BoundLaw:
+    """A :class:`ContactLaw` at C given contacts.
+
+    Attributes
+    ----------
+    dim : int
+    stiffness : ndarray, shape (C, m)
+        Diagonal local stiffness (see the module docstring for the order).
+    frame : ndarray, shape (C, m, m)
+        Orthonormal rotation ``R`` with ``D_loc = R D``, ``F = R^T F_loc``.
+    friction : float
+        ``mu`` (``inf``: no sliding).
+    tension : bool
+    roll_cap, twist_cap : ndarray, shape (C,), or None
+        ``eta r*`` and ``eta_t r*`` [length]; None when the spring never yields.
+    rstar : ndarray, shape (C,)
+        Harmonic mean radius ``2 r_i r_j / (r_i + r_j)`` [length].
+    """
+
+    dim: int
+    stiffness: np.ndarray
+    frame: np.ndarray
+    friction: float
+    tension: bool
+    roll_cap: np.ndarray | None
+    twist_cap: np.ndarray | None
+    rstar: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.stiffness.shape[0]
+
+    def to_local(self, generalized: np.ndarray) -> np.ndarray:
+        """Global ``(C, m)`` relative movements or forces in the contact frame."""
+        return np.einsum("cab,cb->ca", self.frame, generalized)
+
+    def to_global(self, local: np.ndarray) -> np.ndarray:
+        """Contact-frame ``(C, m)`` vectors in global components (``R^T v``)."""
+        return np.einsum("cba,cb->ca", self.frame, local)
+
+    def tangent_to_global(self, local: np.ndarray) -> np.ndarray:
+        """Contact-frame tangents ``(C, m, m)`` in global components (``R^T K R``)."""
+        return np.einsum("cba,cbd,cde->cae", self.frame, local, self.frame, optimize=True)
