@@ -15,6 +15,9 @@ __all__ = [
     "SingularSystemError",
     "MeshError",
     "OutputError",
+    "ResourceError",
+    "Interrupted",
+    "format_bytes",
 ]
 
 
@@ -81,3 +84,67 @@ class MeshError(GrainpolarError):
 
 class OutputError(GrainpolarError):
     """An output location that cannot be written (exists, not writable, ...)."""
+
+
+class ResourceError(GrainpolarError, MemoryError):
+    """A request too large for the machine: an estimate made before allocating.
+
+    A :class:`GrainpolarError` (the CLI exits with 2) and a :class:`MemoryError`
+    (code that catches memory failures catches it too).
+
+    Parameters
+    ----------
+    what : str
+        What is too large, as the user asked for it (e.g. ``"pack square --n 100000 100000"``).
+    needed : float
+        The estimated memory [bytes].
+    available : float, optional
+        The memory the machine has for it [bytes], when known.
+    hint : str, optional
+        What to change, appended after a semicolon.
+    """
+
+    def __init__(self, what: str, needed: float, available: float | None = None, hint: str | None = None):
+        self.what = what
+        self.needed = float(needed)
+        self.available = None if available is None else float(available)
+        text = f"{what}: needs about {format_bytes(self.needed)} of memory"
+        if self.available is not None:
+            ratio = self.needed / self.available if self.available > 0 else float("inf")
+            text += f", {ratio:.3g} times the {format_bytes(self.available)} available"
+        if hint:
+            text += f"; {hint}"
+        super().__init__(text)
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by a signal (SIGTERM, SIGHUP) handled like Ctrl-C.
+
+    A :class:`KeyboardInterrupt`, so every clean-up path that handles Ctrl-C
+    (the atomic output folders of :mod:`grainpolar.output`) handles it too.
+
+    Parameters
+    ----------
+    signum : int
+        The signal number; the CLI exits with ``128 + signum``.
+    """
+
+    def __init__(self, signum: int):
+        import signal
+
+        self.signum = int(signum)
+        try:
+            self.signame = signal.Signals(self.signum).name
+        except ValueError:
+            self.signame = f"signal {self.signum}"
+        super().__init__(f"interrupted by {self.signame}")
+
+
+def format_bytes(n: float) -> str:
+    """``n`` bytes as ``"512 B"``, ``"3.2 MiB"``, ``"74.5 GiB"`` (binary prefixes)."""
+    n = float(n)
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if abs(n) < 1024.0 or unit == "PiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.3g} {unit}"
+        n /= 1024.0
+    return f"{n:.3g} PiB"  # pragma: no cover
