@@ -480,6 +480,16 @@ class Case:
 
     # ---------------------------------------------------------------- basics
     @property
+    def inputs(self) -> dict:
+        """The files this case reads, ``{label: Path}`` (``"case file"``, ``"packing.file"``, ...).
+
+        Output folders must not hold them (``protect=`` of :func:`grainpolar.output.check_output_dir`).
+        """
+        named = {"case file": self.path, "packing.file": self.packing_file,
+                 "packing.contacts": self.contacts_file, "mfem.mesh": self.mesh_file}
+        return {k: Path(v) for k, v in named.items() if v is not None}
+
+    @property
     def methods(self) -> list[str]:
         """The methods of ``[solve] methods``."""
         return list(self.spec.solve.methods)

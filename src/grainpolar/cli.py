@@ -12,7 +12,9 @@ Only this module prints.  A :class:`~grainpolar.errors.GrainpolarError`
 becomes one line ``grainpolar: error: <message>`` on stderr and exit code 2;
 any other exception one line ``grainpolar: internal error: ...`` and exit
 code 1 (``--debug`` re-raises it with the traceback).  Library warnings are
-shown as ``grainpolar: warning: ...``.  Ctrl-C exits with 130.
+shown as ``grainpolar: warning: ...``.  Ctrl-C exits with 130, SIGTERM and
+SIGHUP are handled like it (exit 128 + signal number: 143, 129); a
+MemoryError is a user's request too large for the machine (exit 2).
 """
 
 from __future__ import annotations
@@ -20,12 +22,14 @@ from __future__ import annotations
 import argparse
 import inspect
 import json
+import signal
 import sys
 import warnings
+from contextlib import contextmanager
 
 import numpy as np
 
-from .errors import GrainpolarError, ParameterError
+from .errors import GrainpolarError, Interrupted, ParameterError
 
 __all__ = ["main", "build_parser"]
 
@@ -96,7 +100,7 @@ def cmd_run(args) -> int:
     methods = None
     if args.methods:
         methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    out_dir = check_output_dir(args.out if args.out is not None else case.output_dir, args.force)
+    out_dir = check_output_dir(args.out if args.out is not None else case.output_dir, args.force, protect=case.inputs)
     steps = case_steps(case, methods)
     bar = _progress(len(steps) + 1, args.quiet)
 
@@ -392,6 +396,38 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: Signals handled like Ctrl-C: the run stops, no temporary folder remains, the old results stay.
+_STOP_SIGNALS = tuple(getattr(signal, s) for s in ("SIGTERM", "SIGHUP") if hasattr(signal, s))
+
+
+def _raise_interrupted(signum, frame):
+    for s in _STOP_SIGNALS:  # a second signal must not cut the clean-up short
+        signal.signal(s, signal.SIG_IGN)
+    raise Interrupted(signum)
+
+
+@contextmanager
+def _signals_interrupt():
+    """While the block runs, SIGTERM and SIGHUP raise :class:`~grainpolar.errors.Interrupted`."""
+    previous = {}
+    try:
+        for s in _STOP_SIGNALS:
+            previous[s] = signal.signal(s, _raise_interrupted)
+    except ValueError:  # not the main thread: leave the handlers alone
+        pass
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def _memory_message(command: str, exc: MemoryError) -> str:
+    detail = " ".join(str(exc).split())
+    return (f"{command}: out of memory{': ' + detail if detail else ''}; the request is too large for this "
+            f"machine (use a smaller packing or mesh, or a smaller contact tolerance)")
+
+
 def _version() -> str:
     from . import __version__
 
@@ -399,7 +435,7 @@ def _version() -> str:
 
 
 def main(argv=None) -> int:
-    """Run the command line; returns the exit code (0 ok, 1 internal error, 2 user error, 130 interrupted)."""
+    """Run the command line; returns the exit code (0 ok, 1 internal error, 2 user error, 130 Ctrl-C, 128 + signal)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
     try:
@@ -407,20 +443,28 @@ def main(argv=None) -> int:
     except SystemExit as exc:  # --help, --version, usage errors
         return int(exc.code) if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     debug = bool(getattr(args, "debug", False))
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _signals_interrupt():
         warnings.filterwarnings("default", category=UserWarning)
         warnings.showwarning = _show_warning
         try:
             return int(args.func(args) or 0)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:
             if debug:
                 raise
+            if isinstance(exc, Interrupted):
+                _err(f"{PROG}: {exc}")
+                return 128 + exc.signum
             _err(f"{PROG}: interrupted")
             return 130
         except GrainpolarError as exc:
             if debug:
                 raise
             _err(f"{PROG}: error: {' '.join(str(exc).split())}")
+            return 2
+        except MemoryError as exc:  # a request too large for the machine, never an internal error
+            if debug:
+                raise
+            _err(f"{PROG}: error: {_memory_message(args.command, exc)}")
             return 2
         except BrokenPipeError:  # e.g. piped into head
             return 1

@@ -194,10 +194,11 @@ def write_results(case_result, out_dir=None, force: bool = False) -> Path:
         cannot be written, or a result holds NaN or infinity (naming the
         method and the field).  Nothing is left behind on failure.
     """
-    out = check_output_dir(case_result.case.output_dir if out_dir is None else out_dir, force)
+    inputs = case_result.case.inputs  # never written over, even with force
+    out = check_output_dir(case_result.case.output_dir if out_dir is None else out_dir, force, protect=inputs)
     _check_finite(case_result)
     content = summary(case_result)
-    with staged_folder(out, force) as tmp:
+    with staged_folder(out, force, protect=inputs) as tmp:
         for name, res in case_result.results.items():
             write_particles_csv(tmp / f"{name}_particles.csv", case_result.packing, res)
         write_summary(tmp / "summary.json", content)

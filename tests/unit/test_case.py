@@ -292,7 +292,7 @@ def test_explicit_contact_list(folder):
 # ================================================================ results
 def test_write_results_files(reference_result, tmp_path):
     out = write_results(reference_result, tmp_path / "out")
-    assert sorted(p.name for p in out.iterdir()) == ["case.toml", "dem_particles.csv", "summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == [".grainpolar-output", "case.toml", "dem_particles.csv", "summary.json"]
     s = json.loads((out / "summary.json").read_text())
     for key in ("n_particles", "n_contacts", "dim", "coordination", "solid_fraction", "case", "versions", "results"):
         assert key in s
@@ -310,7 +310,7 @@ def test_write_results_files(reference_result, tmp_path):
     res = reference_result.results["dem"]
     np.testing.assert_array_equal(table[:, 4:7], res.movements)  # exact round trip
     np.testing.assert_array_equal(table[:, 7:], res.stresses)
-    assert not list(tmp_path.glob(".out.*"))  # no temporary folders left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no temporary folders left
 
 
 def test_particle_columns_3d():
@@ -327,8 +327,12 @@ def test_existing_output_needs_force(reference_result, tmp_path):
     with pytest.raises(OutputError, match="not empty"):
         write_results(reference_result, out)
     assert (out / "mine.txt").exists()
+    with pytest.raises(OutputError, match="grainpolar did not write.*mine.txt"):  # force never deletes a user's file
+        write_results(reference_result, out, force=True)
+    assert (out / "mine.txt").read_text() == "keep"
+    (out / "mine.txt").unlink()
     write_results(reference_result, out, force=True)
-    assert not (out / "mine.txt").exists() and (out / "summary.json").exists()
+    assert (out / "summary.json").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
     f = tmp_path / "file"
     f.write_text("x")

@@ -124,15 +124,16 @@ def test_run_quiet_prints_nothing_and_default_output_dir(folder, capsys):
 def test_existing_output_folder_needs_force(folder, capsys):
     case = write(folder, HEAD + PRESSURE)
     out = folder / "out"
-    out.mkdir()
-    (out / "old.txt").write_text("old")
+    assert run(capsys, "run", case, "--out", out, "--quiet")[0] == 0  # --force replaces only grainpolar's folders
+    (out / "summary.json").write_text("old")
     code, _, err = run(capsys, "run", case, "--out", out, "--quiet")
     assert code == 2
     assert "not empty" in one_error_line(err) and "--force" in err
-    assert (out / "old.txt").read_text() == "old"
+    assert (out / "summary.json").read_text() == "old"
     code, _, err = run(capsys, "run", case, "--out", out, "--quiet", "--force")
     assert code == 0, err
-    assert sorted(p.name for p in out.iterdir()) == ["case.toml", "dem_particles.csv", "summary.json"]
+    assert (out / "summary.json").read_text() != "old"
+    assert sorted(p.name for p in out.iterdir()) == [".grainpolar-output", "case.toml", "dem_particles.csv", "summary.json"]
     assert sorted(p.name for p in folder.iterdir()) == ["case.toml", "out", "packing.csv"]
 
 
