@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+import handcalc as hc
 from grainpolar.boundary import PointLoad, Support
 from grainpolar.contacts import detect_contacts
 from grainpolar.dem import assemble_stiffness, solve_dem
@@ -39,11 +40,27 @@ def affine_field(packing, H, seed=0):
     return np.concatenate([u, np.tile(psi, (packing.n, 1))], axis=1)
 
 
+def spring_values(springs, dim):
+    """The scalar spring constants as the dict of ``handcalc.contact_forces``."""
+    raw = {"kn": springs.kn, "ks": springs.ks, "gt": springs.gt}
+    if dim == 3:
+        raw.update(kt=springs.kt if springs.kt is not None else springs.ks,
+                   gn=springs.gn if springs.gn is not None else springs.gt,
+                   gs=springs.gs if springs.gs is not None else springs.gt)
+    return raw
+
+
+def affine_loads(packing, contacts, springs, U_aff):
+    """Particle loads balancing the contact forces of U_aff, by eqns 1, 2, 7 written out (handcalc)."""
+    g = hc.geometry(packing, contacts)
+    D = hc.relative_movements(g, U_aff)
+    return hc.balancing_loads(packing.n, g, hc.contact_forces(g, spring_values(springs, packing.dim), D))
+
+
 def patch_problem(packing, springs, U_aff):
-    """Loads K_DEM U_aff on all particles and just enough particle supports to stop rigid motion."""
+    """Independent loads of U_aff on all particles and just enough particle supports to stop rigid motion."""
     contacts = detect_contacts(packing, 1e-6)
-    K, _ = assemble_stiffness(packing, contacts, springs)
-    f = (K @ U_aff.ravel()).reshape(packing.n, -1)
+    f = affine_loads(packing, contacts, springs, U_aff)
     d = packing.dim
     names = ("fx", "fy", "m") if d == 2 else ("fx", "fy", "fz", "mx", "my", "mz")
     loads = [PointLoad(np.arange(packing.n), {k: f[:, c] for c, k in enumerate(names)})]
@@ -70,11 +87,20 @@ H2 = np.array([[0.011, -0.004], [0.007, -0.013]])
 H3 = np.array([[0.011, -0.004, 0.002], [0.007, -0.013, 0.003], [-0.005, 0.006, 0.009]])
 
 
-def test_dem_unique_solution_is_the_affine_field():
-    P = hexagonal(10, 10)
-    U = affine_field(P, H2)
-    C, sup, ld = patch_problem(P, SPRINGS, U)
-    R = solve_dem(P, C, SPRINGS, sup, ld)
+@pytest.mark.parametrize("lattice,H,springs", [
+    ("hexagonal", H2, SPRINGS),
+    ("cubic", H3, Springs(1000.0, 400.0, 100.0, kt=300.0, gn=80.0, gs=90.0)),
+])
+def test_dem_unique_solution_is_the_affine_field(lattice, H, springs):
+    """Loaded by the hand-summed contact forces of the affine field, the DEM returns that field;
+    the package's K applied to it gives the same loads."""
+    P = hexagonal(10, 10) if lattice == "hexagonal" else cubic(4)
+    U = affine_field(P, H)
+    C, sup, ld = patch_problem(P, springs, U)
+    f = affine_loads(P, C, springs, U)
+    K, _ = assemble_stiffness(P, C, springs)
+    assert np.abs(K @ U.ravel() - f.ravel()).max() <= 1e-12 * np.abs(f).max()
+    R = solve_dem(P, C, springs, sup, ld)
     assert np.abs(R.movements - U).max() <= 1e-9 * np.abs(U).max()
 
 
@@ -108,13 +134,19 @@ def _affine_departure(n_cells, order):
     return np.abs(R.movements[:, :2] - U[:, :2]).max() / np.abs(U[:, :2]).max()
 
 
-def test_affine_kinematics_departure_shrinks_with_particles_per_element():
+#: max relative departure of the paper's kinematics from the affine field, 2 x 2 elements on
+#: hexagonal patches of 8 / 16 / 32 cells a side (the rows of docs/verification.md)
+AFFINE_DEPARTURE = {1: (2.49e-2, 7.70e-3, 2.06e-3), 2: (4.77e-2, 2.56e-2, 8.13e-3), 3: (3.86e-2, 3.42e-2, 1.47e-2)}
+
+
+@pytest.mark.parametrize("order", [1, 2, 3])
+def test_affine_kinematics_departure_shrinks_with_particles_per_element(order):
     """Particle sums are not exact quadrature: the paper's kinematics misses the
     patch test, by less as elements hold more particles (the boundary layer,
     where particles lack neighbours, weighs less)."""
-    dep = [_affine_departure(n, 1) for n in (8, 16, 32)]
-    assert dep[0] > 1e-6  # it is not exact ...
-    assert dep[2] < dep[1] < dep[0]  # ... but converges
+    dep = [_affine_departure(n, order) for n in (8, 16, 32)]
+    assert dep == pytest.approx(AFFINE_DEPARTURE[order], rel=5e-3)  # the documented values
+    assert dep[2] < dep[1] < dep[0]  # it converges
 
 
 @pytest.mark.parametrize("shape,order", [((1, 1), 3), ((2, 2), 1), ((2, 2), 2), ((3, 3), 2), ((4, 4), 1)])
