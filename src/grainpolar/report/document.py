@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import OutputError, ParameterError
+from ..errors import OutputError, ParameterError
 
 __all__ = [
     "Finding",
@@ -164,7 +164,7 @@ def packing_statistics(packing, contacts=None) -> dict:
 
 def collect_versions() -> dict:
     """Versions of grainpolar, python, numpy, scipy (those of ``summary.json``), matplotlib and meshio, and the platform."""
-    from .results import _versions
+    from ..results import _versions
 
     out = dict(_versions())
     for name in ("matplotlib", "meshio"):

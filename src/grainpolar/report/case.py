@@ -1,0 +1,273 @@
+"""The report of a case: figures, ParaView files, ``report.md`` and ``report.html``.
+
+``grainpolar run`` calls :func:`write_case_report` on its staging folder
+after writing ``report_data.npz``; ``grainpolar report OUTDIR`` calls
+:func:`render_folder`, which reads that file back and draws the same report
+without solving.  What a folder holds afterwards::
+
+    report.html  report.md          the report (the HTML embeds every figure as a PNG)
+    figures/<name>.png, .svg         every figure in both formats
+    paraview/particles.vtu           particles with every method's fields
+    paraview/contacts.vtu            contacts as lines with forces
+    paraview/mesh_<method>.vtu       each MFEM mesh with its nodal fields
+    paraview/results.pvd             a collection opening all of them
+    report_data.npz                  what the report is drawn from
+
+An example adds its own pages with ``sections=`` / ``findings=`` /
+``extra_figures=`` (see :func:`write_case_report`).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .data import DATA_FILE, ReportData
+from .document import Section, collect_versions, write_report
+
+__all__ = ["write_case_report", "render_folder", "draw_figures", "write_document", "write_paraview", "report_tables",
+           "FIGURE_FORMATS"]
+
+FIGURE_FORMATS = ("png", "svg")
+_DPI = 100
+
+
+def _step(progress, label, index, total):
+    if progress is not None:
+        progress(label, index, total)
+
+
+def write_paraview(out_dir, data: ReportData, progress=None) -> list[Path]:
+    """``paraview/particles.vtu``, ``contacts.vtu``, ``mesh_<method>.vtu`` and ``results.pvd``."""
+    from ..io.vtk import method_key, write_contacts_vtu, write_mesh_vtu, write_particles_vtu, write_pvd
+
+    folder = Path(out_dir) / "paraview"
+    mfem = [k for k, m in data.results.items() if m.mesh is not None]
+    total = 3 + len(mfem)
+    _step(progress, "ParaView: particles", 0, total)
+    files = [write_particles_vtu(folder / "particles.vtu", data.packing, data.results)]
+    _step(progress, "ParaView: contacts", 1, total)
+    files.append(write_contacts_vtu(folder / "contacts.vtu", data.packing, data.contacts, data.results))
+    for n, k in enumerate(mfem):
+        _step(progress, f"ParaView: mesh {k}", 2 + n, total)
+        files.append(write_mesh_vtu(folder / f"mesh_{method_key(k)}.vtu", data.results[k]))
+    _step(progress, "ParaView: collection", total - 1, total)
+    files.append(write_pvd(folder / "results.pvd", [f.name for f in files]))
+    return files
+
+
+def _packing_table(data) -> dict:
+    p, c = data.packing, data.contacts
+    counts = np.bincount(np.concatenate([c.i, c.j]), minlength=p.n) if c.n else np.zeros(p.n, int)
+    rattlers = int(np.sum(counts == 0))
+    kept = p.n - rattlers
+    return {"particles": p.n, "dimension": p.dim, "box": "[" + ", ".join(f"{v:g}" for v in p.extent) + "]",
+            f"radius mean [{data.length}]": float(p.radii.mean()), "radius min": float(p.radii.min()),
+            "radius max": float(p.radii.max()), "solid fraction": float(p.solid_fraction), "contacts": c.n,
+            "coordination 2C/N": 2.0 * c.n / p.n if p.n else float("nan"),
+            "coordination without rattlers": 2.0 * c.n / kept if kept else float("nan"), "rattlers": rattlers}
+
+
+def report_tables(data) -> dict:
+    """The report's tables: settlement, force balance, isotropic moduli (heading -> rows)."""
+    from .elastic import isotropic_moduli
+    from .figures import force_balance, method_label
+
+    p = data.packing
+    rows = []
+    for k, m in data.results.items():
+        st = data.settlements.get(k, {})
+        row = st.get("row")
+        rows.append({"method": method_label(k), f"settlement [{data.length}]": st.get("value"),
+                     "at particle id": None if row is None else int(p.ids[row]), "rule": st.get("rule"),
+                     "residual": m.residual, "DOFs": m.dofs, "seconds": m.seconds})
+    tables = {"Settlement": rows}
+    fb = force_balance(data)
+    if fb:
+        tables["Force balance: the load against the support reactions"] = fb
+    try:
+        mod = isotropic_moduli(data.tensor, p.dim)
+    except Exception:  # noqa: BLE001 - a degenerate tensor: no moduli
+        mod = None
+    if mod is not None:
+        unit = f"{data.force}/{data.length}" + ("" if p.dim == 2 else "²")
+        tables["Isotropic moduli of the assembly tensor"] = [
+            {"quantity": "E" + (" (plane strain)" if p.dim == 2 else ""), "value": mod["E"], "unit": unit},
+            {"quantity": "ν", "value": mod["nu"], "unit": ""},
+            {"quantity": "λ", "value": mod["lambda"], "unit": unit},
+            {"quantity": "μ (from the normal stiffnesses)", "value": mod["mu"], "unit": unit},
+            {"quantity": "mean a_ijij, i ≠ j (shear; not used)", "value": mod["G_shear"], "unit": unit},
+        ]
+    return tables
+
+
+def _summary_text(data) -> str:
+    from .figures import method_label
+
+    p, c = data.packing, data.contacts
+    kind = "disks" if p.dim == 2 else "spheres"
+    parts = [f"{p.n} {kind} with {c.n} contacts (coordination {2 * c.n / max(p.n, 1):.2f}), solved by "
+             + ", ".join(method_label(k) for k in data.results) + "."]
+    st = [(method_label(k), s["value"]) for k, s in data.settlements.items() if s.get("value") is not None]
+    if st:
+        parts.append("Settlement: " + ", ".join(f"{k} {v:.4g} {data.length}" for k, v in st) + ".")
+    parts.append(f"Units: lengths in {data.length}, forces in {data.force}; stresses tension positive.")
+    return " ".join(parts)
+
+
+_NOTES = [
+    "Colour maps: a field that changes sign has a diverging map centred at zero (blue negative, red positive); "
+    "a one-signed field a sequential map between its data limits.",
+    "Fields of more than a few thousand particles are drawn as the mean of the particles in each cell of a grid; "
+    "displacements as the mean movement per cell of a coarse grid.",
+    "Isotropic moduli: lambda + 2 mu = mean a_iiii and lambda = mean a_iijj (i != j) of the assembly-average tensor; "
+    "E = mu (3 lambda + 2 mu)/(lambda + mu), nu = lambda / (2 (lambda + mu)); in 2D the plane-strain constants "
+    "of a unit thickness.",
+    "The elastic solutions assume a half-space; the box's base and walls make the packing stiffer at depth.",
+]
+
+
+def draw_figures(fig_dir, data: ReportData, *, progress=None, formats=FIGURE_FORMATS, first: int = 0,
+                 total: int | None = None) -> list:
+    """Draw every figure of :data:`grainpolar.report.figures.FIGURES` into ``fig_dir``.
+
+    Returns
+    -------
+    list of (list of Path, str)
+        Each figure's files (one per format) and caption, in report order.
+    """
+    from ..plots import _pyplot
+    from .figures import FIGURES
+
+    plt = _pyplot()
+    fig_dir = Path(fig_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    total = len(FIGURES) if total is None else total
+    figures = []
+    for k, build in enumerate(FIGURES):
+        _step(progress, "figures: " + build.__name__.removeprefix("fig_").replace("_", " "), first + k, total)
+        for f in build(data):
+            paths = []
+            try:
+                for fmt in formats:
+                    path = fig_dir / f"{f.name}.{fmt}"
+                    meta = {"Date": None} if fmt == "svg" else {}
+                    f.fig.savefig(path, format=fmt, dpi=_DPI, metadata=meta)  # constrained layout: no tight box needed
+                    paths.append(path)
+            finally:
+                plt.close(f.fig)
+            figures.append((paths, f.caption))
+    return figures
+
+
+def write_document(out_dir, data: ReportData, figures, *, title=None, findings=(), sections=(), extra_figures=(),
+                   notes=(), paraview: bool = True):
+    """``report.md`` and ``report.html`` of a case from its drawn figures (see :func:`write_case_report`)."""
+    secs = [Section("Files", "ParaView: open paraview/results.pvd (particles: Point Gaussian representation scaled "
+                    "by 'radius'; contacts as lines; each MFEM mesh with its nodal fields).  Figures: figures/ "
+                    "(PNG and SVG).  Data: report_data.npz (what `grainpolar report` redraws this report from), "
+                    "summary.json and <method>_particles.csv.")] if paraview else []
+    timings = {k: dict(m.timings) | {"total": m.seconds} for k, m in data.results.items()}
+    return write_report(
+        out_dir, title or data.title, summary=_summary_text(data), findings=findings, tables=report_tables(data),
+        packing=_packing_table(data), figures=list(figures) + list(extra_figures), timings=timings,
+        versions=collect_versions(), case_text=data.case_text, notes=list(_NOTES) + list(notes),
+        sections=list(secs) + list(sections),
+    )
+
+
+def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: bool = True, formats=FIGURE_FORMATS,
+                      title: str | None = None, findings=(), sections=(), extra_figures=(), notes=()) -> dict:
+    """Draw every figure of a case and write the report (and the ParaView files) into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        The output folder (or the staging folder of one).
+    data : ReportData
+    progress : callable, optional
+        ``progress(label, index, total)`` before each step (figures one by one).
+    paraview : bool
+        Also write ``paraview/`` (see :func:`write_paraview`).
+    formats : sequence of str
+        Figure formats; the PNG is embedded in the HTML.
+    title : str, optional
+        Default ``data.title``.
+    findings, sections, extra_figures, notes
+        An example's own content, passed on to
+        :func:`grainpolar.report.write_report` (``extra_figures`` come after
+        the case figures).
+
+    Returns
+    -------
+    dict
+        ``figures`` (list of (paths, caption)), ``report`` (md, html),
+        ``paraview`` (paths), ``seconds`` (per stage).
+    """
+    from .figures import FIGURES
+
+    out_dir = Path(out_dir)
+    seconds = {}
+    total = len(FIGURES) + 2 + (1 if paraview else 0)
+    pv = []
+    if paraview:
+        t0 = time.perf_counter()
+        pv = write_paraview(out_dir, data, progress=None if progress is None else
+                            (lambda lab, i, n: progress(lab, 0, total)))
+        seconds["paraview"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    figures = draw_figures(out_dir / "figures", data, progress=progress, formats=formats, first=int(paraview),
+                           total=total)
+    seconds["figures"] = time.perf_counter() - t0
+    _step(progress, "report", total - 1, total)
+    t0 = time.perf_counter()
+    md, html = write_document(out_dir, data, figures, title=title, findings=findings, sections=sections,
+                              extra_figures=extra_figures, notes=notes, paraview=paraview)
+    seconds["report"] = time.perf_counter() - t0
+    _step(progress, "done", total, total)
+    return {"figures": figures, "report": (md, html), "paraview": pv, "seconds": seconds}
+
+
+def render_folder(out_dir, *, progress=None, paraview: bool = False) -> dict:
+    """Redraw the report of a finished output folder from its ``report_data.npz``, without solving.
+
+    The figures are drawn into a staging folder that then replaces
+    ``figures/`` (:func:`grainpolar.output.staged_folder`); ``report.md`` and
+    ``report.html`` are then replaced atomically.  With ``paraview`` the
+    ParaView files are written again too.
+
+    Raises
+    ------
+    InputFileError
+        No such folder, or it has no report data (``grainpolar run --no-report``).
+    """
+    from ..errors import InputFileError
+    from ..output import staged_folder
+    from .figures import FIGURES
+
+    out_dir = Path(out_dir)
+    if not out_dir.is_dir():
+        raise InputFileError(f"{out_dir}: no such output folder")
+    seconds = {}
+    t0 = time.perf_counter()
+    data = ReportData.load(out_dir / DATA_FILE)
+    seconds["load"] = time.perf_counter() - t0
+    total = len(FIGURES) + 1 + int(paraview)
+    t0 = time.perf_counter()
+    final = out_dir / "figures"
+    with staged_folder(final, force=True) as tmp:
+        drawn = draw_figures(tmp, data, progress=progress, total=total)
+    figures = [([final / p.name for p in paths], cap) for paths, cap in drawn]
+    seconds["figures"] = time.perf_counter() - t0
+    _step(progress, "report", len(FIGURES), total)
+    t0 = time.perf_counter()
+    md, html = write_document(out_dir, data, figures, paraview=(out_dir / "paraview").is_dir() or paraview)
+    seconds["report"] = time.perf_counter() - t0
+    pv = []
+    if paraview:
+        _step(progress, "ParaView files", total - 1, total)
+        pv = write_paraview(out_dir, data)
+    _step(progress, "done", total, total)
+    return {"figures": figures, "report": (md, html), "paraview": pv, "seconds": seconds}
