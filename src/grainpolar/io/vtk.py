@@ -5,6 +5,7 @@ Public functions::
     write_particles_vtu(path, packing, results)   particles as points with per-method fields
     write_contacts_vtu(path, packing, contacts, results)   contacts as lines with forces
     write_mesh_vtu(path, mfem_result)             the MFEM mesh with nodal fields
+    write_pvd(path, files)                        a ParaView collection of those files
 
 Every array is written with the entity on the leading axis.  Vectors have 3
 components (z = 0 in 2D) and tensors 9, row-major ``T[j, k]`` at ``3 j + k``
@@ -27,7 +28,7 @@ import numpy as np
 
 from ..errors import OutputError, ParameterError
 
-__all__ = ["method_key", "particle_fields", "write_particles_vtu", "write_contacts_vtu", "write_mesh_vtu"]
+__all__ = ["method_key", "particle_fields", "write_particles_vtu", "write_contacts_vtu", "write_mesh_vtu", "write_pvd"]
 
 
 def method_key(name: str) -> str:
@@ -233,4 +234,42 @@ def write_mesh_vtu(path, mfem_result) -> Path:
     except OSError as exc:
         raise OutputError(f"{path}: cannot write ({exc})") from exc
     write_mesh(path, mesh, point_data=pdata, cell_data=cdata)
+    return path
+
+
+def write_pvd(path, files) -> Path:
+    """Write a ParaView collection (``.pvd``) that opens several ``.vtu`` files at once.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A ``.pvd`` file.
+    files : sequence of str or path-like, or of (file, name) pairs
+        The data sets, relative to the ``.pvd`` file's folder (absolute paths
+        are made relative).  Each is one ``part`` of time step 0, named after
+        its file stem unless a name is given.
+
+    Returns
+    -------
+    Path
+    """
+    from xml.sax.saxutils import quoteattr
+
+    path = Path(path)
+    if path.suffix.lower() != ".pvd":
+        raise ParameterError(f"path: expected a .pvd file, got {path.name!r}")
+    lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
+             "  <Collection>"]
+    for k, entry in enumerate(files):
+        f, name = entry if isinstance(entry, tuple) else (entry, Path(entry).stem)
+        f = Path(f)
+        if f.is_absolute():
+            f = f.relative_to(path.parent.absolute())
+        lines.append(f'    <DataSet timestep="0" part="{k}" name={quoteattr(str(name))} file={quoteattr(f.as_posix())}/>')
+    lines += ["  </Collection>", "</VTKFile>", ""]
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("\n".join(lines), encoding="utf-8")
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write ({exc})") from exc
     return path
