@@ -10,7 +10,9 @@ from grainpolar.contacts import detect_contacts
 from grainpolar.errors import MeshError, SingularSystemError
 from grainpolar.mfem import structured_mesh, write_mesh, read_mesh
 from grainpolar.mfem.loads import pressure_nodal_forces
+from grainpolar.mfem.locate import locate
 from grainpolar.mfem.method import solve_mfem
+from grainpolar.mfem.post import equilibrium_residuals
 from grainpolar.mfem.stiffness import strain_operator
 from grainpolar.micropolar import strain_from_gradients
 from grainpolar.packing import Packing
@@ -76,10 +78,15 @@ def test_no_rotation_has_zero_rotations_and_settles_less(strip):
     norot = solve_mfem(P, C, SPRINGS, mesh, SUPPORTS, LOADS, rotation=False)
     assert np.all(norot.movements[:, 2] == 0.0)
     assert norot.dofs == 2 * mesh.num_nodes and rot.dofs == 3 * mesh.num_nodes
-    ref = LOADS[0].reference_particle(P)
+    ref = LOADS[0].settlement_particle(P)
     assert -norot.movements[ref, 1] < -rot.movements[ref, 1]
-    # the total vertical load is carried: work of the nodal loads is twice the energy
     assert rot.residual < 1e-10 and norot.residual < 1e-10
+    # the supports hold at zero: the work of the eqn-59 nodal loads is twice the strain energy
+    nodes, f = pressure_nodal_forces(mesh, "top", 75.0, LOADS[0].interval(P)[0])
+    for r in (rot, norot):
+        work = float(np.sum(f * r.nodal[nodes, :2]))
+        assert r.energy == pytest.approx(0.5 * work, rel=1e-9)
+    assert norot.energy < rot.energy  # a subspace under the same loads stores less
 
 
 def test_nodal_supports_hold_on_the_mesh_sides(strip):
@@ -91,8 +98,61 @@ def test_nodal_supports_hold_on_the_mesh_sides(strip):
     assert np.allclose(r.nodal[left, 0], 0) and np.allclose(r.nodal[left, 2], 0)
     assert np.allclose(r.nodal[bottom, :2], 0)
     assert r.nodal_stresses.shape == (mesh.num_nodes, 6)
-    assert set(r.balance) == {"max", "rms"} and r.balance["max"] > 0  # MFEM is not in particle equilibrium
-    assert np.isfinite(r.equilibrium["force"]) and np.isfinite(r.equilibrium["moment"])
+    # MFEM is not in particle equilibrium: the out-of-balance forces, summed by hand from the
+    # interpolated movements (eqns 1, 2, 7) and the envelope loads, relative to the mean contact force
+    net, mean_f = _out_of_balance_by_hand(P, C, r.movements, LOADS)
+    size = np.linalg.norm(net, axis=1)
+    assert set(r.balance) == {"max", "rms"}
+    assert r.balance["max"] == pytest.approx(size.max() / mean_f, rel=1e-9)
+    assert r.balance["rms"] == pytest.approx(np.sqrt(np.mean(size**2)) / mean_f, rel=1e-9)
+    assert r.balance["max"] > 0.1
+    # the nodal stresses are the V^a-weighted least-squares fit of the particle stresses
+    cell, xi = locate(mesh, P.centres)
+    Phi = np.zeros((P.n, mesh.num_nodes))
+    np.add.at(Phi, (np.arange(P.n)[:, None], mesh.cells[cell]), mesh.element.shape(xi))
+    W = P.particle_volumes[:, None]
+    normal = Phi.T @ (W * (Phi @ r.nodal_stresses - r.stresses))
+    assert np.abs(normal).max() <= 1e-8 * np.abs(Phi.T @ (W * r.stresses)).max()
+
+
+def _out_of_balance_by_hand(P, C, U, loads):
+    """Net force on each particle, envelope loads plus contact forces (eqns 1, 2, 7 written out)."""
+    i, j = C.i, C.j
+    x, R = P.centres, P.radii
+    l = x[j] - x[i]
+    dist = np.linalg.norm(l, axis=1)
+    n = l / dist[:, None]
+    s = np.stack([-n[:, 1], n[:, 0]], axis=1)
+    xc = x[i] + (R[i] + (dist - R[i] - R[j]) / 2)[:, None] * n
+    cross = lambda w, r: w[:, None] * np.stack([-r[:, 1], r[:, 0]], axis=1)  # noqa: E731
+    delta = (U[j, :2] + cross(U[j, 2], xc - x[j])) - (U[i, :2] + cross(U[i, 2], xc - x[i]))
+    f = SPRINGS.kn * np.sum(delta * n, axis=1)[:, None] * n + SPRINGS.ks * np.sum(delta * s, axis=1)[:, None] * s
+    net = np.zeros((P.n, 2))
+    np.add.at(net, i, f)  # f acts on i, -f on j
+    np.add.at(net, j, -f)
+    for ld in loads:
+        rows, fl = ld.forces(P)
+        np.add.at(net, rows, fl)
+    return net, float(np.mean(np.linalg.norm(f, axis=1)))
+
+
+def test_equilibrium_residuals_of_a_linear_stress_field(strip):
+    """Eqns 48, 49 on a linear nodal stress field (exact on quad9): the residuals are
+    ``d_i s_ij`` and ``d_i m_i3 - (s12 - s21)``, in closed form at every particle."""
+    P, _ = strip
+    mesh = structured_mesh(P.extent, (2, 2), 2)
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=6), rng.normal(size=(6, 2))  # s_k(x) = a_k + b_k . x
+    nodal = a + mesh.nodes @ b.T
+    cell, xi = locate(mesh, P.centres)
+    res = equilibrium_residuals(mesh, cell, mesh.element.shape(xi), mesh.physical_grad(cell, xi), nodal, P)
+    s = a + P.centres @ b.T  # (s11, s12, s21, s22, m13, m23) at the particles
+    div = np.array([b[0, 0] + b[2, 1], b[1, 0] + b[3, 1]])  # d_1 s_1j + d_2 s_2j, constant
+    moment = b[4, 0] + b[5, 1] - (s[:, 1] - s[:, 2])
+    s_rms = np.sqrt(np.mean(np.sum(s[:, :4] ** 2, axis=1)))
+    L = max(P.extent[2] - P.extent[0], P.extent[3] - P.extent[1])
+    assert res["force"] == pytest.approx(np.linalg.norm(div) * L / s_rms, rel=1e-10)
+    assert res["moment"] == pytest.approx(np.sqrt(np.mean(moment**2)) / s_rms, rel=1e-10)
 
 
 def test_too_few_particles_in_an_element_is_named(strip):
