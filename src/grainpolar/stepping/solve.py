@@ -1,0 +1,457 @@
+"""The incremental static DEM: stages of steps, Newton iterations, step cutting, energies.
+
+Each step is brought to static equilibrium of every particle (out-of-balance
+force ``<= rtol`` times the load scale, the larger of the norms of the
+external and of the contact forces on the particles) by Newton iterations
+with the consistent tangent of the contact laws (:mod:`grainpolar.laws`),
+always from the converged state of the last step (path-dependent return
+mapping).  A step that does not converge is halved, up to the stage's
+``max_cuts`` times.  Under load control, a step that cannot be brought to
+equilibrium at the smallest size is a limit point: the run stops there and
+reports the last converged load.  Under displacement control (a rigid footing
+or supports whose values change) the same failure stops the run with its
+reason, while the softening past a peak is followed (the footing load may
+fall).
+
+Energies per step (trapezoidal rule over the step, see
+:func:`grainpolar.laws.dissipation`): the work of the loads and of the
+prescribed movements (reactions), the elastic energy stored in the contacts
+and the dissipated energy (friction, rolling, twisting, opening), so that
+``work = stored + dissipated`` to the equilibrium tolerance.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..boundary import PressureLoad, constraints, load_vector
+from ..contacts import Contacts
+from ..dem import RattlerWarning, out_of_balance
+from ..diagnose import contact_clusters
+from ..errors import ParameterError, SingularSystemError
+from ..kinematics import dofs_per_particle, relative_movements
+from ..laws import BoundLaw, ContactLaw, ContactState, components, dissipation, initial_state, stored_energy, update_local
+from ..packing import Packing
+from .stages import GravityLoad, Stage, gravity_vector
+from .system import TangentSolver
+from .table import StepTable
+
+__all__ = ["SteppingResult", "solve_steps"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SteppingResult:
+    """The path of an incremental static DEM solution.
+
+    Attributes
+    ----------
+    table : StepTable
+        One row per converged step (see :data:`grainpolar.stepping.table.COLUMNS`).
+    movements : ndarray, shape (N, ndof)
+        Particle movements at the last converged step [length, rad].
+    forces : ndarray, shape (C, ndof)
+        Contact forces and moments on particle ``i``, global components.
+    state : ContactState
+        Contact states (contact frame) of the contacts of the solved particles.
+    law : BoundLaw
+    contacts : Contacts
+        The contacts ``state`` refers to (those of the kept particles, rows of the full packing).
+    removed : ndarray of bool, shape (N,)
+        Particles left out (no contacts, or in clusters that no stage supports).
+    limit : dict or None
+        Under load control, where the path stopped at a limit point:
+        ``stage``, ``load_factor``, ``load``, ``step``, ``reason``.
+    stopped : str or None
+        Why the run ended before its last stage's end, if it did.
+    history : list of ndarray
+        Movements ``(N, ndof)`` after each step, when ``keep_movements``.
+    seconds : float
+    """
+
+    table: StepTable
+    movements: np.ndarray
+    forces: np.ndarray
+    state: ContactState
+    law: BoundLaw
+    contacts: Contacts
+    removed: np.ndarray
+    limit: dict | None = None
+    stopped: str | None = None
+    history: list = field(default_factory=list)
+    seconds: float = 0.0
+
+
+@dataclass
+class _Converged:
+    U: np.ndarray
+    state: ContactState
+    F: np.ndarray  # global (C, m)
+    P: np.ndarray  # B^T F at every DOF, (n*ndof,)
+    iterations: int
+    residual: float
+
+
+class _StepFailed(Exception):
+    pass
+
+
+def _floor(law: BoundLaw, state: ContactState, Kl: np.ndarray, floor: float) -> np.ndarray:
+    """Tangent for the solve: ``floor * k`` on the diagonal of components that carry no stiffness.
+
+    Open contacts (all components), sliding ones (tangential), rolling and
+    twisting ones (their rotations) keep a tiny stiffness so that a particle
+    held only by such contacts does not make the tangent singular; the forces
+    are untouched, so Newton still converges to the exact equilibrium.
+    """
+    if floor <= 0:
+        return Kl
+    parts = components(law.dim)
+    K = Kl.copy()
+    k = law.stiffness
+    for flag, idx in ((state.open, range(k.shape[1])), (state.sliding, parts["tangential"]),
+                      (state.rolling, parts["rolling"]), (state.twisting, parts["twisting"])):
+        if flag.any():
+            for a in idx:
+                K[flag, a, a] += floor * k[flag, a]
+    return K
+
+
+class _System:
+    """The kept particles, their contacts, the bound law and the tangent solver."""
+
+    def __init__(self, packing, contacts, law, keep_rows, solver, rtol, max_iter, newton, floor):
+        self.full = packing
+        self.keep_rows = keep_rows
+        self.new_index = np.full(packing.n, -1)
+        self.new_index[keep_rows] = np.arange(keep_rows.size)
+        drop_c = (self.new_index[contacts.i] < 0) | (self.new_index[contacts.j] < 0)
+        self.contacts_full = contacts.subset(~drop_c) if drop_c.any() else contacts
+        self.packing = packing.subset(keep_rows) if keep_rows.size < packing.n else packing
+        self.contacts = self.contacts_full.renumber(self.new_index) if keep_rows.size < packing.n else contacts
+        self.law = law.bind(self.packing, self.contacts)
+        self.ndof = dofs_per_particle(packing.dim)
+        self.kept_dofs = (keep_rows[:, None] * self.ndof + np.arange(self.ndof)).ravel()
+        self.solver = TangentSolver(self.contacts, self.packing.n, self.packing.centres, solver)
+        self.rtol, self.max_iter, self.newton, self.floor = rtol, max_iter, newton, floor
+        self.line_search = True
+
+    def evaluate(self, state_n: ContactState, U: np.ndarray):
+        """State, forces, tangent and ``B^T F`` at movements U from the converged state."""
+        D = relative_movements(self.contacts, U.reshape(-1, self.ndof))
+        new, Kl = update_local(self.law, state_n, self.law.to_local(D) - state_n.total)
+        F = self.law.to_global(new.forces)
+        zero = np.zeros(U.size)
+        P = -out_of_balance(self.packing, self.contacts, F, zero).ravel()
+        return new, F, Kl, P
+
+    @staticmethod
+    def _relative(r, P, f_ext, free):
+        res = float(np.linalg.norm(r[free]))
+        scale = max(float(np.linalg.norm(f_ext)), float(np.linalg.norm(P)))
+        return res / scale if scale > 0 else 0.0
+
+    def _factor(self, new, Kl, cm, r, du_c=None):
+        symmetric = not (new.sliding.any() or new.rolling.any() or new.twisting.any())
+        Kg = self.law.tangent_to_global(_floor(self.law, new, Kl, self.floor))
+        return self.solver.factor(Kg, symmetric, cm, r, du_c)
+
+    def step(self, start: _Converged, f_ext: np.ndarray, cm: np.ndarray, uc: np.ndarray) -> _Converged:
+        """Newton iterations from ``start`` to equilibrium with ``f_ext`` and ``U[cm] = uc[cm]``."""
+        free = ~cm
+        U = start.U.copy()
+        # predictor: the tangent of the converged state, the load increment and the prescribed increment
+        new, F, Kl, P = self.evaluate(start.state, U)
+        du_c = np.where(cm, uc - U, 0.0)
+        try:
+            rhs = self._factor(new, Kl, cm, f_ext - P, du_c)
+            U = U + self.solver.solve(rhs)
+        except SingularSystemError as exc:
+            raise _StepFailed(str(exc)) from exc
+        U[cm] = uc[cm]
+        first = None
+        du = None
+        last = np.inf
+        for it in range(1, self.max_iter + 1):
+            new, F, Kl, P = self.evaluate(start.state, U)
+            r = f_ext - P
+            rel = self._relative(r, P, f_ext, free)
+            if du is not None and self.line_search and not rel < last:
+                # backtracking on the out-of-balance norm: the active sets of the cones may chatter
+                alpha = 1.0
+                while not rel < last and alpha > 1.0 / 64:
+                    alpha *= 0.5
+                    U = U - alpha * du
+                    new, F, Kl, P = self.evaluate(start.state, U)
+                    r = f_ext - P
+                    rel = self._relative(r, P, f_ext, free)
+            if not np.isfinite(rel):
+                raise _StepFailed("the out-of-balance force is not finite")
+            if rel <= self.rtol:
+                return _Converged(U, new, F, P, it, rel)
+            first = rel if first is None else first
+            if it == self.max_iter or (it > 3 and rel > 1e3 * first):
+                raise _StepFailed(f"Newton did not converge (relative out-of-balance {rel:.2e} after {it} iterations)")
+            last = rel
+            try:
+                if self.newton == "full":
+                    rhs = self._factor(new, Kl, cm, r)
+                else:
+                    rhs = self.solver.rhs(r)
+                du = self.solver.solve(rhs)
+            except SingularSystemError as exc:
+                raise _StepFailed(str(exc)) from exc
+            U = U + du
+        raise _StepFailed("Newton did not converge")  # pragma: no cover
+
+
+def _removed(packing, contacts, stages, side_tolerance, min_contacts):
+    """Rattlers (unsupported, fewer than ``min_contacts`` contacts, found repeatedly) and clusters no stage holds."""
+    ndof = dofs_per_particle(packing.dim)
+    held = np.zeros(packing.n, dtype=bool)
+    for st in stages:
+        cd, _ = constraints(packing, st.supports, side_tolerance)
+        held[cd // ndof] = True
+        if st.footing is not None:
+            held[st.footing.rows(packing)] = True
+    drop = np.zeros(packing.n, dtype=bool)
+    while True:  # removing a particle takes a contact from each neighbour
+        live = ~drop[contacts.i] & ~drop[contacts.j]
+        count = np.bincount(contacts.i[live], minlength=packing.n) + np.bincount(contacts.j[live], minlength=packing.n)
+        weak = ~drop & ~held & (count < min_contacts)  # a support stands in for contacts
+        if not weak.any():
+            break
+        drop |= weak
+    live = ~drop[contacts.i] & ~drop[contacts.j]
+    n_cl, label = contact_clusters(packing.n, contacts.i[live], contacts.j[live])
+    cl_held = np.bincount(label, weights=held & ~drop, minlength=n_cl) > 0
+    drop |= ~cl_held[label]
+    if drop.any():
+        warnings.warn(
+            f"removed {int(drop.sum())} particle(s) with fewer than {min_contacts} contact(s) or in clusters no "
+            f"stage supports (first: row {int(np.flatnonzero(drop)[0])}); they carry no load",
+            RattlerWarning,
+            stacklevel=3,
+        )
+    return drop
+
+
+def _stage_loads(packing, stage, drop):
+    """The stage's load vector over all DOFs (pressures, point loads, gravity)."""
+    ordinary = [ld for ld in stage.loads if not isinstance(ld, GravityLoad)]
+    point = [ld for ld in ordinary if not isinstance(ld, PressureLoad)]
+    if point and drop.any():
+        fp = load_vector(packing, point).reshape(packing.n, -1)
+        if np.any(fp[drop]):
+            k = int(np.flatnonzero(np.abs(fp[drop]).sum(axis=1) > 0)[0])
+            msg = f"a point load acts on particle row {int(np.flatnonzero(drop)[k])}, which has no contacts or no support"
+            raise SingularSystemError(msg)
+    f = load_vector(packing, ordinary, exclude=drop)
+    for ld in stage.loads:
+        if isinstance(ld, GravityLoad):
+            f = f + gravity_vector(packing, ld, exclude=drop)
+    return f
+
+
+def solve_steps(
+    packing: Packing,
+    contacts: Contacts,
+    law: ContactLaw,
+    stages,
+    side_tolerance: float = 0.05,
+    solver: str = "auto",
+    rtol: float = 1e-8,
+    max_iter: int = 30,
+    newton: str = "full",
+    tangent_floor: float = 1e-9,
+    keep_movements: bool = False,
+    min_contacts: int | None = None,
+    progress=None,
+) -> SteppingResult:
+    """Solve the static DEM with a nonlinear contact law along stages of load steps.
+
+    Parameters
+    ----------
+    packing : Packing
+    contacts : Contacts
+    law : ContactLaw
+    stages : sequence of Stage
+        Run in order, each from the state the previous one left.
+    side_tolerance : float
+        A particle lies on a side when its gap is ``<= side_tolerance`` x diameter.
+    solver : str
+        Back end for symmetric tangents (see :mod:`grainpolar.solvers`);
+        non-symmetric tangents (sliding, rolling) are solved by SuperLU.
+    rtol : float
+        Equilibrium tolerance: out-of-balance force over the load scale.
+    max_iter : int
+        Newton iterations a step may take before it is cut.
+    newton : {"full", "modified"}
+        ``full``: the consistent tangent at every iteration; ``modified``: the
+        tangent of the converged state, factored once a step.
+    tangent_floor : float
+        Relative stiffness added in the solve (not to the forces) to the
+        components that carry none (open, sliding, rolling contacts).
+    keep_movements : bool
+        Keep the movements of every step in ``history``.
+    min_contacts : int, optional
+        Particles with fewer contacts (counted again after each removal) and
+        no support in any stage are left out, with a warning.  Default: 1 for the linear law (as the linear
+        DEM), ``d + 1`` otherwise: a particle on one or two contacts becomes a
+        mechanism as soon as they slide, roll or open (a disk hanging on one
+        contact swings freely once its rolling moment is at its limit).
+    progress : callable, optional
+        Called after each step with the row (a dict).
+
+    Returns
+    -------
+    SteppingResult
+    """
+    t_start = time.perf_counter()
+    if newton not in ("full", "modified"):
+        msg = f"newton must be 'full' or 'modified', got {newton!r}"
+        raise ParameterError(msg)
+    if not rtol > 0:
+        msg = f"rtol must be > 0, got {rtol}"
+        raise ParameterError(msg)
+    stages = list(stages)
+    if not stages or not all(isinstance(s, Stage) for s in stages):
+        msg = "stages: expected a non-empty sequence of grainpolar.stepping.Stage"
+        raise ParameterError(msg)
+    if not isinstance(law, ContactLaw):
+        msg = f"law: expected a grainpolar.laws.ContactLaw, got {type(law).__name__}"
+        raise ParameterError(msg)
+    ndof = dofs_per_particle(packing.dim)
+    if min_contacts is None:
+        min_contacts = 1 if law.linear else packing.dim + 1
+    drop = _removed(packing, contacts, stages, side_tolerance, int(min_contacts))
+    keep_rows = np.flatnonzero(~drop)
+    sysm = _System(packing, contacts, law, keep_rows, solver, rtol, max_iter, newton, tangent_floor)
+    kd = sysm.kept_dofs
+    n = kd.size
+    C = sysm.contacts.n
+    state = initial_state(C, packing.dim)
+    cur = _Converged(np.zeros(n), state, np.zeros((C, ndof)), np.zeros(n), 0, 0.0)
+    table = StepTable()
+    history = []
+    f_base = np.zeros(n)
+    f_prev = np.zeros(n)
+    energy = {"work": 0.0, "friction": 0.0, "rolling": 0.0, "twisting": 0.0, "opening": 0.0}
+    footing_settlement = 0.0
+    limit = None
+    stopped = None
+    step_no = 0
+
+    for s_idx, stage in enumerate(stages):
+        f_stage = _stage_loads(packing, stage, drop)[kd]
+        cdofs, cvals = constraints(packing, stage.supports, side_tolerance)
+        target = np.zeros(packing.n * ndof)
+        cm_full = np.zeros(packing.n * ndof, dtype=bool)
+        cm_full[cdofs] = True
+        target[cdofs] = cvals
+        U_full = np.zeros(packing.n * ndof)
+        U_full[kd] = cur.U
+        fdofs = None
+        if stage.footing is not None:
+            fdofs, fdelta = stage.footing.increments(packing)
+            cm_full[fdofs] = True
+            target[fdofs] = U_full[fdofs] + fdelta
+            ndofs_f, f_sign = stage.footing.normal_dofs(packing)
+            fnormal = sysm.new_index[ndofs_f // ndof] * ndof + ndofs_f % ndof
+            if np.any(fnormal < 0):
+                msg = "footing: a footing particle has no contacts"
+                raise SingularSystemError(msg)
+        cm = cm_full[kd]
+        u_from = cur.U.copy()
+        u_to = target[kd]
+        displacement_control = stage.footing is not None or bool(np.any(np.abs(u_to - u_from)[cm] > 0))
+        fsum = float(np.abs(f_stage).sum())
+        resultant = float(np.linalg.norm(f_stage.reshape(-1, ndof)[:, : packing.dim].sum(axis=0)))
+        base_settlement = footing_settlement
+        t, dt_nom = 0.0, 1.0 / stage.steps
+        dt = dt_nom
+        dt_min = dt_nom / 2**stage.max_cuts
+        cuts = 0
+        while t < 1.0 - 1e-12:
+            dt = min(dt, 1.0 - t)
+            t_new = 1.0 if 1.0 - (t + dt) < 1e-12 else t + dt
+            f_ext = f_base + stage.factor * t_new * f_stage
+            uc = np.where(cm, u_from + t_new * (u_to - u_from), 0.0)
+            t0 = time.perf_counter()
+            try:
+                new = sysm.step(cur, f_ext, cm, uc)
+            except _StepFailed as exc:
+                if dt / 2 < dt_min * (1 - 1e-9):
+                    reason = f"stage {s_idx}, load factor {stage.factor * t:.6g}: {exc} after {cuts} cut(s)"
+                    if displacement_control:
+                        stopped = reason
+                    else:
+                        limit = {"stage": s_idx, "load_factor": stage.factor * t, "load": stage.factor * t * resultant,
+                                 "step": step_no, "reason": reason}
+                        stopped = "limit point: " + reason
+                    log.info("stepping stopped: %s", stopped)
+                    break
+                dt /= 2
+                cuts += 1
+                continue
+            # energies: work of the loads on free DOFs and of the reactions on prescribed ones
+            A_old = np.where(cm, cur.P, f_prev)
+            A_new = np.where(cm, new.P, f_ext)
+            energy["work"] += 0.5 * float((A_old + A_new) @ (new.U - cur.U))
+            diss = dissipation(sysm.law, cur.state, new.state)
+            for k in ("friction", "rolling", "twisting", "opening"):
+                energy[k] += float(diss[k].sum())
+            stored = float(stored_energy(sysm.law, new.state).sum())
+            if stage.footing is not None:
+                footing_settlement = base_settlement + t_new * stage.footing.settlement
+                settlement = footing_settlement
+                load = float(-f_sign * (new.P[fnormal] - f_ext[fnormal]).sum())
+            else:
+                settlement = float(f_stage @ new.U) / fsum if fsum > 0 else footing_settlement
+                load = stage.factor * t_new * resultant
+            step_no += 1
+            row = dict(
+                step=step_no, stage=s_idx, load_factor=stage.factor * t_new, settlement=settlement, load=load,
+                iterations=new.iterations, residual=new.residual, sliding=int(new.state.sliding.sum()),
+                open=int(new.state.open.sum()), rolling=int(new.state.rolling.sum()),
+                twisting=int(new.state.twisting.sum()), cuts=cuts, work=energy["work"], stored_energy=stored,
+                dissipated_energy=energy["friction"] + energy["rolling"] + energy["twisting"] + energy["opening"],
+                friction_dissipation=energy["friction"], rolling_dissipation=energy["rolling"],
+                twisting_dissipation=energy["twisting"], opening_loss=energy["opening"],
+                seconds=time.perf_counter() - t0,
+            )
+            table.append(**row)
+            if progress is not None:
+                progress(row)
+            log.debug("step %d (stage %d, t = %.4g): %d iterations, residual %.1e", step_no, s_idx, t_new,
+                      new.iterations, new.residual)
+            cur, f_prev, t = new, f_ext, t_new
+            if keep_movements:
+                history.append(_expand(cur.U, kd, packing.n, ndof))
+            if cuts and dt < dt_nom:
+                dt = min(2 * dt, dt_nom)
+            cuts = 0
+        if stopped is not None:
+            break
+        f_base = f_base + stage.factor * f_stage
+
+    forces = np.zeros((contacts.n, ndof))
+    keep_c = (sysm.new_index[contacts.i] >= 0) & (sysm.new_index[contacts.j] >= 0)
+    forces[keep_c] = cur.F
+    return SteppingResult(
+        table=table, movements=_expand(cur.U, kd, packing.n, ndof), forces=forces, state=cur.state, law=sysm.law,
+        contacts=sysm.contacts_full, removed=drop, limit=limit, stopped=stopped, history=history,
+        seconds=time.perf_counter() - t_start,
+    )
+
+
+def _expand(U, kd, n, ndof):
+    out = np.zeros(n * ndof)
+    out[kd] = U
+    return out.reshape(n, ndof)

@@ -1,0 +1,181 @@
+"""The incremental static DEM against the linear DEM, closed forms of a pair, and the energy balance."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import grainpolar as gp
+from grainpolar.assembly import block_pattern
+from grainpolar.boundary import PointLoad, PressureLoad, Support
+from grainpolar.generate import random_disks, random_spheres
+from grainpolar.kinematics import contact_operator
+from grainpolar.laws import ContactLaw
+from grainpolar.packing import Packing
+from grainpolar.stepping import GravityLoad, RigidFooting, Stage, assemble_tangent, solve_steps, write_steps_csv
+
+KN, KS, GT = 1000.0, 400.0, 50.0
+
+
+@pytest.fixture(scope="module")
+def disks():
+    p = random_disks(80, (0, 0, 8, 8), seed=1)
+    return p, gp.detect_contacts(p, 0.01)
+
+
+@pytest.fixture(scope="module")
+def spheres():
+    p = random_spheres(60, (0, 0, 0, 4, 4, 4), seed=1)
+    return p, gp.detect_contacts(p, 0.01)
+
+
+def _supports(dim):
+    if dim == 2:
+        return [Support({"ux": 0.0, "uy": 0.0}, side="bottom"), Support({"ux": 0.0}, side="left"),
+                Support({"ux": 0.0}, side="right")]
+    return [Support({"ux": 0.0, "uy": 0.0, "uz": 0.0}, side="bottom"), Support({"ux": 0.0}, side="left"),
+            Support({"ux": 0.0}, side="right"), Support({"uz": 0.0}, side="back"), Support({"uz": 0.0}, side="front")]
+
+
+@pytest.mark.parametrize("which", ["disks", "spheres"])
+def test_linear_law_equals_the_linear_dem_at_every_step(which, request):
+    """friction inf, tension allowed: every step is the linear DEM of the loads applied so far (1e-10)."""
+    packing, contacts = request.getfixturevalue(which)
+    dim = packing.dim
+    springs = gp.Springs(KN, KS, GT)
+    sup = _supports(dim)
+    pressure = [PressureLoad("top", 10.0)]
+    top = int(np.argmax(packing.centres[:, 1]))
+    point = [PointLoad(np.array([top]), {"fx": 3.0, "m" if dim == 2 else "mz": 0.5})]
+    stages = [Stage(3, loads=pressure, supports=sup), Stage(2, loads=point, supports=sup)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = solve_steps(packing, contacts, ContactLaw(springs), stages, rtol=1e-12, keep_movements=True)
+        a = gp.solve_dem(packing, contacts, springs, sup, pressure).movements
+        b = gp.solve_dem(packing, contacts, springs, sup, pressure + point).movements - a
+    expected = [a * t for t in (1 / 3, 2 / 3, 1.0)] + [a + b * t for t in (0.5, 1.0)]
+    assert len(res.history) == 5 and res.stopped is None
+    for U, E in zip(res.history, expected):
+        assert np.abs(U - E).max() <= 1e-10 * np.abs(E).max()
+    assert np.all(res.table["iterations"] == 1)
+    np.testing.assert_allclose(res.table["work"], res.table["stored_energy"], rtol=1e-9)
+
+
+def pair(dim):
+    x = np.zeros((2, dim))
+    x[1, 0] = 2.0
+    p = Packing(x, np.ones(2))
+    return p, gp.contacts_from_pairs(p, [0], [1])
+
+
+def _fixed(dim, rows):
+    names = ("ux", "uy", "rot") if dim == 2 else ("ux", "uy", "uz", "rx", "ry", "rz")
+    return Support({k: 0.0 for k in names}, particles=np.array(rows))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_preloaded_pair_pushed_tangentially(dim):
+    """The footing load saturates at mu f_n, unloads at k_s; dissipation = mu f_n x slip; energy balance."""
+    mu, P = 0.4, 10.0
+    p, c = pair(dim)
+    rot = {"rot": 0.0} if dim == 2 else {"rx": 0.0, "ry": 0.0, "rz": 0.0}
+    sup = [_fixed(dim, [0]), Support(rot, particles=np.array([1]))]
+    pre = PointLoad(np.array([1]), {"fx": -P})
+    push = RigidFooting(0.03, side="top", particles=np.array([1]), rough=False)
+    back = RigidFooting(-0.005, side="top", particles=np.array([1]), rough=False)
+    stages = [Stage(1, loads=[pre], supports=sup), Stage(30, supports=sup, footing=push),
+              Stage(5, supports=sup, footing=back)]
+    res = solve_steps(p, c, ContactLaw(gp.Springs(KN, KS, GT), friction=mu), stages, rtol=1e-12)
+    T = res.table
+    s, load = T["settlement"][1:], T["load"][1:]
+    loading = slice(0, 30)
+    np.testing.assert_allclose(load[loading], np.minimum(KS * s[loading], mu * P), rtol=1e-9)
+    np.testing.assert_allclose(load[30:], mu * P - KS * (0.03 - s[30:]), rtol=1e-9)
+    slip = 0.03 - mu * P / KS
+    assert T["friction_dissipation"][-1] == pytest.approx(mu * P * slip, rel=1e-9)
+    np.testing.assert_allclose(T["work"], T["stored_energy"] + T["dissipated_energy"], rtol=1e-10)
+    assert T["sliding"][30] == 1 and T["sliding"][-1] == 0
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_pair_pulled_apart_opens_at_zero_force_and_closes(dim):
+    p, c = pair(dim)
+    others = {"uy": 0.0, "rot": 0.0} if dim == 2 else {"uy": 0.0, "uz": 0.0, "rx": 0.0, "ry": 0.0, "rz": 0.0}
+    sup = [_fixed(dim, [0]), Support(others, particles=np.array([1]))]
+    stages = [Stage(4, supports=sup, footing=RigidFooting(0.01, side="right", particles=np.array([1]), rough=False)),
+              Stage(8, supports=sup, footing=RigidFooting(-0.02, side="right", particles=np.array([1]), rough=False)),
+              Stage(6, supports=sup, footing=RigidFooting(0.015, side="right", particles=np.array([1]), rough=False))]
+    res = solve_steps(p, c, ContactLaw(gp.Springs(KN, KS, GT), tension=False), stages, rtol=1e-12)
+    T = res.table
+    s = T["settlement"]
+    np.testing.assert_allclose(T["load"], KN * np.maximum(s, 0.0), atol=1e-9)
+    clear = np.abs(s) > 1e-12  # at u_n = 0 to round-off either flag is right
+    assert np.array_equal(T["open"][clear], (s[clear] < 0).astype(int))
+    assert T["open"].max() == 1 and T["open"][-1] == 0
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_moment_on_a_pair_is_a_limit_at_eta_rstar_fn(dim):
+    """Load control: a moment beyond eta r* f_n has no equilibrium; the limit is found within the cut size."""
+    eta, P, M = 0.2, 10.0, 4.0  # capacity eta r* P = 2 (r* = 1): the limit at load factor 0.5
+    p, c = pair(dim)
+    sup = [_fixed(dim, [0])]
+    if dim == 3:
+        sup.append(Support({"rx": 0.0, "ry": 0.0, "uz": 0.0}, particles=np.array([1])))
+    pre = PointLoad(np.array([1]), {"fx": -P})
+    mom = PointLoad(np.array([1]), {"m" if dim == 2 else "mz": M})
+    stages = [Stage(1, loads=[pre], supports=sup), Stage(10, loads=[mom], supports=sup, max_cuts=5)]
+    res = solve_steps(p, c, ContactLaw(gp.Springs(KN, KS, GT), rolling=eta), stages, rtol=1e-12, min_contacts=1,
+                      max_iter=8)
+    assert res.limit is not None and res.limit["stage"] == 1
+    assert res.limit["load_factor"] * M == pytest.approx(eta * 1.0 * P, abs=M * 0.1 / 2**5 * 1.01)
+    assert res.table["rolling"][-1] in (0, 1)
+
+
+def test_energy_balance_at_every_step_on_a_random_packing():
+    """Gravity on frictional contacts: work = stored + dissipated to 1e-8 at every step."""
+    p = random_disks(100, (0, 0, 20, 5), seed=2)
+    c = gp.detect_contacts(p, 0.01)
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), friction=0.5)
+    sup = _supports(2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = solve_steps(p, c, law, [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=sup)], rtol=1e-11,
+                          max_iter=40)
+    T = res.table
+    assert res.stopped is None and len(T) == 2
+    assert T["sliding"].max() > 0 and T["dissipated_energy"][-1] > 0
+    np.testing.assert_allclose(T["work"], T["stored_energy"] + T["dissipated_energy"], rtol=1e-8)
+
+
+def test_non_symmetric_tangent_assembly_equals_the_dense_sum():
+    p = random_disks(30, (0, 0, 6, 6), seed=4)
+    c = gp.detect_contacts(p, 0.01)
+    rng = np.random.default_rng(0)
+    Kc = rng.normal(size=(c.n, 3, 3))
+    K = assemble_tangent(block_pattern(c.i, c.j, p.n), c, Kc, symmetric=False).toarray()
+    Bi, Bj = contact_operator(c)
+    ref = np.zeros((p.n * 3, p.n * 3))
+    for a, Ba, ia in ((0, Bi, c.i), (1, Bj, c.j)):
+        for b, Bb, ib in ((0, Bi, c.i), (1, Bj, c.j)):
+            blocks = np.einsum("cki,ckl,clj->cij", Ba, Kc, Bb)
+            rows = (ia[:, None] * 3 + np.arange(3))[:, :, None]
+            cols = (ib[:, None] * 3 + np.arange(3))[:, None, :]
+            np.add.at(ref, (np.broadcast_to(rows, blocks.shape), np.broadcast_to(cols, blocks.shape)), blocks)
+    np.testing.assert_allclose(K, ref, atol=1e-12 * np.abs(ref).max())
+
+
+def test_steps_csv_has_the_columns(tmp_path):
+    p, c = pair(2)
+    sup = [_fixed(2, [0]), Support({"uy": 0.0, "rot": 0.0}, particles=np.array([1]))]
+    res = solve_steps(p, c, ContactLaw(gp.Springs(KN, KS, GT)),
+                      [Stage(2, supports=sup, footing=RigidFooting(0.01, side="right", particles=np.array([1])))])
+    path = write_steps_csv(tmp_path, res.table, "dem")
+    lines = path.read_text().splitlines()
+    assert path.name == "dem_steps.csv" and len(lines) == 3
+    head = lines[0].split(",")
+    for col in ("step", "stage", "load_factor", "settlement", "load", "iterations", "residual", "sliding", "open",
+                "rolling", "work", "stored_energy", "dissipated_energy"):
+        assert col in head
