@@ -54,8 +54,8 @@ def test_the_solver_is_set_up_once(packing, monkeypatch):
     monkeypatch.setitem(solvers._SOLVERS, "cholmod", counting)
     supports = [Support({"ux": 0.0, "uy": 0.0}, side="bottom")]
     out = solve_dem_cases(P, C, SPRINGS, supports, _cases(), solver="cholmod")
+    # the factor is made once (the timing that follows from it: benchmarks/bench_load_cases.py)
     assert len(calls) == 1 and len(out) == 3
-    assert out[1].solve_info.seconds < out[0].solve_info.seconds  # the factor is not redone
 
 
 def test_a_point_load_on_a_rattler_in_any_case_is_an_error():
