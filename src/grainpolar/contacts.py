@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ._validate import as_array
 from .errors import ParameterError
+from .neighbours import SEARCH_BYTES_PER_PAIR, close_pairs, coincident_pair
 from .packing import Packing
 
-__all__ = ["Contacts", "detect_contacts", "contacts_from_pairs", "contact_frames"]
+__all__ = ["Contacts", "ContactWarning", "PLAUSIBLE_COORDINATION", "detect_contacts", "contacts_from_pairs", "contact_frames"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,12 +163,29 @@ def contacts_from_pairs(packing: Packing, i, j) -> Contacts:
     )
 
 
+class ContactWarning(UserWarning):
+    """Contacts that a packing of rigid disks or spheres cannot have (e.g. a too large tolerance)."""
+
+
+#: Mean coordination above which a detection warns: more contacts per particle
+#: than touching equal disks (6) or spheres (12) can have, with room for
+#: polydispersity and small overlaps.
+PLAUSIBLE_COORDINATION = {2: 12.0, 3: 20.0}
+
+#: Peak bytes per candidate pair of a detection: the search's own
+#: (:data:`~grainpolar.neighbours.SEARCH_BYTES_PER_PAIR`) plus the contact
+#: geometry of :func:`contacts_from_pairs` with its temporaries (measured with
+#: tracemalloc: 166 B a contact in 2D, 292 B in 3D), a candidate counted as a contact.
+_BYTES_PER_PAIR = {2: SEARCH_BYTES_PER_PAIR + 176, 3: SEARCH_BYTES_PER_PAIR + 304}
+
+
 def detect_contacts(packing: Packing, tol: float = 0.01) -> Contacts:
     """Find the contacts of a packing with a relative gap tolerance.
 
     Particles ``i < j`` are in contact when ``|x_j - x_i| <= (r_i + r_j)(1 + tol)``.
-    A KD-tree query within ``2 r_max (1 + tol)`` finds the candidate pairs
-    (O(N log N)); the exact criterion then filters them.
+    :func:`grainpolar.neighbours.close_pairs` finds them by k-d trees over size
+    classes (O(N log N) and bounded by the pairs found, however large one
+    particle); the contacts are sorted by pair ``(i, j)``.
 
     Parameters
     ----------
@@ -178,16 +196,57 @@ def detect_contacts(packing: Packing, tol: float = 0.01) -> Contacts:
     Returns
     -------
     Contacts
+
+    Raises
+    ------
+    ParameterError
+        A bad tolerance, or coincident centres.
+    ResourceError
+        When the pairs within reach would need more memory than the machine has
+        (estimated before they are stored): say, a tolerance that makes every
+        pair a contact.
+
+    Warns
+    -----
+    ContactWarning
+        When the mean coordination ``2 C / N`` exceeds
+        :data:`PLAUSIBLE_COORDINATION` (12 in 2D, 20 in 3D).
     """
     if not np.isfinite(tol) or tol < 0:
         msg = f"contact tolerance must be a finite number >= 0, got {tol}"
         raise ParameterError(msg)
     if packing.n < 2:
         return contacts_from_pairs(packing, np.zeros(0, int), np.zeros(0, int))
-    x, r = packing.centres, packing.radii
-    tree = cKDTree(x)
-    pairs = tree.query_pairs(2.0 * r.max() * (1.0 + tol), output_type="ndarray")
-    i, j = pairs[:, 0], pairs[:, 1]
-    d2 = np.einsum("ij,ij->i", x[j] - x[i], x[j] - x[i])
-    keep = d2 <= ((r[i] + r[j]) * (1.0 + tol)) ** 2
-    return contacts_from_pairs(packing, i[keep], j[keep])
+    x, r, d = packing.centres, packing.radii, packing.dim
+
+    def crowded(pairs: float) -> None:
+        # more candidates than plausible contacts: coincident centres, if any, by sorting
+        # (O(N log N)) before the pairs are listed (O(k^2) for k coincident particles)
+        if pairs > 0.5 * PLAUSIBLE_COORDINATION[d] * packing.n:
+            same = coincident_pair(x)
+            if same is not None:
+                a, b = same
+                msg = f"particles {packing.ids[a]} and {packing.ids[b]} have coincident centres"
+                raise ParameterError(msg)
+
+    i, j, _ = close_pairs(
+        x,
+        r,
+        1.0 + tol,
+        what=f"contact detection at tolerance {tol:g} on {packing.n} particles",
+        bytes_per_pair=_BYTES_PER_PAIR[d],
+        hint="lower the contact tolerance, or check the radii and overlaps of the packing",
+        on_estimate=crowded,
+    )
+    contacts = contacts_from_pairs(packing, i, j)
+    del i, j
+    z = 2.0 * contacts.n / packing.n
+    if z > PLAUSIBLE_COORDINATION[d]:
+        kind = "disks" if d == 2 else "spheres"
+        msg = (
+            f"contact tolerance {tol:g} gives a mean coordination of {z:.3g} contacts per particle "
+            f"({contacts.n} contacts, {packing.n} {kind}), more than {PLAUSIBLE_COORDINATION[d]:g} "
+            "that rigid particles can plausibly have: lower the tolerance or check the packing for overlaps"
+        )
+        warnings.warn(msg, ContactWarning, stacklevel=2)
+    return contacts

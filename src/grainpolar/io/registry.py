@@ -27,9 +27,9 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..errors import InputFileError, OutputError, ParameterError
+from ..neighbours import SEARCH_BYTES_PER_PAIR, close_pairs, coincident_pair
 from ..packing import Packing
 
 __all__ = [
@@ -541,8 +541,8 @@ def build_packing(table: Table, dim: int | None = None, box=None, overlap_thresh
         box = _resolve_box(table, box, file_box, centres.shape[1])
         if box is not None:
             _check_inside(table, centres, box)
-        pairs = _near_pairs(centres, table.radii)
-        _check_coincident(table, pairs)
+        _check_coincident(table, centres)
+        pairs = _near_pairs(centres, table.radii, what=f"{path}: overlap check")
         try:
             packing = Packing(centres, table.radii, box, ids)
         except ParameterError as exc:  # pragma: no cover - all checked above
@@ -660,8 +660,15 @@ def _check_inside(t: Table, centres: np.ndarray, box: np.ndarray) -> None:
 
 
 # ============================================================ overlaps
-def _near_pairs(centres: np.ndarray, radii: np.ndarray):
-    """Pairs whose centres are closer than twice the largest radius.
+#: Peak bytes per overlapping pair found: the search's own and the report's arrays.
+_OVERLAP_BYTES_PER_PAIR = SEARCH_BYTES_PER_PAIR + 64
+
+
+def _near_pairs(centres: np.ndarray, radii: np.ndarray, what: str = "overlap check"):
+    """Pairs that touch or overlap, ``|x_i - x_j| <= r_i + r_j``.
+
+    :func:`grainpolar.neighbours.close_pairs`: the cost is bounded by the pairs
+    found, however large one particle.
 
     Returns
     -------
@@ -669,24 +676,30 @@ def _near_pairs(centres: np.ndarray, radii: np.ndarray):
         Rows, i < j.
     dist : ndarray, shape (M,)
         Centre distances [length].
+
+    Raises
+    ------
+    ResourceError
+        When so many pairs overlap that listing them would need more memory than
+        the machine has.
     """
-    n = radii.shape[0]
-    if n < 2:
-        e = np.zeros(0, dtype=np.int64)
-        return e, e, np.zeros(0)
-    tree = cKDTree(centres, balanced_tree=False, compact_nodes=False)
-    pairs = tree.query_pairs(2.0 * float(radii.max()), output_type="ndarray")
-    i, j = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
-    dist = np.sqrt(np.einsum("ij,ij->i", centres[i] - centres[j], centres[i] - centres[j]))
-    return i, j, dist
+    i, j, d2 = close_pairs(
+        centres,
+        radii,
+        1.0,
+        what=f"{what} of {radii.shape[0]} particles",
+        bytes_per_pair=_OVERLAP_BYTES_PER_PAIR,
+        hint="most particles overlap each other: check the radii column and its units",
+    )
+    lo, hi = np.minimum(i, j), np.maximum(i, j)
+    return lo, hi, np.sqrt(d2)
 
 
-def _check_coincident(t: Table, pairs) -> None:
-    i, j, dist = pairs
-    same = dist == 0
-    if same.any():
-        k = _first(same)
-        a, b = sorted((int(i[k]), int(j[k])))
+def _check_coincident(t: Table, centres: np.ndarray) -> None:
+    """Coincident centres, found by sorting (any number of them in O(N log N))."""
+    same = coincident_pair(centres)
+    if same is not None:
+        a, b = same
         ids = (a, b) if t.ids is None else (int(t.ids[a]), int(t.ids[b]))
         msg = (
             f"duplicated particle: ids {ids[0]} and {ids[1]} (lines {t.line_of(a)} and {t.line_of(b)}) "
@@ -698,8 +711,10 @@ def _check_coincident(t: Table, pairs) -> None:
 def check_overlaps(packing: Packing, threshold: float = 0.05, *, source=None) -> tuple[float, int, int]:
     """The worst overlap of a packing, warning when it exceeds ``threshold``.
 
-    Uses a k-d tree (:class:`scipy.spatial.cKDTree`) over the centres: only
-    pairs closer than twice the largest radius are examined, not all N^2.
+    Searches k-d trees over size classes
+    (:func:`grainpolar.neighbours.close_pairs`): only the touching or
+    overlapping pairs are kept, and the pairs examined are bounded by them
+    however large one particle; not all N^2.
 
     Parameters
     ----------
@@ -735,10 +750,11 @@ def _overlap_report(packing: Packing, pairs, threshold: float, source=None, line
     r = packing.radii
     smaller = np.minimum(r[i], r[j])
     rel = (r[i] + r[j] - dist) / (2.0 * smaller)
-    k = int(np.argmax(rel))
-    worst = float(rel[k])
+    worst = float(rel.max())
     if not worst > 0:
         return 0.0, -1, -1
+    tied = np.flatnonzero(rel == worst)  # the pair (i, j) first in row order among equal overlaps
+    k = int(tied[np.argmin(i[tied] * packing.n + j[tied])])
     a, b = sorted((int(i[k]), int(j[k])))
     if worst > threshold:
         where = f"{source}: " if source is not None else ""

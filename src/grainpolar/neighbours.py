@@ -1,0 +1,253 @@
+"""Neighbour search: the particle pairs within a multiple of their radii sum.
+
+The cost is bounded by the pairs found, not by the largest particle.  One k-d
+tree searched within twice the largest radius around every particle examines
+every pair within reach of the largest particle: one disk 100 times the others
+among 22,500 makes that all 2.5e8 pairs.  Here the particles are grouped in
+size classes (radii within a factor 2 of the class's largest), and each pair of
+classes is searched within the sum of the two classes' largest radii
+(times the scale), so a searched pair is at most twice as far apart as the
+criterion allows.  A packing whose radii lie within a factor 2 is one class: one
+tree and one :meth:`~scipy.spatial.cKDTree.query_pairs`, as before.
+
+Before any pair is stored the number of candidates is estimated (exact for
+classes of up to 1000 particles, else from 1000 evenly spaced sample points) and
+checked against the memory the machine has (:func:`grainpolar._memory.require_memory`).
+Coincident centres are found by sorting (:func:`coincident_pair`), not by pairs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ._memory import require_memory
+
+__all__ = ["close_pairs", "coincident_pair", "SEARCH_BYTES_PER_PAIR"]
+
+#: Peak bytes of the search itself per candidate pair: the tree's pair vector
+#: (16 B, up to twice over-allocated) and its ndarray copy (16 B), plus the kept
+#: rows and squared distance (24 B).  Filtering runs in chunks, so its temporaries
+#: do not scale with the candidates.
+SEARCH_BYTES_PER_PAIR = 72
+
+_SAMPLE = 1000  # sample points per class for the candidate estimate
+_VISITS = 1e8  # neighbours the estimate may visit
+_CHUNK = 1 << 20  # candidates filtered at a time
+_SLACK = 1.0 + 1e-9  # between-class search radii: a pair on the criterion's edge is never lost to rounding
+
+
+def coincident_pair(centres: np.ndarray) -> tuple[int, int] | None:
+    """The first row whose centre repeats an earlier row's, found by sorting.
+
+    Parameters
+    ----------
+    centres : ndarray, shape (N, d)
+        Particle centres [length].
+
+    Returns
+    -------
+    (a, b) or None
+        ``a < b``: ``b`` is the smallest row whose centre equals an earlier
+        row's, ``a`` the first row with that centre; None when all differ.
+        O(N log N) time, O(N) memory, whatever the number of coincident rows.
+    """
+    n = centres.shape[0]
+    if n < 2:
+        return None
+    order = np.argsort(centres[:, 0], kind="stable")
+    x0 = centres[order, 0]
+    tie = x0[1:] == x0[:-1]
+    if not tie.any():
+        return None
+    # only the rows sharing a first coordinate with another need the full sort
+    involved = np.zeros(n, dtype=bool)
+    involved[1:] |= tie
+    involved[:-1] |= tie
+    rows = np.sort(order[involved])
+    sub = centres[rows]
+    keys = (rows,) + tuple(sub[:, k] for k in range(centres.shape[1] - 1, -1, -1))
+    o = np.lexsort(keys)  # by coordinates, then by row
+    srt, srows = sub[o], rows[o]
+    dup = np.all(srt[1:] == srt[:-1], axis=1)
+    if not dup.any():
+        return None
+    group = np.concatenate([[0], np.cumsum(~dup)])  # group number of each sorted position
+    first_row = srows[np.r_[True, ~dup]]  # first (smallest) row of each group
+    later = np.flatnonzero(dup) + 1  # positions repeating the previous one
+    k = later[np.argmin(srows[later])]
+    return int(first_row[group[k]]), int(srows[k])
+
+
+def _size_classes(radii: np.ndarray) -> list[np.ndarray] | None:
+    """Rows of each size class, largest radii first; None when all are one class.
+
+    Class k holds the radii in ``(r_max / 2^(k+1), r_max / 2^k]``.
+    """
+    rmax = float(radii.max())
+    if float(radii.min()) > 0.5 * rmax:
+        return None
+    k = np.floor(np.log2(rmax / radii)).astype(np.int64)
+    k = np.clip(k, 0, None)
+    order = np.argsort(k, kind="stable")
+    ks = k[order]
+    cuts = np.flatnonzero(ks[1:] != ks[:-1]) + 1
+    return np.split(order, cuts)
+
+
+class _Class:
+    """One size class: its rows (None: every row), tree, largest radius and bounding box."""
+
+    def __init__(self, centres: np.ndarray, radii: np.ndarray, rows: np.ndarray | None):
+        x = centres if rows is None else centres[rows]
+        self.rows = rows
+        self.x = x
+        self.n = x.shape[0]
+        self.rmax = float((radii if rows is None else radii[rows]).max())
+        self.lo, self.hi = x.min(axis=0), x.max(axis=0)
+        self.tree = cKDTree(x)
+
+    def sample(self, m: int) -> np.ndarray:
+        """Up to ``m`` evenly spaced local indices."""
+        if self.n <= m:
+            return np.arange(self.n)
+        return np.linspace(0, self.n - 1, m).astype(np.int64)
+
+    def global_rows(self, local: np.ndarray) -> np.ndarray:
+        local = local.astype(np.int64, copy=False)
+        return local if self.rows is None else self.rows[local]
+
+
+def _plan(classes: list[_Class], scale: float) -> list[tuple[int, int, float]]:
+    """Class pairs ``(a, b, h)``, ``a <= b``, whose bounding boxes come within the search radius h."""
+    plan = []
+    for a, ca in enumerate(classes):
+        for b in range(a, len(classes)):
+            cb = classes[b]
+            h = 2.0 * ca.rmax * scale if a == b else scale * (ca.rmax + cb.rmax) * _SLACK
+            if np.all(np.maximum(ca.lo - cb.hi, cb.lo - ca.hi) <= h):
+                plan.append((a, b, h))
+    return plan
+
+
+def _count(classes: list[_Class], a: int, b: int, h: float, m: int) -> float:
+    """Candidate pairs of classes a and b within h, counted around ``m`` sample points per class."""
+    ca, cb = classes[a], classes[b]
+    if a == b:
+        s = ca.sample(m)
+        found = ca.tree.query_ball_point(ca.x[s], h, return_length=True).sum() - s.size
+        return 0.5 * float(found) * ca.n / s.size
+    small, big = (ca, cb) if ca.n <= cb.n else (cb, ca)
+    s = small.sample(m)
+    found = big.tree.query_ball_point(small.x[s], h, return_length=True).sum()
+    return float(found) * small.n / s.size
+
+
+def _estimate(classes: list[_Class], a: int, b: int, h: float) -> float:
+    """Estimated candidate pairs of classes a and b within h (exact for classes of <= 1000).
+
+    Counting visits every neighbour of a sample point, so a first count around
+    32 points sizes the second: at most ``_SAMPLE`` points and about 1e8
+    neighbours visited, however dense the packing.
+    """
+    rough = _count(classes, a, b, h, 32)
+    n = min(classes[a].n, classes[b].n)
+    m = int(np.clip(_VISITS * n / max(2.0 * rough, 1.0), 32, _SAMPLE))
+    return rough if m <= 32 else _count(classes, a, b, h, m)
+
+
+def _candidates(classes: list[_Class], a: int, b: int, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of the candidate pairs of classes a and b within h."""
+    ca, cb = classes[a], classes[b]
+    if a == b:
+        pairs = ca.tree.query_pairs(h, output_type="ndarray")
+        return ca.global_rows(pairs[:, 0]), ca.global_rows(pairs[:, 1])
+    m = ca.tree.sparse_distance_matrix(cb.tree, h, output_type="ndarray")
+    return ca.global_rows(m["i"]), cb.global_rows(m["j"])
+
+
+def close_pairs(
+    centres: np.ndarray,
+    radii: np.ndarray,
+    scale: float = 1.0,
+    *,
+    what: str = "neighbour search",
+    bytes_per_pair: float = SEARCH_BYTES_PER_PAIR,
+    hint: str | None = None,
+    stats: dict | None = None,
+    on_estimate=None,
+):
+    """Every pair of particles with ``|x_i - x_j| <= scale (r_i + r_j)``.
+
+    Parameters
+    ----------
+    centres : ndarray, shape (N, d)
+        Particle centres [length].
+    radii : ndarray, shape (N,)
+        Radii, > 0 [length].
+    scale : float
+        Multiple of the radii sum, > 0 (``1 + tol`` for contacts, 1 for overlaps).
+    what : str
+        What the search is for, to start the message of a memory error
+        (``"<what> would examine about 5e+11 particle pairs (1e+06 per particle): needs ..."``).
+    bytes_per_pair : float
+        Peak bytes per candidate pair of the search and of what the caller builds
+        from the pairs, for the memory estimate.
+    hint : str, optional
+        What the user can change, for the message of a memory error.
+    on_estimate : callable, optional
+        Called as ``on_estimate(pairs)`` with the estimated candidate pairs before
+        any is stored (and before the memory check); it may raise, e.g. to name
+        coincident centres when the pairs are implausibly many.
+    stats : dict, optional
+        Filled with ``classes`` (size classes), ``searches`` (class pairs searched),
+        ``estimate`` (estimated candidates) and ``candidates`` (pairs examined).
+
+    Returns
+    -------
+    i, j : ndarray of int64, shape (M,)
+        Rows, ``i != j``, each pair once, in no particular order or orientation.
+    d2 : ndarray, shape (M,)
+        ``|x_i - x_j|^2`` [length^2].
+
+    Raises
+    ------
+    ResourceError
+        When the estimated candidates would need more memory than the machine has,
+        before any of them is stored.
+    """
+    n = radii.shape[0]
+    empty = np.zeros(0, dtype=np.int64)
+    if n < 2:
+        if stats is not None:
+            stats.update(classes=int(n > 0), searches=0, estimate=0.0, candidates=0)
+        return empty, empty, np.zeros(0)
+    groups = _size_classes(radii)
+    classes = [_Class(centres, radii, None)] if groups is None else [_Class(centres, radii, g) for g in groups]
+    plan = _plan(classes, scale)
+    estimate = sum(_estimate(classes, a, b, h) for a, b, h in plan)
+    if stats is not None:
+        stats.update(classes=len(classes), searches=len(plan), estimate=estimate, candidates=0)
+    if on_estimate is not None:
+        on_estimate(estimate)
+    what = f"{what} would examine about {estimate:.3g} particle pairs ({2.0 * estimate / n:.3g} per particle)"
+    require_memory(what, estimate * bytes_per_pair, hint)
+    out_i, out_j, out_d2 = [], [], []
+    for a, b, h in plan:
+        ci, cj = _candidates(classes, a, b, h)
+        if stats is not None:
+            stats["candidates"] += int(ci.size)
+        for start in range(0, ci.size, _CHUNK):
+            i, j = ci[start:start + _CHUNK], cj[start:start + _CHUNK]
+            diff = centres[j] - centres[i]
+            d2 = np.einsum("ij,ij->i", diff, diff)
+            keep = d2 <= ((radii[i] + radii[j]) * scale) ** 2
+            out_i.append(i[keep])
+            out_j.append(j[keep])
+            out_d2.append(d2[keep])
+        del ci, cj
+    if not out_i:
+        return empty, empty, np.zeros(0)
+    if len(out_i) == 1:
+        return out_i[0], out_j[0], out_d2[0]
+    return np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_d2)
