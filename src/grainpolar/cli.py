@@ -2,7 +2,8 @@
 
 Subcommands::
 
-    grainpolar run CASE.toml [--out DIR] [--force] [--methods dem,...] [--quiet] [--debug]
+    grainpolar run CASE.toml [--out DIR] [--force] [--methods dem,...] [--no-report] [--quiet] [--debug]
+    grainpolar report OUTDIR [--paraview]
     grainpolar tensor PACKING --kn KN --ks KS --gt GT [--kt --gn --gs] [--tol 0.01] [--box ...] [--json]
     grainpolar pack KIND --out FILE [--n ...] [--box ...] [--radius R | --rmin A --rmax B] [--seed S]
     grainpolar info PACKING [--tol 0.01] [--json]
@@ -26,6 +27,7 @@ import signal
 import sys
 import warnings
 from contextlib import contextmanager
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -94,7 +96,7 @@ def _read(path, fmt=None, box=None):
 # ============================================================ subcommands
 def cmd_run(args) -> int:
     from .case import case_steps, load_case, run_case
-    from .results import check_output_dir, write_results
+    from .results import check_output_dir, write_results, write_steps
 
     case = load_case(args.case)
     methods = None
@@ -102,7 +104,9 @@ def cmd_run(args) -> int:
         methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     out_dir = check_output_dir(args.out if args.out is not None else case.output_dir, args.force, protect=case.inputs)
     steps = case_steps(case, methods)
-    bar = _progress(len(steps) + 1, args.quiet)
+    report = not args.no_report
+    n_write = len(write_steps(SimpleNamespace(results=dict.fromkeys(methods or case.methods)), report))
+    bar = _progress(len(steps) + n_write, args.quiet)
 
     def progress(label, index, total):
         if bar is not None:
@@ -112,9 +116,9 @@ def cmd_run(args) -> int:
 
     try:
         result = run_case(case, methods=methods, progress=progress)
-        progress("write results", len(steps), len(steps) + 1)
-        out = write_results(result, out_dir, force=args.force)
-        progress("done", len(steps) + 1, len(steps) + 1)
+        out = write_results(result, out_dir, force=args.force, report=report,
+                            progress=lambda label, k, n: progress(label, len(steps) + k, len(steps) + n))
+        progress("done", len(steps) + n_write, len(steps) + n_write)
     finally:
         if bar is not None:
             bar.close()
@@ -123,7 +127,32 @@ def cmd_run(args) -> int:
         for name, res in result.results.items():
             rows.append([name, _fmt(result.settlement(name)), _fmt(res.residual, ".2e"), _fmt(res.seconds, ".3f"), str(res.dofs)])
         print(_table(rows, ["method", "settlement", "residual", "seconds", "dofs"]))
-        print(f"results written to {out}")
+        print(f"results written to {out}" + ("" if not report else f" (report: {out / 'report.html'})"))
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .report.case import render_folder
+    from .report.figures import FIGURES
+
+    bar = _progress(len(FIGURES) + 2, args.quiet)
+
+    def progress(label, index, total):
+        if bar is not None:
+            bar.total = total
+            bar.set_description_str(label[:40])
+            bar.n = index
+            bar.refresh()
+
+    try:
+        info = render_folder(args.outdir, progress=progress, paraview=args.paraview)
+    finally:
+        if bar is not None:
+            bar.close()
+    if not args.quiet:
+        md, html = info["report"]
+        print(f"{len(info['figures'])} figures and {html.name}, {md.name} written to {args.outdir} in "
+              f"{sum(info['seconds'].values()):.1f} s")
     return 0
 
 
@@ -349,7 +378,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", metavar="DIR", help="output folder (default: the case's [output] dir)")
     r.add_argument("--force", action="store_true", help="replace an existing non-empty output folder")
     r.add_argument("--methods", metavar="M1,M2", help="comma-separated methods, overriding [solve] methods")
+    r.add_argument("--no-report", action="store_true",
+                   help="write only summary.json and the particle CSVs (default: also the report, figures and "
+                        "ParaView files)")
     r.set_defaults(func=cmd_run)
+
+    rp = sub.add_parser("report", parents=[common], help="redraw the report of a finished output folder (no solving)")
+    rp.add_argument("outdir", metavar="OUTDIR", help="a folder written by 'grainpolar run' (without --no-report)")
+    rp.add_argument("--paraview", action="store_true", help="also rewrite the ParaView files (default: keep them)")
+    rp.set_defaults(func=cmd_report)
 
     t = sub.add_parser("tensor", parents=[common], help="print the assembly-average constitutive tensor A")
     t.add_argument("packing", metavar="PACKING")

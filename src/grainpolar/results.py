@@ -6,6 +6,11 @@ The output folder holds::
     <method>_particles.csv  one row per particle: id, centre, radius, movements, stresses
     case.toml               a copy of the case file (when there is one)
 
+and with ``report=True`` (what ``grainpolar run`` does unless ``--no-report``)
+also ``report_data.npz`` (everything the report is drawn from, so that
+``grainpolar report OUTDIR`` redraws it without solving), ``report.html``,
+``report.md``, ``figures/`` and ``paraview/`` (see :mod:`grainpolar.report.case`).
+
 Everything is written into a temporary sibling folder that is then renamed
 into place (:func:`os.replace`), so an interrupted run leaves either the old
 results or the new ones, never a mix.
@@ -26,7 +31,8 @@ from .errors import OutputError
 from .output import check_output_dir, staged_folder
 from .micropolar import component_names
 
-__all__ = ["particle_columns", "check_output_dir", "summary", "write_results", "write_particles_csv", "write_summary"]
+__all__ = ["particle_columns", "check_output_dir", "summary", "write_results", "write_steps", "write_particles_csv",
+           "write_summary"]
 
 _CHUNK = 100_000
 
@@ -170,7 +176,18 @@ def write_summary(path, content: dict) -> None:
         fh.write(text + "\n")
 
 
-def write_results(case_result, out_dir=None, force: bool = False) -> Path:
+def write_steps(case_result, report: bool = False) -> list[str]:
+    """Labels of the steps :func:`write_results` reports to ``progress``."""
+    steps = ["write results"]
+    if report:
+        from .report.figures import FIGURES
+
+        steps += ["report data", "ParaView files"] + [f"figure {k + 1}/{len(FIGURES)}" for k in range(len(FIGURES))]
+        steps += ["report"]
+    return steps
+
+
+def write_results(case_result, out_dir=None, force: bool = False, report: bool = False, progress=None) -> Path:
     """Write a case's results atomically.
 
     Parameters
@@ -181,6 +198,12 @@ def write_results(case_result, out_dir=None, force: bool = False) -> Path:
     force : bool
         Replace an existing non-empty folder (atomically: the old one is
         renamed aside, the new one renamed in, then the old one deleted).
+    report : bool
+        Also write the report data, the figures, ``report.html``/``.md`` and
+        the ParaView files (default False: the tables only).
+    progress : callable, optional
+        ``progress(label, index, total)`` before each step of
+        :func:`write_steps` (index 0-based).
 
     Returns
     -------
@@ -198,11 +221,32 @@ def write_results(case_result, out_dir=None, force: bool = False) -> Path:
     out = check_output_dir(case_result.case.output_dir if out_dir is None else out_dir, force, protect=inputs)
     _check_finite(case_result)
     content = summary(case_result)
+    steps = write_steps(case_result, report)
+    step = (lambda k: progress(steps[k], k, len(steps))) if progress is not None else (lambda k: None)
     with staged_folder(out, force, protect=inputs) as tmp:
+        step(0)
         for name, res in case_result.results.items():
             write_particles_csv(tmp / f"{name}_particles.csv", case_result.packing, res)
         write_summary(tmp / "summary.json", content)
         case_path = case_result.case.path
         if case_path is not None and Path(case_path).is_file():
             shutil.copyfile(case_path, tmp / "case.toml")
+        if report:
+            _write_report(tmp, case_result, step, len(steps))
     return out
+
+
+def _write_report(tmp: Path, case_result, step, n_steps: int) -> None:
+    """The report data, ParaView files, figures and report of :func:`write_results` (``report=True``)."""
+    from .report.case import write_case_report
+    from .report.data import DATA_FILE, ReportData
+
+    first = 1
+    step(first)
+    data = ReportData.from_case_result(case_result)
+    data.save(tmp / DATA_FILE)
+
+    def sub(label, index, total):  # ParaView, then one step per figure builder, then the document
+        step(min(first + 1 + index, n_steps - 1))
+
+    write_case_report(tmp, data, progress=sub)

@@ -24,7 +24,10 @@ value = 75.0
 
 
 def run(capsys, *argv):
-    code = cli.main([str(a) for a in argv])
+    argv = [str(a) for a in argv]
+    if argv[:1] == ["run"]:  # these tests are about exit codes and folders: the report has its own tests
+        argv.append("--no-report")
+    code = cli.main(argv)
     out, err = capsys.readouterr()
     return code, out, err
 

@@ -1,0 +1,315 @@
+"""The case report: `grainpolar run` writes it, `grainpolar report` redraws it, and the data behind its figures."""
+
+from __future__ import annotations
+
+import re
+import shutil
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from grainpolar import cli  # noqa: E402
+from grainpolar.report import elastic, fields  # noqa: E402
+from grainpolar.report import figures as F  # noqa: E402
+from grainpolar.report.data import DATA_FILE, ReportData  # noqa: E402
+
+from casefiles import DATA, HEAD  # noqa: E402
+
+CASE_2D = HEAD + """
+[[support]]
+side = "right"
+ux = 0.0
+
+[[load]]
+kind = "pressure"
+side = "top"
+from = 0.0
+to = 1.5
+value = 75.0
+
+[solve]
+methods = ["dem", "mfem"]
+
+[mfem]
+elements = [2, 2]
+order = 2
+"""
+
+CASE_3D = """
+[packing]
+file = "packing.csv"
+contact_tolerance = 0.05
+box = [0.0, 0.0, 0.0, 5.0, 5.0, 5.0]
+
+[springs]
+kn = 1000.0
+ks = 400.0
+kt = 400.0
+gt = 100.0
+gn = 100.0
+gs = 100.0
+
+[[support]]
+side = "left"
+ux = 0.0
+ry = 0.0
+rz = 0.0
+
+[[support]]
+side = "back"
+uz = 0.0
+rx = 0.0
+ry = 0.0
+
+[[support]]
+side = "right"
+ux = 0.0
+
+[[support]]
+side = "front"
+uz = 0.0
+
+[[support]]
+side = "bottom"
+ux = 0.0
+uy = 0.0
+uz = 0.0
+
+[[load]]
+kind = "pressure"
+side = "top"
+from = 0.0
+to = 1.5
+from2 = 0.0
+to2 = 1.5
+value = 20.0
+
+[solve]
+methods = ["dem", "mfem"]
+
+[mfem]
+elements = [2, 2, 2]
+order = 1
+"""
+
+FIGS_2D = ["settlement_profile", "stress_depth", "displacements", "field_ux", "field_uy", "field_rot", "field_sxx",
+           "field_syy", "field_sxy", "field_couple", "difference_ux", "difference_uy", "difference_rot",
+           "out_of_balance", "force_chains"]
+FIGS_3D = ["settlement_profile", "stress_depth", "surface_settlement", "displacements", "field_ux", "field_uy",
+           "field_uz", "field_rz", "field_sxx", "field_syy", "field_sxy", "difference_ux", "difference_uy",
+           "difference_uz", "difference_rz", "out_of_balance", "force_chains"]
+
+
+def _run(folder, text):
+    (folder / "case.toml").write_text(text)
+    code = cli.main(["run", str(folder / "case.toml"), "--out", str(folder / "out"), "--quiet"])
+    assert code == 0
+    return folder / "out"
+
+
+@pytest.fixture(scope="module")
+def out2d(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("case2d")
+    shutil.copy(DATA / "packing.csv", folder / "packing.csv")
+    return _run(folder, CASE_2D)
+
+
+@pytest.fixture(scope="module")
+def out3d(tmp_path_factory):
+    from grainpolar.generate import RadiusDistribution, random_spheres
+    from grainpolar.io import write_packing
+
+    folder = tmp_path_factory.mktemp("case3d")
+    p = random_spheres(120, (0, 0, 0, 5, 5, 5), radii=RadiusDistribution.uniform(0.45, 0.55), seed=3)
+    write_packing(folder / "packing.csv", p)
+    return _run(folder, CASE_3D)
+
+
+def _check_folder(out, names, meshes):
+    for f in ["report.html", "report.md", DATA_FILE, "summary.json", "case.toml", "paraview/particles.vtu",
+              "paraview/contacts.vtu", "paraview/results.pvd"] + [f"paraview/mesh_{m}.vtu" for m in meshes]:
+        assert (out / f).is_file() and (out / f).stat().st_size > 0, f
+    for n in names:
+        for ext in ("png", "svg"):
+            assert (out / "figures" / f"{n}.{ext}").stat().st_size > 0, (n, ext)
+    assert sorted(p.stem for p in (out / "figures").glob("*.png")) == sorted(names)
+    html = (out / "report.html").read_text()
+    md = (out / "report.md").read_text()
+    assert html.count('src="data:image/png;base64,') == len(names)  # self-contained: every figure embedded
+    for n in names:
+        assert f"figures/{n}.png" in md
+    pvd = (out / "paraview" / "results.pvd").read_text()
+    for m in ["particles", "contacts"] + [f"mesh_{m}" for m in meshes]:
+        assert f'file="{m}.vtu"' in pvd
+
+
+def test_run_2d_writes_every_file(out2d):
+    _check_folder(out2d, FIGS_2D, ["mfem"])
+
+
+def test_run_3d_writes_every_file(out3d):
+    _check_folder(out3d, FIGS_3D, ["mfem"])
+
+
+def _strip_time(text):
+    return re.sub(r"Generated \d{4}-\d\d-\d\d \d\d:\d\d UTC", "", text)
+
+
+def test_report_redraws_without_solving(out2d, monkeypatch, capsys):
+    from grainpolar.case import METHODS
+
+    before_md = _strip_time((out2d / "report.md").read_text())
+    before_html = _strip_time((out2d / "report.html").read_text())
+    before_png = {p.name: p.read_bytes() for p in (out2d / "figures").glob("*.png")}
+    (out2d / "figures" / "settlement_profile.png").write_bytes(b"")  # damaged: must be redrawn
+
+    def no_solve(*a, **k):
+        raise AssertionError("grainpolar report must not solve")
+
+    for m in list(METHODS):
+        monkeypatch.setitem(METHODS, m, no_solve)
+    assert cli.main(["report", str(out2d), "--quiet"]) == 0
+    assert _strip_time((out2d / "report.md").read_text()) == before_md
+    assert _strip_time((out2d / "report.html").read_text()) == before_html
+    assert {p.name: p.read_bytes() for p in (out2d / "figures").glob("*.png")} == before_png
+
+
+def test_no_report_and_report_of_such_a_folder(tmp_path, capsys):
+    shutil.copy(DATA / "packing.csv", tmp_path / "packing.csv")
+    (tmp_path / "case.toml").write_text(CASE_2D.replace('["dem", "mfem"]', '["dem"]'))
+    assert cli.main(["run", str(tmp_path / "case.toml"), "--out", str(tmp_path / "o"), "--quiet", "--no-report"]) == 0
+    assert not (tmp_path / "o" / "report.html").exists() and not (tmp_path / "o" / DATA_FILE).exists()
+    capsys.readouterr()
+    assert cli.main(["report", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no report data" in err[0] and "--no-report" in err[0]
+
+
+# ------------------------------------------------------------ data behind the figures
+def test_color_scale_symmetric_only_when_the_field_changes_sign():
+    s = fields.color_scale([np.array([-1.0, 0.5]), np.array([2.0])])
+    assert s.diverging and (s.vmin, s.vmax) == (-2.0, 2.0) and s.cmap == "RdBu_r"
+    s = fields.color_scale([np.array([0.5, 3.0])])
+    assert not s.diverging and (s.vmin, s.vmax) == (0.5, 3.0) and s.cmap == "Reds"
+    s = fields.color_scale([np.array([-3.0, -0.1, np.nan])])
+    assert not s.diverging and (s.vmin, s.vmax) == (-3.0, -0.1) and s.cmap == "Blues_r"
+    s = fields.color_scale([np.array([-1e-9, 5.0])])  # round-off below zero is not a sign change
+    assert not s.diverging and s.vmax == 5.0
+
+
+def test_field_figures_choose_their_scale_by_sign(out2d):
+    data = ReportData.load(out2d)
+    figs = F.fig_fields(data) + F.fig_differences(data)
+    assert len(figs) == 10
+    for f in figs:
+        allv = np.concatenate([np.asarray(v, float) for v in f.data["values"].values()])
+        top = np.nanmax(np.abs(allv))
+        changes = np.nanmin(allv) < -1e-3 * top and np.nanmax(allv) > 1e-3 * top
+        sc = f.data["scale"]
+        if f.name == "field_couple":
+            assert not sc.diverging  # a magnitude
+        else:
+            assert sc.diverging == changes, f.name
+        if sc.diverging:
+            assert sc.vmin == -sc.vmax == -top
+        else:
+            assert (sc.vmin, sc.vmax) == (np.nanmin(allv), np.nanmax(allv))
+        F._plt().close(f.fig)
+    syy = next(f for f in figs if f.name == "field_syy").data["scale"]
+    assert syy.diverging  # tension appears below the surface: the strip case changes sign
+
+
+def test_binning_conserves_totals():
+    rng = np.random.default_rng(1)
+    xy = rng.uniform([0, 0], [3, 2], size=(500, 2))
+    f = rng.normal(size=(500, 2))
+    g = fields.grid_for((0, 0, 3, 2), 24)
+    cells = fields.bin_particles(xy, f, g, "sum")
+    assert cells.shape == (g.shape[1], g.shape[0], 2)
+    np.testing.assert_allclose(cells.sum(axis=(0, 1)), f.sum(axis=0), rtol=0, atol=1e-12)
+    mean = fields.bin_particles(xy, f[:, 0], g, "mean")
+    count = fields.bin_particles(xy, np.ones(500), g, "sum")
+    np.testing.assert_allclose(np.nansum(mean * count), f[:, 0].sum(), atol=1e-12)
+
+
+def test_out_of_balance_cells_sum_to_the_particle_total(out2d, monkeypatch):
+    data = ReportData.load(out2d)
+    monkeypatch.setattr(F, "DISK_LIMIT", 10)  # force the binned drawing
+    (fig,) = F.fig_out_of_balance(data)
+    held = F._supported(data)
+    total = data.results["mfem"].out_of_balance[~held, :2].sum(axis=0)
+    np.testing.assert_allclose(fig.data["sums"]["MFEM"].sum(axis=(0, 1)), total, atol=1e-9)
+    F._plt().close(fig.fig)
+
+
+def test_strip_load_closed_form_at_chosen_points():
+    p, a, b = 75.0, -1.5, 1.5
+    z = np.array([0.3, 1.0, 4.0])
+    sx, sz, txz = elastic.strip_load_stresses(0.0, z, a, b, p)
+    alpha = 2 * np.arctan(b / z)
+    np.testing.assert_allclose(sz, p / np.pi * (alpha + np.sin(alpha)), rtol=1e-13)
+    np.testing.assert_allclose(sx, p / np.pi * (alpha - np.sin(alpha)), rtol=1e-13)
+    np.testing.assert_allclose(txz, 0.0, atol=1e-12)
+    # against Flamant's line load sz = 2 q z^3 / (pi r^4) summed over the strip (an independent form)
+    s, w = np.polynomial.legendre.leggauss(400)
+    xs, ws = 0.5 * (b - a) * s + 0.5 * (a + b), 0.5 * (b - a) * w
+    for x0, z0 in [(0.7, 0.5), (2.5, 1.2)]:
+        r2 = (x0 - xs) ** 2 + z0**2
+        flamant = np.sum(ws * 2 * p * z0**3 / (np.pi * r2**2))
+        assert elastic.strip_load_stresses(x0, z0, a, b, p)[1] == pytest.approx(flamant, rel=1e-8)
+
+
+def test_rectangle_overlay_equals_newmark_and_the_surface_limit():
+    rect = (-1.0, 1.0, -0.5, 0.5)
+    z = np.array([0.2, 1.0, 3.0])
+    for x, y in [(0.0, 0.0), (1.0, 0.2), (2.0, 1.5)]:
+        _, _, sz = elastic.rectangle_stresses(x, y, z, rect, 20.0, 0.3)
+        np.testing.assert_allclose(sz, elastic.rectangle_vertical_stress(x, y, z, rect, 20.0), rtol=1e-8)
+    sx, sy, sz = elastic.rectangle_stresses(0.0, 0.0, np.array([1e-3]), (-1.0, 1.0, -1.0, 1.0), 20.0, 0.25)
+    assert sz[0] == pytest.approx(20.0, rel=1e-3) and sx[0] == pytest.approx(20.0 * (1 + 2 * 0.25) / 2, rel=2e-3)
+
+
+def test_depth_figure_overlay_is_the_closed_form(out2d, out3d):
+    data = ReportData.load(out2d)
+    geo = F.load_geometry(data)
+    assert geo.full == (-1.5, 1.5) and geo.mirrored == ("left",)  # mirrored at the held left side
+    prof = F.depth_profiles(data, geo)
+    z = prof["centre/elastic/depth"]
+    sx, sz, _ = elastic.strip_load_stresses(0.0, z, -1.5, 1.5, 75.0)
+    np.testing.assert_allclose(prof["centre/elastic/vertical"], -sz, rtol=1e-12)  # tension positive
+    np.testing.assert_allclose(prof["centre/elastic/horizontal"], -sx, rtol=1e-12)
+    d3 = ReportData.load(out3d)
+    g3 = F.load_geometry(d3)
+    assert g3.full == (-1.5, 1.5) and g3.full2 == (-1.5, 1.5)
+    p3 = F.depth_profiles(d3, g3)
+    z3 = p3["edge/elastic/depth"][[5, 40]]
+    sz3 = elastic.rectangle_vertical_stress(1.5, 0.0, z3, (-1.5, 1.5, -1.5, 1.5), 20.0)
+    np.testing.assert_allclose(p3["edge/elastic/vertical"][[5, 40]], -sz3, rtol=1e-7)
+
+
+def test_isotropic_moduli_of_an_isotropic_tensor():
+    lam, mu = 300.0, 200.0
+    for d in (2, 3):
+        n = d * d
+        A = np.zeros((2 * n if d == 3 else 6,) * 2)
+        I = np.eye(d)
+        a = (lam * np.einsum("ij,kl->ijkl", I, I) + mu * (np.einsum("ik,jl->ijkl", I, I)
+                                                         + np.einsum("il,jk->ijkl", I, I)))
+        A[:n, :n] = a.reshape(n, n)
+        A[n:, n:] = np.eye(A.shape[0] - n)
+        got = elastic.isotropic_moduli(A, d)
+        assert got["lambda"] == pytest.approx(lam) and got["mu"] == pytest.approx(mu)
+        assert got["E"] == pytest.approx(mu * (3 * lam + 2 * mu) / (lam + mu))
+        assert got["nu"] == pytest.approx(lam / (2 * (lam + mu)))
+
+
+def test_force_balance_table(out2d):
+    rows = F.force_balance(ReportData.load(out2d))
+    assert [r["method"] for r in rows] == ["DEM", "MFEM"]
+    dem = rows[0]
+    assert dem["applied load [force]"] == pytest.approx(75.0 * 1.5)
+    assert dem["reaction / load"] == pytest.approx(1.0, rel=1e-6)  # the DEM is in equilibrium
