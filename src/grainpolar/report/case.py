@@ -249,7 +249,7 @@ def render_folder(out_dir, *, progress=None, paraview: bool = False) -> dict:
 
     out_dir = Path(out_dir)
     if not out_dir.is_dir():
-        raise InputFileError(f"{out_dir}: no such output folder")
+        raise InputFileError(out_dir, "no such output folder")
     seconds = {}
     t0 = time.perf_counter()
     data = ReportData.load(out_dir / DATA_FILE)

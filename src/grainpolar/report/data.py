@@ -266,17 +266,17 @@ class ReportData:
         if path.is_dir():
             path = path / DATA_FILE
         if not path.is_file():
-            msg = (f"{path}: no report data; the folder must be written by 'grainpolar run' "
-                   f"without --no-report (rerun the case to make it)")
-            raise InputFileError(msg)
+            msg = ("no report data; the folder must be written by 'grainpolar run' without --no-report "
+                   "(rerun the case to make it)")
+            raise InputFileError(path, msg)
         try:
             z = np.load(path, allow_pickle=False)
             meta = json.loads(str(z["meta"]))
         except (OSError, ValueError, KeyError) as exc:
-            raise InputFileError(f"{path}: not a grainpolar report data file ({exc})") from None
+            raise InputFileError(path, f"not a grainpolar report data file ({exc})") from None
         if meta.get("format") != FORMAT_VERSION:
-            msg = f"{path}: report data format {meta.get('format')!r}, this version reads {FORMAT_VERSION}; rerun the case"
-            raise InputFileError(msg)
+            msg = f"report data format {meta.get('format')!r}, this version reads {FORMAT_VERSION}; rerun the case"
+            raise InputFileError(path, msg)
         packing = Packing(z["packing__centres"], z["packing__radii"], box=z["packing__box"], ids=z["packing__ids"])
         i = z["contacts__i"]
         contacts = SimpleNamespace(i=i, j=z["contacts__j"], normal=z["contacts__normal"], gap=z["contacts__gap"],
