@@ -230,7 +230,7 @@ def _call_generator(fn, args):
             given["n"] = args.n[0]
     if args.box is not None:
         given["box"] = _box(args.box)
-    for key in ("radius", "rmin", "rmax", "seed"):
+    for key in ("radius", "rmin", "rmax", "seed", "init", "vacancies"):
         v = getattr(args, key)
         if v is not None:
             given[key] = v
@@ -254,7 +254,8 @@ def _call_generator(fn, args):
     if "shape" in kwargs and ("n" in kwargs or "nx" in kwargs):
         kwargs.pop("shape")
     used = {"n", "nx", "ny", "nz", "shape"}
-    ignored = [f"--{k}" for k in ("box", "radius", "rmin", "rmax", "seed") if k in given and k not in kwargs]
+    ignored = [f"--{k}" for k in ("box", "radius", "rmin", "rmax", "seed", "init", "vacancies")
+               if k in given and k not in kwargs]
     if "radii" in given and "radii" not in kwargs:
         ignored.append("--radius/--rmin/--rmax")
     if args.n is not None and not (used & set(kwargs)):
@@ -278,6 +279,15 @@ def cmd_pack(args) -> int:
     return 0
 
 
+def _crystallinity(packing, contacts):
+    """Mean |psi6| with the contacts as bonds (2D), or None (3D, or no contacts)."""
+    from .structure import crystallinity
+
+    if packing.dim != 2 or contacts.n == 0:
+        return None
+    return crystallinity(packing, contacts)
+
+
 def packing_info(packing, tol: float) -> dict:
     """Statistics of a packing (what ``grainpolar info`` prints)."""
     from .contacts import detect_contacts
@@ -294,6 +304,7 @@ def packing_info(packing, tol: float) -> dict:
         "box": [float(v) for v in packing.extent],
         "coordination": float(2.0 * c.n / packing.n) if packing.n else 0.0,
         "coordination_without_rattlers": float(2.0 * c.n / kept) if kept else 0.0,
+        "crystallinity": _crystallinity(packing, c),
         "rattlers": rattlers,
         "solid_fraction": float(packing.solid_fraction),
         "radius": {"min": float(r.min()), "max": float(r.max()), "mean": float(r.mean()), "std": float(r.std())},
@@ -314,6 +325,7 @@ def cmd_info(args) -> int:
         ("box", " ".join(f"{v:.6g}" for v in info["box"])),
         ("coordination 2C/N", f"{info['coordination']:.4f} ({info['coordination_without_rattlers']:.4f} without rattlers)"),
         ("rattlers", str(info["rattlers"])),
+        ("crystallinity |psi6|", "-" if info["crystallinity"] is None else f"{info['crystallinity']:.4f}"),
         ("solid fraction", f"{info['solid_fraction']:.4f}"),
         ("radius", f"min {r['min']:.6g}  max {r['max']:.6g}  mean {r['mean']:.6g}  std {r['std']:.3g}"),
     ]
@@ -407,10 +419,18 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--out", required=True, metavar="FILE")
     k.add_argument("--n", type=int, nargs="+", metavar="N", help="particle count (random) or counts per axis (lattices)")
     k.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1]")
-    k.add_argument("--radius", type=float)
-    k.add_argument("--rmin", type=float)
-    k.add_argument("--rmax", type=float)
-    k.add_argument("--seed", type=int)
+    k.add_argument("--radius", type=float, help="particle radius [length units of --box] (lattices: default 0.5; "
+                                               "random kinds: equal radii, scaled to jam in --box)")
+    k.add_argument("--rmin", type=float, help="random kinds: radii uniform in [rmin, rmax]; only their ratio matters, "
+                                             "the jammed size fills --box (default 0.4 and 0.6)")
+    k.add_argument("--rmax", type=float, help="see --rmin")
+    k.add_argument("--seed", type=int, help="random kinds: seed (default 0); the same seed gives the same file")
+    k.add_argument("--init", choices=["random", "hex"],
+                   help="random-disks/-spheres start positions: random (default, a disordered packing) or hex "
+                        "(disks only: a hexagonal lattice fitted to the box, near-crystalline once jammed)")
+    k.add_argument("--vacancies", type=float, metavar="F",
+                   help="with --init hex: smallest fraction of the lattice sites left empty, in [0, 0.5) "
+                        "(default 0.03); e.g. --init hex --vacancies 0.03 --rmin 0.995 --rmax 1.005")
     k.add_argument("--format", help="file format (default: from the suffix)")
     k.set_defaults(func=cmd_pack)
 

@@ -42,6 +42,13 @@ in a box with rigid walls by soft-particle energy minimisation:
 With ``solid_fraction`` given, growth stops at that fraction and step 3
 settles there (no unloading, no step 4).
 
+With ``init="hex"`` (disks only) step 1 places the particles instead on the
+sites of a hexagonal lattice fitted to the box (see :func:`hexagonal_sites`)
+and leaves a random fraction ``vacancies`` of the sites empty; equal or
+nearly equal disks then jam into a near-crystalline packing (a hexagonal
+crystal with scattered vacancies, here and there a small disordered patch)
+whose neighbours touch at small gaps, as equal rods crystallise.
+
 The packing ends just below its jamming point, not exactly at it: growth
 is stopped when it has slowed down, while the last few tenths of a percent
 of solid fraction would take many times longer to reach.
@@ -62,6 +69,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ._memory import require_memory
 from ._validate import as_array
 from .errors import ParameterError
 from .packing import Packing
@@ -75,6 +83,7 @@ __all__ = [
     "random_packing",
     "random_disks",
     "random_spheres",
+    "hexagonal_sites",
 ]
 
 
@@ -97,6 +106,32 @@ def _positive_float(value, name: str) -> float:
     if not (math.isfinite(v) and v > 0):
         raise ParameterError(f"{name}: expected a finite number > 0, got {value!r}")
     return v
+
+
+def _check_memory(n: int, bytes_per_particle: float, what: str) -> None:
+    """Refuse a request whose arrays would not fit the memory available, before allocating them.
+
+    Parameters
+    ----------
+    n : int
+        Number of particles requested.
+    bytes_per_particle : float
+        Measured peak memory of the generator per particle [bytes].
+    what : str
+        The request, for the message (e.g. ``"square_lattice: nx x ny = 1000 x 1000"``).
+
+    Raises
+    ------
+    ResourceError
+        ``"<what> = <n> particles: needs about <X> of memory, <k> times the <Y> available"``.
+    """
+    require_memory(f"{what} = {n} particles", float(n) * bytes_per_particle)
+
+
+# Peak memory of the generators per particle [bytes], measured with tracemalloc
+# (1e6 lattice sites, 1e5 random disks, 3e4 random spheres) and rounded up.
+_LATTICE_BYTES = {"square": 40, "hexagonal": 72, "cubic": 56, "fcc": 80}
+_RANDOM_BYTES = {2: 700, 3: 1200}
 
 
 # ======================================================================
@@ -126,6 +161,7 @@ def square_lattice(nx: int, ny: int, radius: float = 0.5) -> Packing:
     """
     nx, ny = _positive_int(nx, "nx"), _positive_int(ny, "ny")
     r = _positive_float(radius, "radius")
+    _check_memory(nx * ny, _LATTICE_BYTES["square"], f"square_lattice: nx x ny = {nx} x {ny}")
     d = 2.0 * r
     centres = (_grid(nx, ny) + 0.5) * d
     return Packing(centres, np.full(nx * ny, r), np.array([0.0, 0.0, nx * d, ny * d]))
@@ -159,6 +195,7 @@ def hexagonal_lattice(nx: int, ny: int, radius: float = 0.5) -> Packing:
     """
     nx, ny = _positive_int(nx, "nx"), _positive_int(ny, "ny")
     r = _positive_float(radius, "radius")
+    _check_memory(nx * ny, _LATTICE_BYTES["hexagonal"], f"hexagonal_lattice: nx x ny = {nx} x {ny}")
     d, h = 2.0 * r, math.sqrt(3.0) * r
     ij = _grid(ny, nx)  # row index j slowest, so particles are stored row by row
     row, col = ij[:, 0], ij[:, 1]
@@ -189,6 +226,7 @@ def simple_cubic_lattice(nx: int, ny: int, nz: int, radius: float = 0.5) -> Pack
     """
     nx, ny, nz = (_positive_int(v, k) for v, k in ((nx, "nx"), (ny, "ny"), (nz, "nz")))
     r = _positive_float(radius, "radius")
+    _check_memory(nx * ny * nz, _LATTICE_BYTES["cubic"], f"simple_cubic_lattice: nx x ny x nz = {nx} x {ny} x {nz}")
     d = 2.0 * r
     centres = (_grid(nx, ny, nz) + 0.5) * d
     box = np.array([0.0, 0.0, 0.0, nx * d, ny * d, nz * d])
@@ -221,6 +259,7 @@ def fcc_lattice(nx: int, ny: int, nz: int, radius: float = 0.5) -> Packing:
     """
     nx, ny, nz = (_positive_int(v, k) for v, k in ((nx, "nx"), (ny, "ny"), (nz, "nz")))
     r = _positive_float(radius, "radius")
+    _check_memory(4 * nx * ny * nz, _LATTICE_BYTES["fcc"], f"fcc_lattice: 4 nx ny nz = 4 x {nx} x {ny} x {nz}")
     a = 2.0 * math.sqrt(2.0) * r
     cells = _grid(nx, ny, nz)
     # Sites in units of a are multiples of 1/4, exact in binary, so the only
@@ -228,6 +267,100 @@ def fcc_lattice(nx: int, ny: int, nz: int, radius: float = 0.5) -> Packing:
     sites = (cells[:, None, :] + _FCC_BASIS[None, :, :] + 0.25).reshape(-1, 3)
     box = np.array([0.0, 0.0, 0.0, nx * a, ny * a, nz * a])
     return Packing(sites * a, np.full(sites.shape[0], r), box)
+
+
+_H = math.sqrt(3.0) / 2.0  # row pitch of a hexagonal lattice / its spacing
+# A distortion eps of the start lattice opens the bonds of one direction by
+# about 0.75 eps once jammed: 1 % distortion costs as much as 4 % more sites.
+_DISTORTION_WEIGHT = 4.0
+
+
+def _hex_layout(lengths: np.ndarray, min_sites: int) -> tuple:
+    """The hexagonal lattice of at least ``min_sites`` sites that fits a 2D box best.
+
+    Candidates: rows along x or along y, of ``nu`` sites each or
+    alternately ``nu`` and ``nu - 1`` (one shorter), ``nv`` rows.  Fitted
+    to the box as a container, a lattice of spacing ``d`` spans
+    ``(nu + 1/2) d`` (or ``nu d``) along its rows and ``(1 + (nv - 1) sqrt(3)/2) d``
+    across them, so it fits exactly only with two spacings ``d_u``, ``d_v``;
+    the cost ``4 |ln(d_v / d_u)| + ln(sites / min_sites)`` weighs this
+    distortion (once jammed, a distortion eps opens the bonds of one
+    direction by about 0.75 eps) against surplus sites.
+
+    Returns
+    -------
+    axis : int
+        Direction of the rows (0: x, 1: y).
+    nu, nv : int
+        Sites per (full) row and number of rows.
+    short : int
+        1 if every other row has ``nu - 1`` sites, else 0.
+    """
+    best = None
+    for axis in (0, 1):
+        lu, lv = float(lengths[axis]), float(lengths[1 - axis])
+        nu = np.arange(1, 2 * math.ceil(math.sqrt(min_sites * lu / (_H * lv))) + 3)
+        for short in (0, 1):
+            du = lu / (nu + 0.5 - 0.5 * short)
+            ideal = (lv / du - 1.0) / _H + 1.0
+            for nv in (np.maximum(np.floor(ideal), 1.0), np.maximum(np.ceil(ideal), 1.0)):
+                sites = nu * nv - short * np.floor(nv / 2.0)
+                dv = lv / (1.0 + (nv - 1.0) * _H)
+                cost = _DISTORTION_WEIGHT * np.abs(np.log(dv / du)) + np.log(np.maximum(sites, 1.0) / min_sites)
+                cost[(sites < min_sites) | ((nu < 2) & (short == 1))] = np.inf
+                k = int(np.argmin(cost))
+                if math.isfinite(cost[k]) and (best is None or cost[k] < best[0]):
+                    best = (float(cost[k]), axis, int(nu[k]), int(nv[k]), short)
+    return best[1:]
+
+
+def hexagonal_sites(n: int, box, vacancies: float = 0.0) -> np.ndarray:
+    """The hexagonal lattice sites that ``random_packing(..., init="hex")`` starts from.
+
+    The lattice has at least ``n / (1 - vacancies)`` sites and is fitted to
+    the box as a container of touching disks would be: outer sites half a
+    spacing from the walls, rows (along x or y, whichever fits better)
+    alternately shifted by half a spacing.  An exact fit needs slightly
+    different spacings along and across the rows; the lattice chosen keeps
+    this distortion and the number of surplus sites small together (see
+    :func:`_hex_layout`).  The realised vacancy fraction
+    ``1 - n / len(sites)`` is therefore at least ``vacancies``, typically
+    1-5 percentage points above it (``vacancies=0.03``: 276 disks in the
+    7 x 8.1 box get 290 sites, 4.8 %; 2000 disks in a 40 x 40 square 2150
+    sites, 7.0 %).  Above about 10 % vacancies the jammed packing loses
+    its order (the disks rearrange into the holes).
+
+    Parameters
+    ----------
+    n : int
+        Number of disks to place (N).
+    box : array_like, shape (4,)
+        ``(x0, y0, x1, y1)`` [length].
+    vacancies : float
+        Smallest fraction of the sites to leave empty, in [0, 0.5).
+
+    Returns
+    -------
+    ndarray, shape (M, 2)
+        Site coordinates [length], row by row, with ``M >= n / (1 - vacancies)``.
+    """
+    n = _positive_int(n, "n")
+    b = as_array(box, "box", (4,))
+    lo, lengths = b[:2], b[2:] - b[:2]
+    if not np.all(lengths > 0):
+        raise ParameterError(f"box: upper corner {b[2:].tolist()} must exceed lower corner {lo.tolist()}")
+    v = float(vacancies)
+    if not 0.0 <= v < 0.5:
+        raise ParameterError(f"vacancies: expected a fraction of the lattice sites in [0, 0.5), got {vacancies!r}")
+    axis, nu, nv, short = _hex_layout(lengths, math.ceil(n / (1.0 - v) - 1e-9))
+    lu, lv = lengths[axis], lengths[1 - axis]
+    row, col = np.divmod(np.arange(nu * nv), nu)  # row slowest: stored row by row
+    keep = ~((row % 2 == 1) & (col == nu - 1)) if short else slice(None)
+    row, col = row[keep], col[keep]
+    u = (col + 0.5 + 0.5 * (row % 2)) * (lu / (nu + 0.5 - 0.5 * short))
+    w = (0.5 + row * _H) * (lv / (1.0 + (nv - 1) * _H))
+    sites = np.column_stack([u, w] if axis == 0 else [w, u])
+    return lo + sites
 
 
 # ======================================================================
@@ -857,6 +990,8 @@ def random_packing(
     overlap: float = 1e-3,
     max_iter: int | None = None,
     workers: int | None = None,
+    init: str = "random",
+    vacancies: float | None = None,
 ) -> Packing:
     """A dense random packing of ``n`` disks (2D) or spheres (3D) in a box with rigid walls.
 
@@ -900,6 +1035,17 @@ def random_packing(
     workers : int, optional
         Threads for the pair loop (default: the CPUs available).  The result
         does not depend on it.
+    init : {"random", "hex"}
+        Start positions.  ``"random"``: one particle in each of N random
+        cells of a grid (a disordered packing).  ``"hex"`` (disks only): the
+        sites of :func:`hexagonal_sites`, a random fraction ``vacancies``
+        of them left empty; with radii within about +-0.5 % this gives a
+        near-crystalline packing (a hexagonal crystal with vacancies and
+        small disordered patches) whose neighbours touch at small gaps.
+    vacancies : float, optional
+        ``init="hex"`` only: smallest fraction of the lattice sites left
+        empty, in [0, 0.5) (default 0.03); the realised fraction is
+        ``1 - N / len(hexagonal_sites(n, box, vacancies))``, a little more.
 
     Returns
     -------
@@ -927,6 +1073,19 @@ def random_packing(
 
     Cost is linear in N: a few seconds for 1e4 disks or spheres and under
     a minute for 1e5 disks on 2 cores.
+
+    With ``init="hex"``, ``vacancies=0.03`` and radii uniform in
+    ``[0.995, 1.005]``, 276 disks in the 7 x 8.1 box of Chang & Ma's
+    example jam at a mean radius of 0.232 with about 700 pairs at gaps up
+    to 5 % of ``r_i + r_j`` (2.5 per particle), against about 550 for the
+    default disordered start.
+
+    Examples
+    --------
+    The near-crystalline packing of the paper's example (276 rods, box in inches):
+
+    >>> p = random_disks(276, (0, 0, 7, 8.1), radii=RadiusDistribution.uniform(0.995, 1.005),
+    ...                  init="hex", vacancies=0.03, seed=1990)  # doctest: +SKIP
     """
     n = _positive_int(n, "n")
     b = as_array(box, "box", (None,))
@@ -949,8 +1108,16 @@ def random_packing(
         phi_target = _positive_float(solid_fraction, "solid_fraction")
         if phi_target >= 1.0:
             raise ParameterError(f"solid_fraction: expected a number in (0, 1), got {phi_target}")
+    if init not in ("random", "hex"):
+        raise ParameterError(f"init: expected 'random' or 'hex', got {init!r}")
+    if init == "hex" and dim != 2:
+        raise ParameterError("init: 'hex' (a hexagonal lattice start) is for disks (2D); use init='random' for spheres")
+    if vacancies is not None and init != "hex":
+        raise ParameterError(f"vacancies: only with init='hex' (got init={init!r})")
     max_iter = _DEFAULT_MAX_ITER if max_iter is None else _positive_int(max_iter, "max_iter")
     workers = _default_workers() if workers is None else _positive_int(workers, "workers")
+    _check_memory(n, _RANDOM_BYTES[dim], "random_packing: n")
+    sites = hexagonal_sites(n, b, 0.03 if vacancies is None else vacancies) if init == "hex" else None
     rng = _resolve_seed(seed)
 
     radii_in = _sample_radii(radii, n, rng)
@@ -961,7 +1128,10 @@ def random_packing(
     solid = _volume_factor(dim) * float(np.sum(a**dim))
     scale = (solid / (phi_start * float(np.prod(lengths)))) ** (1.0 / dim)  # internal / user length
     L = lengths * scale
-    X = _random_positions(L, a, rng)
+    if sites is None:
+        X = _random_positions(L, a, rng)
+    else:  # n of the sites, in internal units, kept in row order
+        X = ((sites[np.sort(rng.choice(sites.shape[0], n, replace=False))] - lo) * scale).T.copy()
     lns_target = math.inf if phi_target is None else math.log(phi_target / phi_start) / dim
 
     pool = ThreadPoolExecutor(workers) if workers > 1 else None

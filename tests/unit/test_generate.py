@@ -390,3 +390,146 @@ def test_energy_gradient_matches_finite_differences(dim):
     delta = np.maximum(r[i] + r[j] - np.linalg.norm(x[j] - x[i], axis=1), 0.0)
     walls = np.maximum(r[:, None] - x, 0.0) ** 2 + np.maximum(x + r[:, None] - lengths, 0.0) ** 2
     assert energy == pytest.approx(0.5 * (np.sum(delta**2) + np.sum(walls)), rel=1e-12)
+
+
+# ================================================== near-crystalline start
+PAPER_BOX = (0.0, 0.0, 7.0, 8.1)  # Chang & Ma's example, inches
+NEAR_EQUAL = RadiusDistribution.uniform(0.995, 1.005)
+
+
+@pytest.fixture(scope="module")
+def hex_disks():
+    return random_disks(276, PAPER_BOX, NEAR_EQUAL, init="hex", vacancies=0.03, seed=1990)
+
+
+def test_hexagonal_sites_fit_the_box_with_the_vacancies():
+    sites = generate.hexagonal_sites(276, PAPER_BOX, vacancies=0.03)
+    assert sites.shape[0] >= 276 / 0.97
+    assert 0.03 <= 1.0 - 276 / sites.shape[0] <= 0.06
+    # A near-regular lattice: nearest-neighbour distances within 1 % of one another.
+    nn = cKDTree(sites).query(sites, k=2)[0][:, 1]
+    assert nn.max() / nn.min() <= 1.01
+    # Fitted as a container: outer sites half a spacing (+-1 %) from the walls.
+    lo, hi = sites.min(axis=0), np.array(PAPER_BOX[2:]) - sites.max(axis=0)
+    np.testing.assert_allclose(np.concatenate([lo, hi]), 0.5 * nn.min(), rtol=0.015)
+    # Bigger packings come closer to the requested fraction.
+    big = generate.hexagonal_sites(20_000, (0.0, 0.0, 130.0, 130.0), vacancies=0.03)
+    assert 0.03 <= 1.0 - 20_000 / big.shape[0] <= 0.045
+
+
+def test_hexagonal_sites_without_vacancies_in_a_fitting_box_is_the_lattice():
+    # 10 disks a row in 8 rows, spacing 1: the container is 10.5 x (1 + 7 sqrt(3)/2).
+    sites = generate.hexagonal_sites(80, (0.0, 0.0, 10.5, 1.0 + 7.0 * math.sqrt(3.0) / 2.0), vacancies=0.0)
+    assert sites.shape == (80, 2)
+    dist = cKDTree(sites).query(sites, k=7)[0][:, 1:]
+    np.testing.assert_allclose(dist[dist < 1.5], 1.0, rtol=1e-12)
+    assert np.count_nonzero(dist < 1.5) == 2 * (8 * 9 + 7 * 19)  # bonds in rows + between rows, twice
+
+
+def test_hex_start_jams_into_a_crystal_whose_contacts_touch(hex_disks):
+    p = hex_disks
+    assert p.n == 276 and p.dim == 2
+    np.testing.assert_array_equal(p.box, PAPER_BOX)
+    # No overlap beyond the jamming tolerance (overlap=1e-3), inside the walls.
+    assert _max_relative_overlap(p) <= 1e-3
+    assert _wall_excess(p) <= 1e-3
+    # Radius spread kept (one common scale factor), mean fixed by the jamming.
+    assert p.radii.max() / p.radii.min() <= 1.0101
+    assert 0.225 <= p.radii.mean() <= 0.24
+    # The paper's 695 contacts (coordination 5.04) at gaps within 5 %; the
+    # disordered default start (radii +-10 %) gives about 550.
+    pairs, gap = _pairs(p, 0.05)
+    assert 670 <= pairs.shape[0] <= 740
+    assert np.mean(gap <= 0.01) > 0.85
+
+
+def test_hex_start_leaves_the_vacancies_empty(hex_disks):
+    # The jammed disks stay near their sites: the sites without a disk
+    # within half a spacing are the vacancies.
+    sites = generate.hexagonal_sites(276, PAPER_BOX, vacancies=0.03)
+    spacing = cKDTree(sites).query(sites, k=2)[0][:, 1].min()
+    dist = cKDTree(hex_disks.centres).query(sites)[0]
+    holes = np.count_nonzero(dist > 0.5 * spacing)
+    assert holes == sites.shape[0] - 276
+    assert holes / sites.shape[0] >= 0.03
+
+
+def test_hex_start_is_reproducible():
+    box = (0.0, 0.0, 3.5, 4.05)
+    a = random_disks(70, box, NEAR_EQUAL, init="hex", seed=4, max_iter=300)
+    b = random_disks(70, box, NEAR_EQUAL, init="hex", seed=4, max_iter=300)
+    np.testing.assert_array_equal(a.centres, b.centres)
+    np.testing.assert_array_equal(a.radii, b.radii)
+    c = random_disks(70, box, NEAR_EQUAL, init="hex", seed=5, max_iter=300)
+    assert not np.array_equal(a.centres, c.centres)
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        (dict(init="lattice"), "init: expected 'random' or 'hex'"),
+        (dict(vacancies=0.03), "vacancies: only with init='hex'"),
+        (dict(init="hex", vacancies=0.5), "vacancies: expected a fraction"),
+        (dict(init="hex", vacancies=-0.1), "vacancies: expected a fraction"),
+    ],
+)
+def test_hex_start_bad_arguments(kwargs, words):
+    with pytest.raises(ParameterError, match=words):
+        random_disks(20, (0.0, 0.0, 2.0, 2.0), **kwargs)
+    with pytest.raises(ParameterError, match="for disks"):
+        random_spheres(20, (0.0, 0.0, 0.0, 2.0, 2.0, 2.0), init="hex")
+
+
+# ================================================ memory, before allocating
+def test_a_lattice_too_large_for_the_memory_fails_at_once():
+    from grainpolar.errors import ResourceError
+
+    with pytest.raises(ResourceError, match=r"square_lattice: nx x ny = 100000 x 100000 = 10000000000 particles: "
+                                            r"needs about .* of memory, .* times the .* available"):
+        square_lattice(100_000, 100_000)
+
+
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda: square_lattice(1000, 1000),
+        lambda: hexagonal_lattice(1000, 1000),
+        lambda: simple_cubic_lattice(100, 100, 100),
+        lambda: fcc_lattice(63, 63, 63),
+        lambda: random_disks(100_000, (0.0, 0.0, 300.0, 300.0)),
+        lambda: random_spheres(100_000, (0.0, 0.0, 0.0, 40.0, 40.0, 40.0)),
+    ],
+)
+def test_every_generator_checks_its_memory(call, monkeypatch):
+    from grainpolar import _memory
+    from grainpolar.errors import ResourceError
+
+    monkeypatch.setattr(_memory, "available_memory", lambda: 1e6)  # 1 MB: far below 1e6 sites
+    with pytest.raises(ResourceError, match="times the"):
+        call()
+
+
+def test_cli_pack_too_large_exits_2_with_one_line(tmp_path, capsys):
+    from grainpolar.cli import main
+
+    out = tmp_path / "p.csv"
+    assert main(["pack", "square", "--n", "100000", "100000", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("grainpolar: error: square_lattice:") and "times the" in err[0]
+    assert not out.exists()
+
+
+def test_cli_pack_hex_start(tmp_path, capsys):
+    from grainpolar.cli import main
+    from grainpolar.io import read_packing
+
+    out = tmp_path / "p.csv"
+    box = (0.0, 0.0, 4.5, 1.0 + math.sqrt(3.0))  # fits 3 rows of 4 disks
+    args = ["pack", "random-disks", "--n", "11", "--box", *map(str, box), "--rmin", "0.995", "--rmax",
+            "1.005", "--init", "hex", "--vacancies", "0.05", "--seed", "4", "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    p = read_packing(out)
+    q = random_disks(11, box, NEAR_EQUAL, init="hex", vacancies=0.05, seed=4)
+    np.testing.assert_allclose(p.centres, q.centres, rtol=0, atol=1e-12)
+    assert main(["pack", "square", "--n", "3", "--init", "hex", "--out", str(out)]) == 2
+    assert "--init do not apply" in capsys.readouterr().err
