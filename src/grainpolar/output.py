@@ -29,7 +29,7 @@ from pathlib import Path
 
 from .errors import OutputError
 
-__all__ = ["MARKER", "check_output_dir", "staged_folder", "read_manifest"]
+__all__ = ["MARKER", "check_output_dir", "staged_folder", "read_manifest", "record_files"]
 
 #: Name of the manifest grainpolar writes into every output folder.
 MARKER = ".grainpolar-output"
@@ -106,28 +106,112 @@ def read_manifest(folder) -> dict | None:
     return data
 
 
-def _write_manifest(folder: Path) -> None:
+def _manifest_text(files) -> str:
     from . import __version__
 
-    files = [f for f in _files_under(folder) if f != MARKER]
-    text = json.dumps({"written_by": "grainpolar", "version": __version__, "files": files}, indent=1)
-    (folder / MARKER).write_text(text + "\n", encoding="utf-8")
+    return json.dumps({"written_by": "grainpolar", "version": __version__, "files": sorted(set(files))}, indent=1) + "\n"
+
+
+def _write_manifest(folder: Path, files) -> None:
+    """Write ``folder``'s manifest atomically (a temporary file renamed over it)."""
+    fd, tmp = tempfile.mkstemp(prefix=".gp-manifest-", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(_manifest_text(files))
+        os.replace(tmp, folder / MARKER)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _manifest_owner(folder: Path) -> tuple[Path, dict] | None:
+    """The nearest folder at or above ``folder`` holding a grainpolar manifest, and the manifest."""
+    for f in (folder, *folder.parents):
+        manifest = read_manifest(f)
+        if manifest is not None:
+            return f, manifest
+    return None
+
+
+def _listed(out: Path) -> set[str] | None:
+    """Files under ``out`` (relative) that grainpolar wrote, or None when no manifest speaks for ``out``.
+
+    Its own manifest, else the entries under ``out`` of the nearest manifest above it (a
+    subfolder such as ``figures/`` rewritten on its own), plus the entries of any manifest
+    in a subfolder.
+    """
+    own = read_manifest(out)
+    if own is not None:
+        listed = set(own["files"]) | {MARKER}
+    else:
+        owner = _manifest_owner(out.parent)
+        if owner is None:
+            return None
+        prefix = out.relative_to(owner[0]).as_posix() + "/"
+        listed = {f[len(prefix):] for f in owner[1]["files"] if f.startswith(prefix)}
+        if not listed:
+            return None
+    for top, _, files in os.walk(out):
+        if MARKER in files and Path(top) != out:
+            nested = read_manifest(top)
+            if nested is not None:
+                rel = Path(top).relative_to(out)
+                listed |= {(rel / f).as_posix() for f in [*nested["files"], MARKER]}
+    return listed
 
 
 def _check_replaceable(out: Path) -> None:
     """Raise unless the non-empty folder ``out`` is one grainpolar wrote and holds nothing else."""
-    manifest = read_manifest(out)
-    if manifest is None:
+    listed = _listed(out)
+    if listed is None:
         msg = (f"{out}: --force (force=True) only replaces a folder that grainpolar wrote, and this one has no "
                f"{MARKER} manifest; remove or rename it yourself, or choose another output folder")
         raise OutputError(msg)
-    listed = set(manifest["files"]) | {MARKER}
     extra = [f for f in _files_under(out) if f not in listed]
     if extra:
         shown = ", ".join(extra[:_SHOWN_FILES]) + (f" and {len(extra) - _SHOWN_FILES} more" if len(extra) > _SHOWN_FILES else "")
         msg = (f"{out}: --force (force=True) would delete {len(extra)} file(s) that grainpolar did not write "
                f"({shown}); move them out or choose another output folder")
         raise OutputError(msg)
+
+
+def record_files(paths) -> None:
+    """Add files written straight into an output folder to the manifest above them.
+
+    For code that adds files to a finished output folder without
+    :func:`staged_folder` (e.g. a redrawn report): without this, ``--force``
+    would later refuse to replace the folder, since the manifest does not
+    list them.  Paths under no manifest are ignored.
+
+    Parameters
+    ----------
+    paths : iterable of path-like
+        Files (or folders: every file under them).
+    """
+    by_owner: dict[Path, tuple[dict, set]] = {}
+    for p in paths:
+        p = Path(p).absolute()
+        owner = _manifest_owner(p.parent)
+        if owner is None:
+            continue
+        root, manifest = owner
+        entry = by_owner.setdefault(root, (manifest, set()))
+        rel = p.relative_to(root).as_posix()
+        entry[1].update(f"{rel}/{f}" for f in _files_under(p)) if p.is_dir() else entry[1].add(rel)
+    with _signals_deferred():
+        for root, (manifest, new) in by_owner.items():
+            _write_manifest(root, [*manifest["files"], *new])
+
+
+def _register_in_owner(out: Path) -> None:
+    """List the files of ``out`` (just moved in) in the manifest of a grainpolar folder above it."""
+    owner = _manifest_owner(out.parent)
+    if owner is None:
+        return
+    root, manifest = owner
+    prefix = out.relative_to(root).as_posix() + "/"
+    kept = [f for f in manifest["files"] if not f.startswith(prefix)]
+    _write_manifest(root, kept + [prefix + f for f in _files_under(out)])
 
 
 def _input_items(protect) -> list[tuple[str, Path]]:
@@ -265,7 +349,7 @@ def staged_folder(out_dir, force: bool = False, protect=None):
     try:
         try:
             yield tmp
-            _write_manifest(tmp)
+            _write_manifest(tmp, [f for f in _files_under(tmp) if f != MARKER])
         except OSError as exc:
             msg = f"{out}: cannot write the results ({exc.strerror or exc})"
             raise OutputError(msg) from None
@@ -287,6 +371,7 @@ def staged_folder(out_dir, force: bool = False, protect=None):
                     os.replace(old / "previous", out)
                 raise
             swapped = True
+            _register_in_owner(out)
     except OSError as exc:
         msg = f"{out}: cannot move the results into place ({exc.strerror or exc})"
         raise OutputError(msg) from None

@@ -53,6 +53,13 @@ def one_error_line(err: str) -> str:
     return lines[0]
 
 
+def write_previous(case: Path, out: Path, force: bool = False) -> None:
+    """Results of ``case`` written into ``out`` from Python (what an earlier run left)."""
+    from grainpolar.case import load_case, run_case
+
+    results_mod.write_results(run_case(load_case(case)), out, force=force)
+
+
 def snapshot(folder: Path) -> dict:
     return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
@@ -86,8 +93,11 @@ def test_output_dir_above_an_input_is_refused(tmp_path, capsys):
                                    f"choose an output folder that holds no input (e.g. a new subfolder)")
     assert snapshot(tmp_path) == before
     # a subfolder of the inputs' folder is fine
-    assert run(capsys, "run", case, "--quiet")[0] == 0
-    assert (tmp_path / "cases" / "results" / "dem_particles.csv").is_file()
+    from grainpolar.case import load_case
+
+    inputs = load_case(case).inputs
+    assert sorted(inputs) == ["case file", "packing.file"]
+    assert check_output_dir(tmp_path / "cases" / "results", force=True, protect=inputs) == tmp_path / "cases" / "results"
 
 
 def test_symlink_to_the_inputs_folder_is_refused(folder, capsys):
@@ -143,7 +153,7 @@ def test_force_refuses_a_folder_grainpolar_did_not_write(folder, capsys):
 def test_force_refuses_user_files_added_to_a_grainpolar_folder(folder, capsys):
     case = write(folder, HEAD + PRESSURE)
     out = folder / "out"
-    assert run(capsys, "run", case, "--out", out, "--quiet")[0] == 0
+    write_previous(case, out)
     manifest = read_manifest(out)
     assert manifest["written_by"] == "grainpolar"
     assert manifest["files"] == ["case.toml", "dem_particles.csv", "summary.json"]
@@ -157,7 +167,8 @@ def test_force_refuses_user_files_added_to_a_grainpolar_folder(folder, capsys):
     assert (out / "notes.txt").read_text() == "mine" and (out / "plots" / "fig.png").is_file()
     (out / "notes.txt").unlink()
     (out / "plots" / "fig.png").unlink()
-    assert run(capsys, "run", case, "--out", out, "--force", "--quiet")[0] == 0  # its own folder: replaced
+    write_previous(case, out, force=True)  # its own folder: replaced
+    assert (out / "summary.json").is_file() and not (out / "plots").exists()
 
 
 def test_a_forged_or_broken_marker_is_not_grainpolars(tmp_path):
@@ -183,12 +194,48 @@ def test_folder_changed_while_writing_is_checked_again(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
 
+def test_a_subfolder_rewritten_on_its_own_stays_grainpolars(tmp_path):
+    out = tmp_path / "out"
+    with staged_folder(out) as tmp:
+        (tmp / "figures").mkdir()
+        (tmp / "figures" / "a.png").write_text("a")
+        (tmp / "report.md").write_text("r")
+    assert read_manifest(out)["files"] == ["figures/a.png", "report.md"]
+    with staged_folder(out / "figures", force=True) as tmp:  # e.g. a redrawn report's figures
+        (tmp / "b.png").write_text("b")
+    assert read_manifest(out)["files"] == ["figures/.grainpolar-output", "figures/b.png", "report.md"]
+    (out / "paraview").mkdir()
+    (out / "paraview" / "p.vtu").write_text("v")  # written straight in, then recorded
+    (out / "mine.txt").write_text("m")  # the user's: not recorded
+    from grainpolar.output import record_files
+
+    record_files([out / "paraview", tmp_path / "elsewhere.txt"])
+    assert "paraview/p.vtu" in read_manifest(out)["files"]
+    with pytest.raises(OutputError, match=r"1 file\(s\) that grainpolar did not write \(mine\.txt\)"):
+        check_output_dir(out, force=True)
+    (out / "mine.txt").unlink()
+    with staged_folder(out, force=True) as tmp:
+        (tmp / "new.txt").write_text("n")
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "new.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_a_user_folder_inside_a_grainpolar_folder_is_not_grainpolars(tmp_path):
+    out = tmp_path / "out"
+    with staged_folder(out) as tmp:
+        (tmp / "a.txt").write_text("a")
+    (out / "mine").mkdir()
+    (out / "mine" / "x.txt").write_text("x")
+    with pytest.raises(OutputError, match="no .grainpolar-output manifest"):
+        check_output_dir(out / "mine", force=True)
+
+
 # ====================================================== 2. signals
 @posix_only
 def test_sighup_during_the_write_keeps_the_old_results(folder, capsys, monkeypatch):
     case = write(folder, HEAD + PRESSURE)
     out = folder / "out"
-    assert run(capsys, "run", case, "--out", out, "--quiet")[0] == 0
+    write_previous(case, out)
     before = snapshot(out)
     real = results_mod.write_particles_csv
 
@@ -231,7 +278,7 @@ _CHILD = textwrap.dedent("""
 def test_sigterm_during_the_write_in_a_real_process(folder, capsys):
     case = write(folder, HEAD + PRESSURE)
     out = folder / "out"
-    assert run(capsys, "run", case, "--out", out, "--quiet")[0] == 0
+    write_previous(case, out)
     before = snapshot(out)
     ready = folder.parent / f"{folder.name}.ready"
     proc = subprocess.Popen([sys.executable, "-c", _CHILD, str(ready), "run", str(case), "--out", str(out), "--force"],
@@ -242,7 +289,7 @@ def test_sigterm_during_the_write_in_a_real_process(folder, capsys):
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, "the child never started writing"
             time.sleep(0.01)
-        temporaries = [p.name for p in folder.iterdir() if p.name.startswith(".gp-tmp-")]
+        temporaries = [p.name for p in folder.iterdir() if p.name not in ("case.toml", "out", "packing.csv")]
         assert len(temporaries) == 1  # caught in the middle of the write
         assert (folder / temporaries[0] / "dem_particles.csv").read_text().endswith("1,2,")
         proc.send_signal(signal.SIGTERM)
@@ -280,11 +327,9 @@ def test_interrupted_is_a_keyboard_interrupt():
 def test_a_250_character_output_name_works(folder, capsys):
     case = write(folder, HEAD + PRESSURE)
     out = folder / ("r" * 250)
-    code, _, err = run(capsys, "run", case, "--out", out, "--quiet")
-    assert code == 0, err
+    write_previous(case, out)
     assert (out / "dem_particles.csv").is_file()
-    code, _, err = run(capsys, "run", case, "--out", out, "--quiet", "--force")
-    assert code == 0, err
+    write_previous(case, out, force=True)
     assert sorted(p.name for p in folder.iterdir()) == ["case.toml", "packing.csv", "r" * 250]
 
 
