@@ -1,19 +1,23 @@
 """Neighbour search: the particle pairs within a multiple of their radii sum.
 
-The cost is bounded by the pairs found, not by the largest particle.  One k-d
-tree searched within twice the largest radius around every particle examines
-every pair within reach of the largest particle: one disk 100 times the others
-among 22,500 makes that all 2.5e8 pairs.  Here the particles are grouped in
-size classes (radii within a factor 2 of the class's largest), and each pair of
-classes is searched within the sum of the two classes' largest radii
-(times the scale), so a searched pair is at most twice as far apart as the
-criterion allows.  A packing whose radii lie within a factor 2 is one class: one
-tree and one :meth:`~scipy.spatial.cKDTree.query_pairs`, as before.
+One k-d tree searched within twice the largest radius around every particle
+examines every pair within reach of the largest particle: one disk 100 times the
+others among 22,500 makes that all 2.5e8 pairs.  Here the particles are grouped
+in size classes (radii within a factor 2 of the class's largest), each class has
+its own k-d tree, and each pair of classes is searched within the sum of the two
+classes' largest radii (times the scale): a pair examined is at most about twice
+as far apart as the criterion allows, and a particle is never searched with a
+larger class's reach.  The pairs examined are thus a small multiple of the pairs
+found plus, for a large particle among small ones, the small ones in a shell of
+about its own radius around it (O(N) in all for particles that do not overlap
+much).  A packing whose radii lie within a factor 2 is one class: one tree and one
+:meth:`~scipy.spatial.cKDTree.query_pairs`, as before.
 
-Before any pair is stored the number of candidates is estimated (exact for
-classes of up to 1000 particles, else from 1000 evenly spaced sample points) and
-checked against the memory the machine has (:func:`grainpolar._memory.require_memory`).
-Coincident centres are found by sorting (:func:`coincident_pair`), not by pairs.
+Before any pair is stored the number of candidates is estimated (counted around
+up to 1000 evenly spaced sample points of each class, exactly for smaller
+classes) and checked against the memory the machine has
+(:func:`grainpolar._memory.require_memory`).  Coincident centres are found by
+sorting (:func:`coincident_pair`), not by pairs.
 """
 
 from __future__ import annotations

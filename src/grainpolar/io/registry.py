@@ -525,6 +525,8 @@ def build_packing(table: Table, dim: int | None = None, box=None, overlap_thresh
     InputFileError
         Non-finite values, radii <= 0, bad or repeated ids, dimension mismatch,
         centres outside the box, coincident centres.
+    ResourceError
+        So many overlapping pairs that listing them would exceed the memory available.
     """
     if dim not in (None, 2, 3):
         raise ParameterError(f"dim: expected None, 2 or 3, got {dim!r}")
