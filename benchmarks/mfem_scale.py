@@ -47,7 +47,7 @@ RTOL = 1e-8
 
 def _problem(P):
     sup, ld = strip_problem(P)
-    return sup, ld, ld[0].reference_particle(P)
+    return sup, ld, ld[0].settlement_particle(P)
 
 
 def _mesh(P, spec: str):

@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import minimum_filter1d
 
 from .errors import ParameterError
 from .packing import Packing
@@ -20,6 +19,7 @@ __all__ = [
     "Support",
     "PressureLoad",
     "PointLoad",
+    "pressure_forces",
     "constraints",
     "load_vector",
 ]
@@ -102,86 +102,110 @@ def _heights(packing: Packing, axis: int, sign: int, tangential, points: np.ndar
 def _candidates(packing: Packing, axis: int, sign: int, tangential) -> np.ndarray:
     """Particles that may form the outer envelope on a side.
 
-    In 2D, the particles highest at some point of the side (a cheap superset
-    of them, :func:`_column_candidates`).  In 3D, less those seen only through
-    holes narrower than a particle (:func:`_membrane_filter`): a membrane
-    bridges the holes between the spheres of the top layer.
+    The particles highest at some point of the side (a cheap superset of
+    them, :func:`_column_candidates`), less those seen only through holes
+    narrower than themselves (:func:`_membrane_filter`): a membrane bridges
+    such holes, e.g. the gap between a wall and a surface particle through
+    which a deeper particle touching the wall shows.
     """
     cand = _column_candidates(packing, axis, sign, tangential)
-    if len(tangential) == 2:  # in 3D the top layer leaves holes through which deeper spheres show
-        cand = _membrane_filter(packing, cand, axis, sign, tangential)
-    return cand
+    return _membrane_filter(packing, cand, axis, sign, tangential)
+
+
+def _overlapping_pairs(t: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Pairs ``(i, j)``, ``i < j``, whose projections overlap: ``|t_i - t_j| <= r_i + r_j``.
+
+    Searched by radius classes (factors of 2): the particles of a class are
+    matched with those of the same or smaller classes within twice the
+    class's largest radius, so one large particle costs only the pairs it
+    really has, never a search of every particle within the largest radius.
+
+    Parameters
+    ----------
+    t : ndarray, shape (K, m)
+        Projected centres [length].
+    r : ndarray, shape (K,)
+        Radii [length].
+
+    Returns
+    -------
+    ndarray of int, shape (P, 2)
+    """
+    from scipy.spatial import cKDTree
+
+    if r.size < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    cls = np.floor(np.log2(r / r.min())).astype(np.int64)
+    out = []
+    for c in np.unique(cls):
+        mine = np.flatnonzero(cls == c)
+        lower = np.flatnonzero(cls <= c)
+        reach = 2.0 * r[mine].max()
+        m = cKDTree(t[mine]).sparse_distance_matrix(cKDTree(t[lower]), reach, output_type="ndarray")
+        i, j = mine[m["i"]], lower[m["j"]]
+        keep = (m["v"] <= r[i] + r[j]) & ((cls[j] < c) | (i < j))
+        out.append(np.stack([np.minimum(i, j), np.maximum(i, j)], axis=1)[keep])
+    return np.concatenate(out)
 
 
 def _membrane_filter(packing: Packing, cand: np.ndarray, axis: int, sign: int, tangential) -> np.ndarray:
     """Drop particles seen only through gaps between their neighbours.
 
-    A membrane laid on the side bridges a gap narrower than a particle (e.g.
-    the corner column next to the walls, or a hole between four touching
-    spheres) instead of dipping into it: a particle whose top lies more than
-    its own diameter below the highest top within ``2 r_max`` of it is not on
+    A membrane laid on the side bridges a gap narrower than a particle (the
+    corner column next to a wall, a hole between touching spheres) instead
+    of dipping into it: a particle whose top lies more than its own diameter
+    below the top of a particle whose projection overlaps its own is not on
     the envelope.  Points that the remaining particles do not cover are
     given to the nearest owner (:func:`_fill_uncovered`).
     """
-    from scipy.spatial import cKDTree
-
     if cand.size < 2:
         return cand
     t = packing.centres[np.ix_(cand, list(tangential))]
-    top = sign * packing.centres[cand, axis] + packing.radii[cand]
-    rmax = packing.radii[cand].max()
-    pairs = cKDTree(t).query_pairs(2.0 * rmax, output_type="ndarray")
+    r = packing.radii[cand]
+    top = sign * packing.centres[cand, axis] + r
+    pairs = _overlapping_pairs(t, r)
     local = top.copy()
     np.maximum.at(local, pairs[:, 0], top[pairs[:, 1]])
     np.maximum.at(local, pairs[:, 1], top[pairs[:, 0]])
-    return cand[top >= local - 2.0 * packing.radii[cand]]
+    return cand[top >= local - 2.0 * r]
 
 
 def _column_candidates(packing: Packing, axis: int, sign: int, tangential) -> np.ndarray:
     """Particles that may form the outer envelope on a side (a superset, cheap).
 
-    In columns of width ``r_min`` along the first tangential axis, any
-    particle centred in a column covers it at least to its centre height, so
-    the envelope there is at least the highest centre.  A particle whose top
-    is below that bound over all columns it spans cannot reach the envelope.
+    The side is cut into columns (2D) or square cells (3D) of width ``w``
+    set by the median radius.  A particle at least ``w`` (2D) or ``w sqrt 2``
+    (3D) in radius, centred in a cell, covers all of it at least to its
+    centre height, so the envelope there is at least the highest such
+    centre.  A particle whose top is below that bound over every cell its
+    projection spans cannot reach the envelope.  Particles are tested in
+    radius classes, each against the bound minimised over its own span: the
+    cost depends on the typical particle, never on one outlier.
     """
-    if len(tangential) == 2:
-        return _candidates_3d(packing, axis, sign, tangential)
-    x = packing.centres
-    r = packing.radii
-    h_top = sign * x[:, axis] + r
-    h_c = sign * x[:, axis]
-    t = x[:, tangential[0]]
-    w = r.min()
-    t0 = t.min() - r.max()
-    col = ((t - t0) / w).astype(np.int64)
-    ncol = int(col.max()) + 2
-    bound = np.full(ncol, -np.inf)
-    np.maximum.at(bound, col, h_c)
-    span = int(np.ceil(2 * r.max() / w)) + 1
-    # an empty column bounds nothing (-inf), so particles spanning it stay candidates
-    low = minimum_filter1d(bound, size=2 * span + 1, mode="nearest")
-    return np.flatnonzero(h_top >= low[col] - 1e-9 * r.max())
-
-
-def _candidates_3d(packing: Packing, axis: int, sign: int, tangential) -> np.ndarray:
     from scipy.ndimage import minimum_filter
 
     x = packing.centres
     r = packing.radii
+    m = len(tangential)
     h_top = sign * x[:, axis] + r
     h_c = sign * x[:, axis]
-    w = r.min() / np.sqrt(2.0)  # a cell of side r/sqrt2 lies inside the disk of radius r
+    cover = np.sqrt(m)  # a cell of side w lies inside a circle of radius w sqrt(m) centred in it
+    w = float(np.median(r)) / cover
     t = x[:, list(tangential)]
-    t0 = t.min(axis=0) - r.max()
+    t0 = t.min(axis=0)
     cell = ((t - t0) / w).astype(np.int64)
-    shape = tuple(cell.max(axis=0) + 2)
-    bound = np.full(shape, -np.inf)
-    np.maximum.at(bound, (cell[:, 0], cell[:, 1]), h_c)
-    span = int(np.ceil(2 * r.max() / w)) + 1
-    low = minimum_filter(bound, size=2 * span + 1, mode="nearest")
-    lo = low[cell[:, 0], cell[:, 1]]
-    return np.flatnonzero(h_top >= lo - 1e-9 * r.max())
+    bound = np.full(tuple(cell.max(axis=0) + 1), -np.inf)
+    big = r >= w * cover
+    np.maximum.at(bound, tuple(cell[big].T), h_c[big])
+    # an empty cell bounds nothing (-inf), so particles spanning it stay candidates
+    span = np.ceil(r / w).astype(np.int64) + 1
+    level = np.ceil(np.log2(span)).astype(np.int64)
+    keep = np.zeros(packing.n, dtype=bool)
+    for k in np.unique(level):
+        sel = np.flatnonzero(level == k)
+        low = minimum_filter(bound, size=2 * (1 << int(k)) + 1, mode="nearest")
+        keep[sel] = h_top[sel] >= low[tuple(cell[sel].T)] - 1e-9 * r[sel]
+    return np.flatnonzero(keep)
 
 
 def surface_envelope(packing: Packing, side: str, interval=None, interval2=None, resolution: int | None = None):
@@ -227,36 +251,76 @@ def surface_envelope(packing: Packing, side: str, interval=None, interval2=None,
     cand = _candidates(packing, axis, sign, tang)
     if resolution is None:
         resolution = 64 if d == 2 else 12
-    h = packing.radii.min() / resolution
+    h = _sample_step(packing, cand, tang, ranges, resolution)
     if d == 2:
         return _envelope_2d(packing, axis, sign, tang, cand, ranges[0], h)
     return _envelope_3d(packing, axis, sign, tang, cand, ranges, h)
 
 
-def _top_at(packing, axis, sign, tang, cand, pts, chunk=4096):
+def _sample_step(packing: Packing, cand: np.ndarray, tang, ranges, resolution: int) -> float:
+    """Spacing of the envelope's sample points [length].
+
+    ``resolution`` points per smallest radius of the particles that may form
+    the envelope within the interval, but never more than ``16 resolution``
+    points (2D) or ``16 resolution^2`` (3D) per such particle: a tiny
+    particle (e.g. a rattler) cannot make every pressure load sample the
+    side at its scale.  A particle narrower than the spacing may then miss
+    its share (it goes to its neighbours); the shares still sum exactly.
+    """
+    t = packing.centres[np.ix_(cand, list(tang))]
+    r = packing.radii[cand]
+    inside = np.ones(cand.size, dtype=bool)
+    for k, (lo, hi) in enumerate(ranges):
+        inside &= (t[:, k] + r >= lo) & (t[:, k] - r <= hi)
+    r_in = r[inside] if inside.any() else r
+    m = len(ranges)
+    measure = float(np.prod([hi - lo for lo, hi in ranges]))
+    h_min = (measure / (16.0 * resolution**m * r_in.size)) ** (1.0 / m)
+    return max(float(r_in.min()) / resolution, h_min)
+
+
+def _top_at(packing, axis, sign, tang, cand, pts, budget=4_000_000):
     """Index into ``cand`` of the highest particle at each point, shape (P,).
 
-    -1 where no particle's projection covers the point.
+    -1 where no particle's projection covers the point.  Points are taken in
+    chunks along the first tangential axis, each against the candidates
+    whose projections can reach it, so that a chunk's (points x candidates)
+    array stays within ``budget`` entries.
     """
-    # restrict candidates per chunk of points by their tangential range
-    out = np.empty(pts.shape[0], dtype=np.int64)
+    out = np.full(pts.shape[0], -1, dtype=np.int64)
     c_t = packing.centres[cand][:, list(tang)]
     r = packing.radii[cand]
-    order = np.argsort(c_t[:, 0])
-    c_sorted = c_t[order, 0]
-    rmax = r.max()
-    for s in range(0, pts.shape[0], chunk):
-        p = pts[s : s + chunk]
-        lo = np.searchsorted(c_sorted, p[:, 0].min() - rmax, "left")
-        hi = np.searchsorted(c_sorted, p[:, 0].max() + rmax, "right")
-        sub = cand[order[lo:hi]]
+    # the few much larger than typical are tested against every chunk, the rest by a window
+    large = np.flatnonzero(r > 4.0 * np.median(r))
+    small = np.setdiff1d(np.arange(cand.size), large, assume_unique=True)
+    small_sorted = c_t[small, 0]
+    s_order = np.argsort(small_sorted)
+    small, small_sorted = small[s_order], small_sorted[s_order]
+    reach = r[small].max() if small.size else 0.0
+    p_order = np.argsort(pts[:, 0], kind="stable")
+    t_pts = pts[p_order, 0]
+
+    def reaching(s, e):
+        lo = np.searchsorted(small_sorted, t_pts[s] - reach, "left")
+        hi = np.searchsorted(small_sorted, t_pts[e - 1] + reach, "right")
+        near = large[(c_t[large, 0] + r[large] >= t_pts[s]) & (c_t[large, 0] - r[large] <= t_pts[e - 1])]
+        return np.concatenate([small[lo:hi], near])
+
+    s = 0
+    while s < pts.shape[0]:
+        e = min(pts.shape[0], s + 4096)
+        sub = reaching(s, e)
+        while e - s > 16 and sub.size * (e - s) > budget:
+            e = s + (e - s) // 2
+            sub = reaching(s, e)
+        idx = p_order[s:e]
+        s = e
         if sub.size == 0:  # no candidate within reach of these points
-            out[s : s + chunk] = -1
             continue
-        H = _heights(packing, axis, sign, tang, p, sub)
+        H = _heights(packing, axis, sign, tang, pts[idx], cand[sub])
         best = np.argmax(H, axis=1)
-        covered = np.isfinite(H[np.arange(p.shape[0]), best])
-        out[s : s + chunk] = np.where(covered, order[lo:hi][best], -1)
+        covered = np.isfinite(H[np.arange(idx.size), best])
+        out[idx] = np.where(covered, sub[best], -1)
     return out
 
 
@@ -284,11 +348,33 @@ def _fill_uncovered(top: np.ndarray, pts: np.ndarray, side: str) -> np.ndarray:
     return top
 
 
+def _fill_gaps_2d(packing, axis, sign, tang, cand, top, xs):
+    """Give each sample that no particle covers to the nearer of the owners on either side.
+
+    The membrane bridges the gap and rests on the particles at its ends;
+    "nearer" by the continued arcs of :func:`_arc`, so that the samples
+    bracket the cut that the bisection then finds at the gap's middle.
+    """
+    covered = top >= 0
+    if covered.all():
+        return top
+    if not covered.any():
+        msg = f"no particle forms the surface on side {side_of(axis)!r} within the load interval"
+        raise ParameterError(msg)
+    k = np.arange(top.size)
+    left = np.maximum.accumulate(np.where(covered, k, -1))
+    right = np.minimum.accumulate(np.where(covered, k, top.size)[::-1])[::-1]
+    a = top[np.where(left >= 0, left, right)]
+    b = top[np.where(right < top.size, right, left)]
+    take_a = _arc(packing, axis, sign, tang, cand[a], xs) >= _arc(packing, axis, sign, tang, cand[b], xs)
+    return np.where(covered, top, np.where(take_a, a, b))
+
+
 def _envelope_2d(packing, axis, sign, tang, cand, rng, h):
     a, b = rng
     n = max(int(np.ceil((b - a) / h)), 1)
     xs = np.linspace(a, b, n + 1)
-    top = _fill_uncovered(_top_at(packing, axis, sign, tang, cand, xs[:, None]), xs[:, None], side_of(axis))
+    top = _fill_gaps_2d(packing, axis, sign, tang, cand, _top_at(packing, axis, sign, tang, cand, xs[:, None]), xs)
     change = np.flatnonzero(top[1:] != top[:-1])
     # refine each change of top particle by bisection between the samples
     lo, hi = xs[change].copy(), xs[change + 1].copy()
@@ -308,10 +394,17 @@ def _envelope_2d(packing, axis, sign, tang, cand, rng, h):
 
 
 def _arc(packing, axis, sign, tang, p, x):
+    """Outward height of particles ``p``'s arcs at ``x``, continued outside their projections.
+
+    Outside, the height falls by a wall of slope 1e14 with the distance to
+    the projection, so that across a gap that no particle covers the cut
+    between two owners lies at the gap's middle (each owner takes its nearer
+    half, as :func:`_fill_uncovered` gives the samples).
+    """
     c = packing.centres[p]
     r = packing.radii[p]
-    rho2 = r**2 - (x - c[:, tang[0]]) ** 2
-    return np.where(rho2 >= 0, sign * c[:, axis] + np.sqrt(np.maximum(rho2, 0)), -np.inf)
+    dx = np.abs(x - c[:, tang[0]])
+    return sign * c[:, axis] + np.sqrt(np.maximum(r**2 - dx**2, 0.0)) - 1e14 * np.maximum(dx - r, 0.0)
 
 
 def _envelope_3d(packing, axis, sign, tang, cand, ranges, h):
@@ -402,23 +495,49 @@ class PressureLoad:
         f[:, axis] = -sign * self.value * measure
         return rows, f
 
-    def reference_particle(self, packing: Packing) -> int:
-        """The particle forming the envelope at the interval's start (for settlement)."""
-        axis, sign, tang = side_axis(self.side, packing.dim)
+    def settlement_particle(self, packing: Packing, rows: np.ndarray | None = None) -> int:
+        """The loaded particle nearest the interval's start: where the settlement is read.
+
+        Among the particles forming the envelope within the interval (those
+        that receive a share of the pressure), the one whose centre is
+        nearest the start ``(from[, from2])`` along the side.  The choice
+        moves with ``from`` only where two centres are equally near, and a
+        particle buried below the surface is never picked (it forms no
+        envelope, :func:`surface_envelope`).
+
+        Parameters
+        ----------
+        packing : Packing
+        rows : ndarray of int, optional
+            The envelope rows, when known (:meth:`forces`).
+
+        Returns
+        -------
+        int
+            A row of ``packing``.
+        """
+        _, _, tang = side_axis(self.side, packing.dim)
+        rows = self.forces(packing)[0] if rows is None else rows
         iv, iv2 = self.interval(packing)
-        cand = _candidates(packing, axis, sign, tang)
-        # walk inward from the start until a particle covers the point
-        r = packing.radii.max()
-        steps = np.linspace(0.0, 4.0 * r, 401)[:, None]
-        if packing.dim == 2:
-            pts = iv[0] + steps * np.sign(iv[1] - iv[0])
-        else:
-            pts = np.array([iv[0], iv2[0]]) + steps * np.array([1.0, 1.0])
-        top = _top_at(packing, axis, sign, tang, cand, pts)
-        if not np.any(top >= 0):
-            msg = f"no particle forms the surface on side {self.side!r} near the start of the load"
-            raise ParameterError(msg)
-        return int(cand[top[np.argmax(top >= 0)]])
+        start = np.array([iv[0]] if packing.dim == 2 else [iv[0], iv2[0]])
+        dist = np.linalg.norm(packing.centres[np.ix_(rows, list(tang))] - start, axis=1)
+        return int(rows[np.argmin(dist)])
+
+
+def pressure_forces(packing: Packing, load: PressureLoad, exclude=None) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and force vectors ``(k, d)`` of a pressure, on the envelope of the kept particles.
+
+    Parameters
+    ----------
+    exclude : ndarray of bool, shape (N,), optional
+        Particles left out of the system (e.g. rattlers): the pressure acts
+        on the envelope of the others.
+    """
+    if exclude is None or not np.any(exclude):
+        return load.forces(packing)
+    kept = np.flatnonzero(~np.asarray(exclude))
+    rows, force = load.forces(packing.subset(kept))
+    return kept[rows], force
 
 
 @dataclass
@@ -512,14 +631,9 @@ def load_vector(packing: Packing, loads, exclude=None) -> np.ndarray:
     names = load_names(packing.dim)
     ndof = len(names)
     f = np.zeros((packing.n, ndof))
-    kept = None if exclude is None or not np.any(exclude) else np.flatnonzero(~np.asarray(exclude))
     for ld in loads:
         if isinstance(ld, PressureLoad):
-            if kept is None:
-                rows, force = ld.forces(packing)
-            else:
-                rows, force = ld.forces(packing.subset(kept))
-                rows = kept[rows]
+            rows, force = pressure_forces(packing, ld, exclude)
             np.add.at(f[:, : packing.dim], rows, force)
         else:
             rows = _check_rows(packing, ld.particles, "force load")

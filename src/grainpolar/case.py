@@ -57,9 +57,11 @@ DemResult``.  ``"dem"`` is built in; the MFEM adds ``"mfem"`` and
 Settlement
 ----------
 Each result carries a *settlement*: with a pressure load, the inward
-displacement (along the side's inward normal) of the particle forming the
-envelope at the start ``from`` of the **first** pressure load
-(:meth:`~grainpolar.boundary.PressureLoad.reference_particle`).  With no
+displacement (along the side's inward normal) of the loaded particle
+nearest the start ``from`` of the **first** pressure load, i.e. under the
+load at its start, as the paper reads it on the centre line
+(:meth:`~grainpolar.boundary.PressureLoad.settlement_particle`), and beside
+it the load-weighted settlement ``sum f.u / sum |f|`` of that load.  With no
 pressure load, among the particles of the first force load, the
 displacement along that particle's load direction with the largest
 magnitude (positive when the particle moves with its force).  With neither
@@ -82,7 +84,18 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PlainValidator, ValidationError, field_validator
 from pydantic_core import PydanticCustomError
 
-from .boundary import SIDES, PointLoad, PressureLoad, Support, constraints, dof_names, load_names, side_axis, side_particles
+from .boundary import (
+    SIDES,
+    PointLoad,
+    PressureLoad,
+    Support,
+    constraints,
+    dof_names,
+    load_names,
+    pressure_forces,
+    side_axis,
+    side_particles,
+)
 from .contacts import Contacts, contacts_from_pairs, detect_contacts
 from .errors import CaseError, InputFileError, ParameterError
 from .packing import Packing
@@ -952,15 +965,20 @@ class Settlement:
     direction : ndarray, shape (d,), or None
         Unit vector along which the displacement was measured.
     rule : str
-        ``"pressure"`` (inward normal at the first pressure's start) or
-        ``"force"`` (largest displacement along the load among the first
-        force load's particles) or ``"none"``.
+        ``"pressure"`` (inward movement of the loaded particle nearest the
+        first pressure's start) or ``"force"`` (largest displacement along
+        the load among the first force load's particles) or ``"none"``.
+    weighted : float or None
+        [length] The load-weighted settlement ``sum f.u / sum |f|`` over
+        the particles the same load acts on (work-conjugate to it, and
+        independent of which particle is picked); None with no force.
     """
 
     value: float | None
     row: int | None
     direction: np.ndarray | None
     rule: str
+    weighted: float | None = None
 
 
 @dataclass
@@ -991,7 +1009,7 @@ class CaseResult:
         return self.settlements[method].value
 
 
-def settlement(case: Case, packing: Packing, movements: np.ndarray, loads=None) -> Settlement:
+def settlement(case: Case, packing: Packing, movements: np.ndarray, loads=None, removed=None) -> Settlement:
     """The settlement of a solution (see the module notes for the rule).
 
     Parameters
@@ -1001,16 +1019,21 @@ def settlement(case: Case, packing: Packing, movements: np.ndarray, loads=None) 
     movements : ndarray, shape (N, 3) or (N, 6)
     loads : list, optional
         :meth:`Case.loads` (default: computed).
+    removed : ndarray of bool, shape (N,), optional
+        Particles left out of the solution (rattlers): pressures act on the
+        envelope of the others, and so is the settlement read.
     """
     d = packing.dim
     loads = case.loads(packing) if loads is None else loads
     for ld in loads:
         if isinstance(ld, PressureLoad):
-            row = ld.reference_particle(packing)
+            rows, f = pressure_forces(packing, ld, removed)
+            row = ld.settlement_particle(packing, rows)
             axis, sign, _ = side_axis(ld.side, d)
             direction = np.zeros(d)
             direction[axis] = -sign
-            return Settlement(float(movements[row, :d] @ direction), int(row), direction, "pressure")
+            weighted = float(np.sum(f * movements[rows, :d]) / np.sum(np.linalg.norm(f, axis=1)))
+            return Settlement(float(movements[row, :d] @ direction), int(row), direction, "pressure", weighted)
     for ld in loads:
         if isinstance(ld, PointLoad):
             rows = np.asarray(ld.particles, dtype=np.int64)
@@ -1027,7 +1050,8 @@ def settlement(case: Case, packing: Packing, movements: np.ndarray, loads=None) 
             dirs = f[ok] / norm[ok, None]
             along = np.einsum("kd,kd->k", movements[rows[ok], :d], dirs)
             k = int(np.argmax(np.abs(along)))
-            return Settlement(float(along[k]), int(rows[ok][k]), dirs[k], "force")
+            weighted = float(np.sum(f * movements[rows, :d]) / np.sum(norm))
+            return Settlement(float(along[k]), int(rows[ok][k]), dirs[k], "force", weighted)
     return Settlement(None, None, None, "none")
 
 
@@ -1117,7 +1141,7 @@ def run_case(case: Case, methods=None, progress=None) -> CaseResult:
         res = METHODS[m](case, packing, contacts)
         seconds[m] = time.perf_counter() - t0
         out.results[m] = res
-        out.settlements[m] = settlement(case, packing, res.movements, loads)
+        out.settlements[m] = settlement(case, packing, res.movements, loads, res.removed)
     report("done", total, total)
     return out
 

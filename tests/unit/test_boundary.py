@@ -58,11 +58,22 @@ def rough_surface_2d(seed, length=10.0):
     return Packing(x, r, [0.0, -base_r, length, 2.0])
 
 
+def _bridged(pk):
+    """Particles a membrane bridges: top more than a diameter below an overlapping neighbour's top."""
+    x, r = pk.centres[:, 0], pk.radii
+    top = pk.centres[:, 1] + r
+    overlap = np.abs(x[:, None] - x[None, :]) <= r[:, None] + r[None, :]
+    return np.any(overlap & (top[None, :] > top[:, None] + 2 * r[:, None]), axis=1)
+
+
 def _arc_heights(pk, xs):
-    """Height of every particle's upper arc at xs, shape (P, N); -inf outside its projection."""
-    dx = xs[:, None] - pk.centres[None, :, 0]
-    rho2 = pk.radii[None] ** 2 - dx**2
-    return np.where(rho2 >= 0, pk.centres[None, :, 1] + np.sqrt(np.maximum(rho2, 0)), -np.inf)
+    """Height of every particle's upper arc at xs, shape (P, N), continued outside its projection
+    by a wall of slope 1e14 (a gap no particle covers goes half to each side); -inf for the
+    particles a membrane bridges."""
+    dx = np.abs(xs[:, None] - pk.centres[None, :, 0])
+    r = pk.radii[None]
+    h = pk.centres[None, :, 1] + np.sqrt(np.maximum(r**2 - dx**2, 0)) - 1e14 * np.maximum(dx - r, 0)
+    return np.where(_bridged(pk)[None, :], -np.inf, h)
 
 
 def brute_force_envelope_2d(pk, a, b, samples=40_001):
@@ -222,10 +233,11 @@ def test_envelope_3d_areas():
 
 
 def _membrane_visible(pk):
-    """Brute force: spheres whose top is within their diameter of the highest top near them."""
+    """Brute force: spheres whose top is within their diameter of the top of every sphere
+    whose projection overlaps theirs."""
     t = pk.centres[:, [0, 2]]
     top = pk.centres[:, 1] + pk.radii
-    near = np.linalg.norm(t[:, None] - t[None], axis=-1) < 2 * pk.radii.max()
+    near = np.linalg.norm(t[:, None] - t[None], axis=-1) <= pk.radii[:, None] + pk.radii[None, :]
     local = np.max(np.where(near, top[None, :], -np.inf), axis=1)
     return top >= local - 2 * pk.radii
 
@@ -239,8 +251,11 @@ def test_envelope_3d_rough_surface_against_brute_force():
     m = 120
     xz = np.concatenate([base, rng.uniform(0, 3, (m, 2))])
     y = np.concatenate([np.zeros(len(base)), rng.uniform(0.0, 1.0, m)])
-    pk = Packing(np.column_stack([xz[:, 0], y, xz[:, 1]]), np.r_[np.full(len(base), 0.35), rng.uniform(0.15, 0.45, m)],
-                 [0, -0.35, 0, 3, 1.5, 3])
+    # the smallest sphere lies on top: the samples' spacing is set by the spheres forming the envelope
+    xz = np.concatenate([xz, [[1.3, 1.6]]])
+    y = np.r_[y, 1.3]
+    radii = np.r_[np.full(len(base), 0.35), rng.uniform(0.15, 0.45, m), 0.14]
+    pk = Packing(np.column_stack([xz[:, 0], y, xz[:, 1]]), radii, [0, -0.35, 0, 3, 1.5, 3])
     (a0, b0), (a1, b1), res = (0.2, 2.7), (0.4, 2.9), 8
     rows, area = surface_envelope(pk, "top", interval=(a0, b0), interval2=(a1, b1), resolution=res)
     h = pk.radii.min() / res

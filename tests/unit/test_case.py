@@ -223,13 +223,15 @@ def test_settlement_force_rule(reference_result):
     assert reference_result.settlement("dem") == st.value
 
 
-def _envelope_top_at(p, x0):
-    """Independently: the particle whose upper surface is the highest at x = x0."""
+def _loaded_nearest(p, a, b, x0):
+    """Independently: of the particles highest at some x in [a, b] (brute force), the centre nearest x0."""
     c, rad = p.centres, p.radii
-    cover = np.abs(c[:, 0] - x0) < rad
-    top = np.where(cover, c[:, 1] + np.sqrt(np.maximum(rad**2 - (c[:, 0] - x0) ** 2, 0)), -np.inf)
-    assert cover.any()
-    return int(np.argmax(top))
+    xs = np.linspace(a, b, 4001)
+    dx = c[None, :, 0] - xs[:, None]
+    cover = np.abs(dx) < rad
+    top = np.where(cover, c[None, :, 1] + np.sqrt(np.maximum(rad**2 - dx**2, 0)), -np.inf)
+    owners = np.unique(np.argmax(top, axis=1)[cover.any(axis=1)])
+    return int(owners[np.argmin(np.abs(c[owners, 0] - x0))])
 
 
 def test_settlement_pressure_rule(folder):
@@ -240,16 +242,21 @@ def test_settlement_pressure_rule(folder):
     p = case.packing()
     st = r.settlements["dem"]
     assert st.rule == "pressure"
-    assert st.row == case.loads()[0].reference_particle(p) == _envelope_top_at(p, 0.05)  # the FIRST pressure's start
+    assert st.row == case.loads()[0].settlement_particle(p) == _loaded_nearest(p, 0.05, 1.33, 0.05)  # the FIRST pressure
     np.testing.assert_allclose(st.direction, [0.0, -1.0])
     assert st.value == pytest.approx(-r.results["dem"].movements[st.row, 1])
     assert st.value > 0  # pushed down: a positive (inward) settlement
+    # the load-weighted settlement, written out: sum f.u / sum |f| over the first pressure's particles
+    rows, f = case.loads()[0].forces(p)
+    u = r.results["dem"].movements[rows, :2]
+    assert st.weighted == pytest.approx(np.sum(f * u) / np.sum(np.abs(f[:, 1])), rel=1e-12)
+    assert 0 < st.weighted
 
 
-def test_reference_particle_at_uncovered_start(folder):
+def test_settlement_particle_at_uncovered_start(folder):
     """No particle covers x = 0 (the packing starts 3.6e-6 right of it): still the surface particle."""
     case = load_case(write(folder, HEAD + PRESSURE))
-    assert case.loads()[0].reference_particle(case.packing()) == 158
+    assert case.loads()[0].settlement_particle(case.packing()) == 158
 
 
 def test_settlement_none_for_moments_only(folder):
