@@ -342,10 +342,12 @@ def staged_folder(out_dir, force: bool = False, protect=None):
             umask = os.umask(0)
             os.umask(umask)
             os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it owner-only; results are ordinary files
-    except OSError as exc:
+    except BaseException as exc:  # also a signal held back until the end of the block
         _remove(tmp)
-        msg = f"{out}: cannot create the output folder ({exc.strerror or exc})"
-        raise OutputError(msg) from None
+        if isinstance(exc, OSError):
+            msg = f"{out}: cannot create the output folder ({exc.strerror or exc})"
+            raise OutputError(msg) from None
+        raise
     try:
         try:
             yield tmp

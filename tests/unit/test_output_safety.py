@@ -318,6 +318,31 @@ def test_signals_are_held_back_during_the_swap():
         signal.signal(signal.SIGHUP, previous)
 
 
+@posix_only
+def test_a_signal_while_the_temporary_folder_is_made_leaves_nothing(tmp_path, monkeypatch):
+    import grainpolar.output as output_mod
+
+    real = output_mod.tempfile.mkdtemp
+
+    def mkdtemp_then_signal(**kw):
+        made = real(**kw)
+        os.kill(os.getpid(), signal.SIGHUP)  # held back until the folder is made, then raised
+        return made
+
+    def stop(signum, frame):
+        raise Interrupted(signum)
+
+    monkeypatch.setattr(output_mod.tempfile, "mkdtemp", mkdtemp_then_signal)
+    previous = signal.signal(signal.SIGHUP, stop)
+    try:
+        with pytest.raises(Interrupted):
+            with staged_folder(tmp_path / "out"):
+                pytest.fail("the block must not run")
+    finally:
+        signal.signal(signal.SIGHUP, previous)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_interrupted_is_a_keyboard_interrupt():
     exc = Interrupted(signal.SIGTERM)
     assert isinstance(exc, KeyboardInterrupt) and exc.signum == 15 and str(exc) == "interrupted by SIGTERM"
