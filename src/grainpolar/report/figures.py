@@ -366,14 +366,16 @@ def fig_displacements(data) -> list[Figure]:
     scale = _nice(0.9 * cell / umax) if umax > 0 else 1.0
     ref = _nice(umax, below=True) if umax > 0 else 1.0
     fig, axes = _panels(len(arrows), view, extra_w=0.4)
+    keyed = None
     for ax, (title, (X, Y, U, V)) in zip(axes, arrows.items()):
         q = ax.quiver(X, Y, U, V, angles="xy", scale_units="xy", scale=1.0 / scale, color="tab:blue", width=0.004,
                       zorder=4)
         _frame(ax, view, data.length)
         ax.set_title(f"{title}\nmax {float(np.max(np.hypot(U, V))) if len(U) else 0.0:.3g} {data.length}",
                      fontsize="medium")
-    axes[0].quiverkey(q, 0.02, 1.0, ref, f"{ref:g} {data.length} (arrows ×{scale:g})", labelpos="E",
-                      coordinates="axes", fontproperties={"size": "small"})
+        keyed = q if keyed is None else keyed
+    axes[0].quiverkey(keyed, 0.01, 0.03, ref, f"{ref:g} {data.length} (arrows drawn ×{scale:g})", labelpos="E",
+                      coordinates="figure", fontproperties={"size": "small"})
     how = (f"mean movement of the particles in each of {g.shape[0]} x {g.shape[1]} cells" if g is not None
            else "one arrow per particle")
     where = f" {view.title}." if view.title else ""

@@ -1,0 +1,99 @@
+"""How long the case report takes against the solve, and how big it is (issue 12).
+
+    python benchmarks/report_scale.py N [N ...] --out DIR
+
+For each N: a jittered hexagonal packing of about N disks (benchmarks/packings.py),
+a strip load on the top from the left (symmetry) side over a quarter of the
+width, solved by the DEM and MFEM (quad9 mesh); prints and writes JSON with
+the solve time, the time of the tables alone, of the report data, the
+ParaView files, the figures and the document, and the size of report.html.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+CASE = """title = "strip load on {n} disks"
+[packing]
+file = "packing.csv"
+[springs]
+kn = 1000.0
+ks = 400.0
+gt = 100.0
+[[support]]
+side = "bottom"
+ux = 0.0
+uy = 0.0
+[[support]]
+side = "left"
+ux = 0.0
+rot = 0.0
+[[support]]
+side = "right"
+ux = 0.0
+[[load]]
+kind = "pressure"
+side = "top"
+from = {a}
+to = {b}
+value = 75.0
+[solve]
+methods = ["dem", "mfem"]
+[mfem]
+elements = [{m}, {m}]
+order = 2
+"""
+
+
+def one(n: int, root: Path) -> dict:
+    from packings import hex_packing
+
+    from grainpolar.case import load_case, run_case
+    from grainpolar.io import write_packing
+    from grainpolar.report.case import write_case_report
+    from grainpolar.report.data import DATA_FILE, ReportData
+
+    folder = root / f"n{n}"
+    folder.mkdir(parents=True, exist_ok=True)
+    p = hex_packing(n)
+    write_packing(folder / "packing.csv", p)
+    e = p.extent
+    m = max(2, int(round((p.n / 400) ** 0.5)))
+    (folder / "case.toml").write_text(CASE.format(n=p.n, a=e[0], b=e[0] + 0.25 * (e[2] - e[0]), m=min(m, 60)))
+    t0 = time.perf_counter()
+    res = run_case(load_case(folder / "case.toml"))
+    solve = time.perf_counter() - t0
+    out = folder / "out"
+    out.mkdir(exist_ok=True)
+    t0 = time.perf_counter()
+    data = ReportData.from_case_result(res)
+    data.save(out / DATA_FILE)
+    data_s = time.perf_counter() - t0
+    info = write_case_report(out, data)
+    sec = info["seconds"] | {"data": data_s}
+    total = sum(sec.values())
+    row = {"n": p.n, "contacts": res.contacts.n, "solve_s": solve, "report_s": sec, "report_total_s": total,
+           "report_over_solve": total / solve, "html_MB": (out / "report.html").stat().st_size / 1e6,
+           "figures": len(info["figures"])}
+    print(json.dumps(row), flush=True)
+    return row
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("n", type=int, nargs="+")
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args(argv)
+    rows = [one(n, args.out) for n in args.n]
+    (args.out / "report_scale.json").write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
