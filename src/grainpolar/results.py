@@ -76,7 +76,8 @@ def summary(case_result) -> dict:
     ``n_particles``, ``n_contacts``, ``coordination`` (2C/N),
     ``solid_fraction``, ``box``, ``springs``, ``seconds`` and
     ``results.<method>`` with ``settlement``, ``settlement_particle``,
-    ``settlement_id``, ``settlement_rule``, ``dofs``, ``seconds``,
+    ``settlement_id``, ``settlement_rule``, ``settlement_weighted`` (load-weighted,
+    ``sum f.u / sum |f|``), ``dofs``, ``seconds``,
     ``residual``, ``energy``, ``solver``, ``solver_reason``, ``iterations``,
     ``removed_particles``, ``removed_ids``, ``timings`` and ``files``.
     """
@@ -108,6 +109,7 @@ def summary(case_result) -> dict:
             "settlement_particle": None if st is None or st.row is None else int(st.row),
             "settlement_id": None if st is None or st.row is None else int(p.ids[st.row]),
             "settlement_rule": None if st is None else st.rule,
+            "settlement_weighted": None if st is None or st.weighted is None else _finite_or_none(st.weighted),
             "dofs": int(res.dofs),
             "seconds": float(res.seconds),
             "residual": float(res.residual),

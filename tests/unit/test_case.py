@@ -251,6 +251,10 @@ def test_settlement_pressure_rule(folder):
     u = r.results["dem"].movements[rows, :2]
     assert st.weighted == pytest.approx(np.sum(f * u) / np.sum(np.abs(f[:, 1])), rel=1e-12)
     assert 0 < st.weighted
+    from grainpolar.results import summary
+
+    d = summary(r)["results"]["dem"]
+    assert d["settlement_weighted"] == st.weighted and d["settlement_particle"] == st.row
 
 
 def test_settlement_particle_at_uncovered_start(folder):
