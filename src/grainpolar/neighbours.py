@@ -37,6 +37,7 @@ SEARCH_BYTES_PER_PAIR = 72
 
 _SAMPLE = 1000  # sample points per class for the candidate estimate
 _VISITS = 1e8  # neighbours the estimate may visit
+_MAX_CLASSES = 64  # radii below r_max / 2^63 share the last class
 _CHUNK = 1 << 20  # candidates filtered at a time
 _SLACK = 1.0 + 1e-9  # between-class search radii: a pair on the criterion's edge is never lost to rounding
 
@@ -86,13 +87,14 @@ def coincident_pair(centres: np.ndarray) -> tuple[int, int] | None:
 def _size_classes(radii: np.ndarray) -> list[np.ndarray] | None:
     """Rows of each size class, largest radii first; None when all are one class.
 
-    Class k holds the radii in ``(r_max / 2^(k+1), r_max / 2^k]``.
+    Class k holds the radii in ``(r_max / 2^(k+1), r_max / 2^k]``; the last,
+    ``_MAX_CLASSES - 1``, every smaller radius (so that the class pairs stay few).
     """
     rmax = float(radii.max())
     if float(radii.min()) > 0.5 * rmax:
         return None
-    k = np.floor(np.log2(rmax / radii)).astype(np.int64)
-    k = np.clip(k, 0, None)
+    k = np.floor(np.log2(rmax) - np.log2(radii)).astype(np.int64)  # no overflow for extreme ratios
+    k = np.clip(k, 0, _MAX_CLASSES - 1)
     order = np.argsort(k, kind="stable")
     ks = k[order]
     cuts = np.flatnonzero(ks[1:] != ks[:-1]) + 1
@@ -245,7 +247,8 @@ def close_pairs(
             i, j = ci[start:start + _CHUNK], cj[start:start + _CHUNK]
             diff = centres[j] - centres[i]
             d2 = np.einsum("ij,ij->i", diff, diff)
-            keep = d2 <= ((radii[i] + radii[j]) * scale) ** 2
+            with np.errstate(over="ignore"):  # radii near 1e154 and above: the square is inf, still a bound
+                keep = d2 <= ((radii[i] + radii[j]) * scale) ** 2
             out_i.append(i[keep])
             out_j.append(j[keep])
             out_d2.append(d2[keep])
