@@ -48,7 +48,6 @@ __all__ = ["MfemResult", "solve_mfem", "KINEMATICS"]
 log = logging.getLogger(__name__)
 
 KINEMATICS = ("affine", "interpolated")
-_MAX_CONSTRAINED_COLUMNS = 20000
 
 
 @dataclass
@@ -255,9 +254,8 @@ def solve_mfem(
     timings["boundary"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    T = interpolation() if pdofs.size else None
     U, info, residual = _solve_constrained(
-        K, pattern, f, T, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol
+        K, pattern, f, (mesh.cells[cell], shape, M), cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol
     )
     timings["solve"] = time.perf_counter() - t0
 
@@ -320,12 +318,14 @@ def _post_process(result, packing, contacts, springs, loads, cell, shape, dshape
     result.extra["contact_energy"] = contact_energy
 
 
-def _solve_constrained(K, pattern, f, T, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol):
+def _solve_constrained(K, pattern, f, particle_nodes, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol):
     """Solve ``K U = f`` with nodal DOFs prescribed and particle constraints ``T_s U = g``.
 
     Nodal constraints are applied in place when ``K`` is a BSR matrix with its
-    ``pattern`` (the matrix is changed), else eliminated; particle constraints by a null-space
-    basis from the SVD of their (dense) rows over the columns they touch.
+    ``pattern`` (the matrix is changed), else eliminated; particle constraints
+    (``particle_nodes = (nodes, shape)`` of each particle's element) by a
+    sparse saddle-point solve of their independent combinations
+    (:func:`_independent_constraints`, :func:`_solve_kkt`).
     Returns ``(U, info, residual)``.
     """
     n = K.shape[0]
@@ -358,17 +358,12 @@ def _solve_constrained(K, pattern, f, T, cdofs, cvals, pdofs, pvals, mesh, ndof,
         U[fidx] = x
         residual = float(np.linalg.norm(Kff @ x - rhs) / (np.linalg.norm(rhs) or 1.0))
         return U, info, residual
-    G = T[pdofs][:, fidx].tocsc()
-    g = pvals - T[pdofs] @ U
+    Gs, gs = _independent_constraints(pdofs, pvals, particle_nodes, d + 1 if d == 2 else 2 * d, ndof)
+    G = Gs[:, fidx].tocsc()
+    g = gs - Gs @ U
     cols = np.flatnonzero(np.diff(G.indptr) > 0)
-    if cols.size > _MAX_CONSTRAINED_COLUMNS:
-        msg = (
-            f"particle supports touch {cols.size} nodal DOFs (limit {_MAX_CONSTRAINED_COLUMNS}); "
-            "use supports = \"nodes\" for meshes this large"
-        )
-        raise ParameterError(msg)
-    Gd = G[:, cols].toarray()
-    Uu, s, Vt = np.linalg.svd(Gd, full_matrices=True)
+    Gd = G[:, cols].toarray()  # the independent group rows: about as many as the columns they touch
+    Uu, s, Vt = np.linalg.svd(Gd, full_matrices=Gd.shape[0] < Gd.shape[1])
     rank = int(np.sum(s > 1e-10 * (s[0] if s.size else 1.0)))
     y_p = Vt[:rank].T @ ((Uu[:, :rank].T @ g) / s[:rank])
     if np.linalg.norm(Gd @ y_p - g) > 1e-8 * (np.linalg.norm(g) + 1e-300) and np.linalg.norm(g) > 0:
@@ -402,6 +397,58 @@ def _rows_at(Zc, cols, nf):
     """Sparse (nf, k) matrix whose rows ``cols`` are those of the dense ``Zc`` (no dense nf x k copy)."""
     r, c = np.nonzero(Zc)
     return sp.csr_matrix((Zc[r, c], (cols[r], c)), shape=(nf, Zc.shape[1]))
+
+
+def _independent_constraints(pdofs, pvals, particle_nodes, nd_full, ndof):
+    """Independent combinations of the particle constraints ``T_s U = g``, sparse.
+
+    A supported particle's DOF ``k`` is the interpolation (eqn 53) of the
+    component ``k`` of its element's nodes, so the constraints fall into
+    groups (element, component) over a few nodal DOFs each.  Several
+    particles in one element make a group redundant or nearly so; each
+    group is replaced by the orthonormal rows of its row space (a batched
+    SVD, singular values below ``1e-10`` of the group's largest dropped),
+    with the right-hand side transformed alike.  Consistent constraints give
+    the same solution.
+
+    Parameters
+    ----------
+    pdofs : ndarray of int, shape (m,)
+        Particle DOFs ``p * nd_full + k`` that are prescribed.
+    pvals : ndarray, shape (m,)
+    particle_nodes : (ndarray of int (N, nen), ndarray (N, nen), int)
+        Each particle's element nodes, the shape function values there, and
+        the number of mesh nodes M.
+
+    Returns
+    -------
+    G : scipy.sparse.csr_matrix, shape (r, M * ndof)
+    g : ndarray, shape (r,)
+    """
+    nodes, shape, n_nodes = particle_nodes
+    p, k = np.divmod(pdofs, nd_full)
+    elem_key = np.unique(nodes[p], axis=0, return_inverse=True)[1].ravel()  # same element, same nodes
+    key = elem_key * nd_full + k
+    order = np.argsort(key, kind="stable")
+    key, p, k, vals = key[order], p[order], k[order], pvals[order]
+    starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+    group = np.cumsum(np.r_[False, key[1:] != key[:-1]])
+    slot = np.arange(key.size) - starts[group]
+    n_groups, width = starts.size, int(slot.max()) + 1
+    nen = shape.shape[1]
+    A = np.zeros((n_groups, width, nen))
+    A[group, slot] = shape[p]
+    b = np.zeros((n_groups, width))
+    b[group, slot] = vals
+    Uq, sv, Vt = np.linalg.svd(A, full_matrices=False)
+    keep = sv > 1e-10 * sv[:, :1]
+    gi, ji = np.nonzero(keep)
+    rhs = np.einsum("gw,gw->g", Uq[gi, :, ji], b[gi]) / sv[gi, ji]
+    first = starts[gi]
+    cols = nodes[p[first]] * ndof + k[first][:, None]  # (r, nen)
+    rows = np.repeat(np.arange(gi.size), nen)
+    G = sp.csr_matrix((Vt[gi, ji].ravel(), (rows, cols.ravel())), shape=(gi.size, n_nodes * ndof))
+    return G, rhs
 
 
 def _check_interpolation(cell, shape, counts):
