@@ -364,7 +364,8 @@ def cmd_example(args) -> int:
         for r in summary.get("ratios", []):
             paper = r.get("paper")
             known = paper is not None and paper == paper  # not NaN
-            print(f"{r['ratio']}: {r['grainpolar']:.3f}" + (f" (paper {paper:.3f})" if known else ""))
+            where = f", supports on the {r['supports']}" if r.get("supports") else ""
+            print(f"{r['ratio']}{where}: {r['grainpolar']:.3f}" + (f" (paper {paper:.3f})" if known else ""))
         for f in summary.get("findings", []):
             held, total = f["count"]
             print(f"[{'holds' if f['holds'] else 'does not hold'}; {held} of {total} packings] {f['statement']}")

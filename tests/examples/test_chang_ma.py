@@ -14,8 +14,9 @@ FIGURES = [
     "fig09_horizontal_stress", "fig10_shear_stress", "fig11_couple_stress",
 ]
 
-# the shipped packing (seed 1990, 276 disks, tolerance 0.28), measured once and kept
-SHIPPED = {"contacts": 695, "dem": 0.19352, "mfem": 0.19996, "mfem-no-rotation": 0.14928}
+# the shipped packing (near-crystalline, seed 1990, 276 disks, tolerance 0.05), measured once and kept;
+# the settlements are those of the loaded surface particle at the centre line (particle 249)
+SHIPPED = {"contacts": 716, "dem": 0.219002, "mfem": 0.203478, "mfem-no-rotation": 0.165867, "row": 249}
 
 
 @pytest.fixture(scope="module")
@@ -43,13 +44,24 @@ def test_every_promised_file_exists_and_is_not_empty(example):
 def test_shipped_packing_and_table(example):
     summary = json.loads((example / "results" / "summary.json").read_text())
     assert summary["n_particles"] == 276
-    assert abs(summary["n_contacts"] - 695) <= 0.03 * 695
+    assert 684 <= summary["n_contacts"] <= 722  # near-crystalline recipes give 684-722 (paper 695)
     assert summary["n_contacts"] == SHIPPED["contacts"]
     for k in ("dem", "mfem", "mfem-no-rotation"):
         assert summary["results"][k]["settlement"] == pytest.approx(SHIPPED[k], rel=1e-3)
+        assert summary["results"][k]["settlement_particle"] == SHIPPED["row"]
         assert summary["results"][k]["residual"] < 1e-8
     ex = summary["example"]
-    assert [r["ratio"] for r in ex["ratios"]] == ["MFEM / DEM", "no rotation / rotation"]
+    assert [(r["ratio"], r["supports"][:5]) for r in ex["ratios"]] == [
+        ("MFEM / DEM", "parti"), ("no rotation / rotation", "parti"), ("MFEM / DEM", "nodes"),
+        ("no rotation / rotation", "nodes")]
+    # every spring joins a pair within the stated tolerance (gap <= 0.05 of the radius sum)
+    assert ex["packing"]["gap/(r_i+r_j) q100"] <= 0.05
+    # the settlement particle carries load and lies at the surface, not a diameter below it
+    sp = ex["settlement_particle"]
+    assert sp["load [lb]"] > 1.0
+    # the ratio no-rotation / rotation rises with g_t over the decade
+    ratios = [r["no rotation / rotation"] for r in ex["gt_sensitivity"]]
+    assert ratios == sorted(ratios) and len(ratios) == 5
     assert len(ex["findings"]) == 8 and all(f["count"][1] == 6 for f in ex["findings"])
     mean_r = np.loadtxt(example / "packing.csv", delimiter=",", skiprows=1)[:, -1].mean()
     assert 0.22 < mean_r < 0.24  # not the paper's 0.25: see the theory notes
@@ -63,7 +75,7 @@ def test_print_case_is_the_shipped_case(capsys):
 
 @pytest.fixture(scope="module")
 def shipped(tmp_path_factory):
-    return chang_ma.solve(chang_ma.make_packing(chang_ma.SEED), tmp_path_factory.mktemp("shipped"))
+    return chang_ma.solve(chang_ma.shipped_packing(), tmp_path_factory.mktemp("shipped"))
 
 
 def test_removing_rotation_never_adds_energy(shipped):
@@ -77,7 +89,17 @@ def test_equilibrium_and_balance(shipped):
     assert dem.residual < 1e-10 and mfem.residual < 1e-10
     total = shipped.case.loads(shipped.packing)[0].forces(shipped.packing)[1][:, 1].sum()
     assert total == pytest.approx(-75.0 * 1.33, rel=1e-12)
-    assert mfem.balance["max"] > 0  # MFEM does not put every particle in equilibrium
+    # contact forces cancel in pairs: the out-of-balance forces sum to the applied load (a missing load,
+    # a one-sided contact force or a wrong sign would change it), for the DEM and for MFEM
+    for res in (dem, mfem):
+        np.testing.assert_allclose(res.out_of_balance[:, :2].sum(axis=0), [0.0, total], atol=1e-9)
+    # the DEM is in equilibrium at every free particle; MFEM is not (its fields are interpolated)
+    free = np.ones(shipped.packing.n, bool)
+    for sup in shipped.case.supports(shipped.packing):
+        free[sup.rows(shipped.packing, shipped.case.side_tolerance)] = False
+    free[shipped.case.loads(shipped.packing)[0].forces(shipped.packing)[0]] = False
+    assert np.abs(dem.out_of_balance[free, :2]).max() < 1e-9
+    assert mfem.balance["max"] > 1.0
 
 
 def test_findings_of_the_shipped_packing(shipped):
@@ -85,6 +107,6 @@ def test_findings_of_the_shipped_packing(shipped):
     m = chang_ma.measure(shipped)
     found = chang_ma.findings([m])
     verdicts = [f["holds"] for f in found]
-    assert verdicts == [False, True, True, True, True, True, True, False]
+    assert verdicts == [True, True, True, True, True, False, True, True]
     assert m["mfem"]["surface_ux_mean"] < 0 < m["mfem"]["deep_ux_mean"]
     assert m["mfem-no-rotation"]["ux_rms"] < 0.5 * m["mfem"]["ux_rms"]

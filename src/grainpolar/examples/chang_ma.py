@@ -10,9 +10,12 @@ paper are checked on the computed fields for the shipped packing and for
 five other seeds.
 
 The paper states a radius of 0.25 in, but 276 such disks would cover 95.6 %
-of the box, more than any random packing; keeping the count, the box and the
-contact number needs a mean radius of about 0.23 in, which the generator
-reaches by growing the disks until the packing jams.
+of the box, more than any packing of them can; keeping the count, the box
+and the contact number needs a mean radius of about 0.23 in.  The paper's
+rods have one radius: equal rods randomly placed crystallise into hexagonal
+patches, which is how 276 rods make 695 contacts.  The shipped packing is
+made so (a hexagonal start with 3 % vacancies, radii within +-0.5 %, grown
+until it jams); its springs join pairs within 5 % of their radius sum.
 """
 
 from __future__ import annotations
@@ -23,7 +26,20 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["SEED", "OTHER_SEEDS", "PAPER", "make_packing", "case_text", "solve", "measure", "findings", "run"]
+__all__ = [
+    "SEED",
+    "OTHER_SEEDS",
+    "PAPER",
+    "make_packing",
+    "shipped_packing",
+    "case_text",
+    "solve",
+    "measure",
+    "findings",
+    "variants",
+    "gt_sensitivity",
+    "run",
+]
 
 SEED = 1990  # the year of the packing's predecessor, Chang & Liao (1990)
 OTHER_SEEDS = (1, 2, 3, 4, 5)
@@ -31,6 +47,8 @@ N_PARTICLES = 276
 BOX = (0.0, 0.0, 7.0, 8.1)
 PAPER = {"dem": 0.278, "mfem": 0.263, "mfem-no-rotation": 0.227}
 PAPER_RATIOS = {"MFEM / DEM": 0.946, "no rotation / rotation": 0.863}
+PAPER_PACKING = {"particles": 276, "contacts": 695, "coordination": 2 * 695 / 276, "radius [in]": 0.25}
+GT_VALUES = (40.0, 70.0, 100.0, 200.0, 400.0)  # lb in/rad, a decade around the paper's 100
 LOAD_WIDTH = 1.33
 METHODS = ("dem", "mfem", "mfem-no-rotation")
 LABELS = {"dem": "DEM", "mfem": "MFEM", "mfem-no-rotation": "MFEM without rotation"}
@@ -42,12 +60,17 @@ def case_text() -> str:
 
 
 def make_packing(seed: int = SEED):
-    """A dense random packing like the paper's: 276 disks jammed in the 7 x 8.1 in box.
+    """A packing like the paper's: 276 near-equal disks jammed in the 7 x 8.1 in box.
+
+    Near-crystalline, as equal rods pack: a hexagonal-lattice start with 3 %
+    vacancies and radii within +-0.5 %, grown until it jams
+    (:func:`grainpolar.generate.random_disks` with ``init="hex"``).
 
     Parameters
     ----------
     seed : int
-        Seed of the generator (the shipped packing uses :data:`SEED`).
+        Seed of the generator (the shipped packing, :func:`shipped_packing`,
+        was made with :data:`SEED`).
 
     Returns
     -------
@@ -55,9 +78,16 @@ def make_packing(seed: int = SEED):
     """
     from ..generate import RadiusDistribution, random_disks
 
-    # radii within +-10 %: equal rods would order into crystalline patches; the jammed
-    # size (mean about 0.23 in) is what fits the box
-    return random_disks(N_PARTICLES, BOX, radii=RadiusDistribution.uniform(0.9, 1.1), seed=seed)
+    return random_disks(N_PARTICLES, BOX, radii=RadiusDistribution.uniform(0.995, 1.005), init="hex",
+                        vacancies=0.03, seed=seed)
+
+
+def shipped_packing():
+    """The shipped packing (``chang_ma_packing.csv``, :func:`make_packing` of :data:`SEED`)."""
+    from ..io import read_packing
+
+    with resources.as_file(resources.files(__package__).joinpath("chang_ma_packing.csv")) as path:
+        return read_packing(path, box=BOX)
 
 
 def solve(packing, workdir: Path, methods=METHODS):
@@ -208,7 +238,12 @@ def _figures(result, fig_dir: Path) -> list:
     ax = plots.plot_packing(p, result.contacts, title=f"Packing: {p.n} disks, {result.contacts.n} contacts")
     save(ax, "fig02_packing", "Fig. 2 - the packing and its contact network.")
     ax = plots.plot_boundary_conditions(p, case.supports(p), case.loads(p), case.side_tolerance)
-    save(ax, "fig03_boundary_conditions", "Fig. 3 - boundary conditions and the strip load (half model).")
+    row = result.settlements["dem"].row
+    ax.plot(*p.centres[row], marker="*", markersize=14, color="crimson", zorder=10,
+            label=f"settlement read here (particle {row})")
+    ax.legend(loc="lower right", fontsize=8)
+    save(ax, "fig03_boundary_conditions", "Fig. 3 - boundary conditions and the strip load (half model); the star "
+         "marks the particle whose movement is the settlement.")
     ax = plots.plot_mesh(p, mf.mesh)
     save(ax, "fig04_mesh", "Fig. 4 - the MFEM mesh: 2 x 2 bicubic elements of 16 nodes over the packing.")
     fig = plots.comparison_figure(p, {"DEM": dem, "MFEM": mf}, kind="displacement")
@@ -263,7 +298,7 @@ def run(out_dir, force: bool = False, progress=None, seeds=OTHER_SEEDS) -> dict:
     with staged_folder(out_dir, force) as tmp:
         report(steps[0], 0, len(steps))
         t0 = time.perf_counter()
-        packing = make_packing(SEED)
+        packing = shipped_packing()
         seconds["packing"] = time.perf_counter() - t0
 
         report(steps[1], 1, len(steps))
@@ -282,14 +317,23 @@ def run(out_dir, force: bool = False, progress=None, seeds=OTHER_SEEDS) -> dict:
                 "method": LABELS[k],
                 "settlement [in]": result.settlements[k].value,
                 "paper [in]": PAPER[k],
+                "load-weighted [in]": result.settlements[k].weighted,
                 "DOFs": result.results[k].dofs,
                 "residual": result.results[k].residual,
                 "seconds": result.results[k].seconds,
             })
         s = {k: result.settlements[k].value for k in METHODS}
+        sensitivity = variants(result)
+        nodal = next(v for v in sensitivity if v["kinematics"] == "affine" and v["supports"] == "nodes")
         ratios = [
-            {"ratio": "MFEM / DEM", "grainpolar": s["mfem"] / s["dem"], "paper": PAPER_RATIOS["MFEM / DEM"]},
-            {"ratio": "no rotation / rotation", "grainpolar": s["mfem-no-rotation"] / s["mfem"],
+            {"ratio": "MFEM / DEM", "supports": "particles (as the DEM)", "grainpolar": s["mfem"] / s["dem"],
+             "paper": PAPER_RATIOS["MFEM / DEM"]},
+            {"ratio": "no rotation / rotation", "supports": "particles (as the DEM)",
+             "grainpolar": s["mfem-no-rotation"] / s["mfem"], "paper": PAPER_RATIOS["no rotation / rotation"]},
+            {"ratio": "MFEM / DEM", "supports": "nodes (the paper's)",
+             "grainpolar": nodal["with rotation [in]"] / s["dem"], "paper": PAPER_RATIOS["MFEM / DEM"]},
+            {"ratio": "no rotation / rotation", "supports": "nodes (the paper's)",
+             "grainpolar": nodal["without rotation [in]"] / nodal["with rotation [in]"],
              "paper": PAPER_RATIOS["no rotation / rotation"]},
         ]
         _write_table(tmp / "settlements.csv", table, ratios)
@@ -320,16 +364,18 @@ def run(out_dir, force: bool = False, progress=None, seeds=OTHER_SEEDS) -> dict:
                            **{LABELS[k]: r.settlements[k].value for k in METHODS}})
         _remove_tree(tmp / ".seeds")
         found = findings(measured)
-        sensitivity = variants(result)
+        gt_table = gt_sensitivity(result)
         seconds["findings"] = time.perf_counter() - t0
 
         content["example"] = {"name": "chang-ma", "seed": SEED, "paper": PAPER, "ratios": ratios,
                               "findings": found, "other_seeds": others, "variants": sensitivity,
-                              "seconds": seconds}
+                              "gt_sensitivity": gt_table, "packing": structure_vs_paper(packing, result.contacts),
+                              "settlement_particle": _settlement_particle(result), "seconds": seconds}
         write_summary(tmp / "results" / "summary.json", content)
 
         report(steps[5], 5, len(steps))
         stats = packing_statistics(packing, result.contacts)
+        sp = _settlement_particle(result)
         timings = {LABELS[k]: result.results[k].timings for k in METHODS}
         write_report(
             tmp,
@@ -337,8 +383,11 @@ def run(out_dir, force: bool = False, progress=None, seeds=OTHER_SEEDS) -> dict:
             summary=_summary_text(result, s, ratios),
             findings=[{**f, "unit": "packings"} for f in found],
             settlement=table,
-            tables={"Settlement ratios": ratios, "The other packings": others,
+            tables={"Settlement ratios": ratios,
+                    "The packing against the paper's": [structure_vs_paper(packing, result.contacts)],
+                    "The other packings": others,
                     "MFEM on the paper's mesh: kinematics and supports": sensitivity,
+                    "Rotational spring g_t: the ratios over a decade": gt_table,
                     "Steps [s]": {k: v for k, v in seconds.items()}},
             packing=stats,
             figures=figures,
@@ -346,18 +395,22 @@ def run(out_dir, force: bool = False, progress=None, seeds=OTHER_SEEDS) -> dict:
             versions=collect_versions(),
             case_text=case_text(),
             notes=[
-                "The paper gives a radius of 0.25 in; 276 such disks would cover 95.6 % of the 7 x 8.1 in box, "
-                "which no random packing reaches.  The generated packing keeps the count, the box and about the "
-                f"contact number with a mean radius of {packing.radii.mean():.3f} in (solid fraction "
-                f"{packing.solid_fraction:.3f}).",
-                "Settlement: the downward displacement of the surface particle at the centre line, the particle "
-                "that forms the surface envelope at the start of the load.",
-                "MFEM settles more than the DEM here, unlike in the paper.  The table of kinematics and supports "
-                "shows why: with the paper's nodal supports the mesh is held on the box sides, about a particle "
-                "radius outside the particles the DEM holds, and the pressure acts on the mesh edge rather than on "
-                "the surface particles.  Holding the DEM's supported particles instead (supports = \"particles\") "
-                "makes MFEM settle less than the DEM, as the paper reports; the interpolated kinematics is then a "
-                "Ritz approximation of the DEM.",
+                "The paper gives a radius of 0.25 in; 276 such disks would cover 95.6 % of the 7 x 8.1 in box. "
+                "Equal rods placed at random crystallise into hexagonal patches, which is how the paper's 276 rods "
+                "make 695 contacts: the shipped packing is near-crystalline (a hexagonal start with 3 % vacancies, "
+                "radii within +-0.5 %, jammed), its mean radius "
+                f"{packing.radii.mean():.3f} in (solid fraction {packing.solid_fraction:.3f}); its springs join "
+                "pairs whose gap is within 5 % of their radius sum (the table of the packing gives the gaps).",
+                f"Settlement: the downward movement of particle {sp['row']} (id {sp['id']}), the loaded surface "
+                f"particle nearest the centre line (its top {sp['depth [in]']:.3g} in below the box top; it carries "
+                f"{sp['load [lb]']:.3g} lb of the pressure).  Beside it, the load-weighted settlement "
+                "sum f.u / sum |f| over the loaded particles (work-conjugate to the pressure).",
+                "Like with like: the paper's argument for MFEM settling less than the DEM (fewer degrees of "
+                "freedom) is a Ritz argument and holds only when both pose the same constraints.  The headline "
+                "holds the DEM's supported particles (supports = \"particles\"); the paper's nodal supports sit on "
+                "the box sides, about a radius outside those particles, and let the mesh settle more.",
+                "The paper's units for G_t are garbled: the no-rotation / rotation ratio depends on g_t (the "
+                "sensitivity table), so it is shown over a decade rather than tuned.",
                 f"grainpolar {__version__}; seeds: shipped packing {SEED}, others {list(seeds)}.",
             ],
         )
@@ -393,23 +446,84 @@ def variants(result) -> list[dict]:
     return rows
 
 
+def structure_vs_paper(packing, contacts) -> dict:
+    """The packing's statistics beside the paper's (N, contacts, coordination, crystallinity, gaps)."""
+    from ..structure import GAP_QUANTILES, crystallinity, gap_quantiles
+
+    q = dict(zip((f"q{100 * v:g}" for v in GAP_QUANTILES), map(float, gap_quantiles(packing, contacts))))
+    return {
+        "particles": packing.n,
+        "paper particles": PAPER_PACKING["particles"],
+        "contacts": contacts.n,
+        "paper contacts": PAPER_PACKING["contacts"],
+        "coordination": 2 * contacts.n / packing.n,
+        "paper coordination": PAPER_PACKING["coordination"],
+        "crystallinity |psi6|": crystallinity(packing, contacts),
+        "mean radius [in]": float(packing.radii.mean()),
+        "paper radius [in]": PAPER_PACKING["radius [in]"],
+        **{f"gap/(r_i+r_j) {k}": v for k, v in q.items()},
+    }
+
+
+def _settlement_particle(result) -> dict:
+    """Where the settlement is read: row, id, depth of its top below the box top, its load."""
+    p = result.packing
+    st = result.settlements["dem"]
+    rows, f = result.case.loads(p)[0].forces(p)
+    load = float(np.abs(f[rows == st.row, 1]).sum())
+    return {"row": int(st.row), "id": int(p.ids[st.row]), "x [in]": float(p.centres[st.row, 0]),
+            "depth [in]": float(BOX[3] - p.centres[st.row, 1] - p.radii[st.row]), "load [lb]": load}
+
+
+def gt_sensitivity(result, values=GT_VALUES) -> list[dict]:
+    """The settlement ratios against the rotational spring g_t, everything else as shipped.
+
+    Returns
+    -------
+    list of dict
+        One row per g_t [lb in/rad]: the three settlements [in] (particle
+        supports, as the case) and the two ratios.
+    """
+    from ..dem import solve_dem
+    from ..mfem.method import solve_mfem
+    from ..springs import Springs
+
+    case, p, c = result.case, result.packing, result.contacts
+    base = case.springs(p)
+    mesh = result.results["mfem"].mesh
+    row = result.settlements["dem"].row
+    rows = []
+    for gt in values:
+        springs = Springs(base.kn, base.ks, gt)
+        common = dict(supports=case.supports(p), loads=case.loads(p), side_tolerance=case.side_tolerance)
+        dem = -solve_dem(p, c, springs, **common).movements[row, 1]
+        mf = {rot: -solve_mfem(p, c, springs, mesh, **common, rotation=rot, support_mode="particles",
+                               post=False).movements[row, 1] for rot in (True, False)}
+        rows.append({"g_t [lb in/rad]": gt, "DEM [in]": float(dem), "MFEM [in]": float(mf[True]),
+                     "MFEM without rotation [in]": float(mf[False]), "MFEM / DEM": float(mf[True] / dem),
+                     "no rotation / rotation": float(mf[False] / mf[True])})
+    return rows
+
+
 def _summary_text(result, s, ratios) -> str:
     p, c = result.packing, result.contacts
     return (
         f"A packing of {p.n} disks with {c.n} contacts (coordination {2 * c.n / p.n:.2f}) in the paper's "
         f"7 in x 8.1 in box carries 75 lb/in on 1.33 in of its surface next to the centre line.  "
         f"Settlement under the load: DEM {s['dem']:.4f} in, MFEM {s['mfem']:.4f} in, MFEM without rotation "
-        f"{s['mfem-no-rotation']:.4f} in (paper: 0.278, 0.263, 0.227).  Ratios MFEM/DEM "
-        f"{ratios[0]['grainpolar']:.3f} (paper 0.946) and no-rotation/rotation {ratios[1]['grainpolar']:.3f} "
-        "(paper 0.863).\n\nThe findings table checks each of the paper's qualitative statements on the computed "
-        "fields of this packing and of five other packings generated with other seeds."
+        f"{s['mfem-no-rotation']:.4f} in (paper: 0.278, 0.263, 0.227), with MFEM holding the particles the DEM "
+        f"holds.  Ratios MFEM/DEM {ratios[0]['grainpolar']:.3f} (paper 0.946) and no-rotation/rotation "
+        f"{ratios[1]['grainpolar']:.3f} (paper 0.863); with the paper's nodal supports "
+        f"{ratios[2]['grainpolar']:.3f} and {ratios[3]['grainpolar']:.3f}.\n\nThe findings table checks each of "
+        "the paper's qualitative statements on the computed fields of this packing and of five other packings "
+        "generated with other seeds."
     )
 
 
 def _write_table(path: Path, table, ratios) -> None:
     lines = ["quantity,grainpolar,paper"]
     lines += [f"settlement {r['method']} [in],{r['settlement [in]']:.10g},{r['paper [in]']}" for r in table]
-    lines += [f"{r['ratio']},{r['grainpolar']:.10g},{r['paper']}" for r in ratios]
+    lines += [f"{r['ratio']} ({r['supports']}),{r['grainpolar']:.10g},{r['paper']}" for r in ratios]
     path.write_text("\n".join(lines) + "\n")
 
 
