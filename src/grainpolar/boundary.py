@@ -328,18 +328,24 @@ def side_of(axis: int) -> str:
     return [name for name, (a, sg) in SIDES.items() if a == axis][0]
 
 
+def _covered(top: np.ndarray, side: str) -> np.ndarray:
+    """Which samples a particle covers (``top >= 0``); an error when none is."""
+    covered = top >= 0
+    if not covered.any():
+        msg = f"no particle forms the surface on side {side!r} within the load interval"
+        raise ParameterError(msg)
+    return covered
+
+
 def _fill_uncovered(top: np.ndarray, pts: np.ndarray, side: str) -> np.ndarray:
     """Give points that no particle covers to the owner of the nearest covered point.
 
     A membrane laid on the side bridges such gaps (e.g. between the box edge
     and the first particle) and rests on the particles next to them.
     """
-    covered = top >= 0
+    covered = _covered(top, side)
     if covered.all():
         return top
-    if not covered.any():
-        msg = f"no particle forms the surface on side {side!r} within the load interval"
-        raise ParameterError(msg)
     from scipy.spatial import cKDTree
 
     _, k = cKDTree(pts[covered]).query(pts[~covered])
@@ -355,12 +361,9 @@ def _fill_gaps_2d(packing, axis, sign, tang, cand, top, xs):
     "nearer" by the continued arcs of :func:`_arc`, so that the samples
     bracket the cut that the bisection then finds at the gap's middle.
     """
-    covered = top >= 0
+    covered = _covered(top, side_of(axis))
     if covered.all():
         return top
-    if not covered.any():
-        msg = f"no particle forms the surface on side {side_of(axis)!r} within the load interval"
-        raise ParameterError(msg)
     k = np.arange(top.size)
     left = np.maximum.accumulate(np.where(covered, k, -1))
     right = np.minimum.accumulate(np.where(covered, k, top.size)[::-1])[::-1]

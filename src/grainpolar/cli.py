@@ -59,6 +59,19 @@ def _progress(total: int, quiet: bool):
     return tqdm(total=total, file=sys.stderr, leave=False, unit="step", bar_format="{desc:<20} {bar} {n_fmt}/{total_fmt} [{elapsed}]")
 
 
+def _step_progress(bar):
+    """A ``progress(label, index, total)`` callback that moves ``bar`` (None: does nothing)."""
+
+    def progress(label, index, total):
+        if bar is not None:
+            bar.total = total
+            bar.set_description_str(label[:40])
+            bar.n = index
+            bar.refresh()
+
+    return progress
+
+
 def _isatty(stream) -> bool:
     try:
         return bool(stream.isatty())
@@ -137,12 +150,7 @@ def cmd_report(args) -> int:
 
     bar = _progress(len(FIGURES) + 2, args.quiet)
 
-    def progress(label, index, total):
-        if bar is not None:
-            bar.total = total
-            bar.set_description_str(label[:40])
-            bar.n = index
-            bar.refresh()
+    progress = _step_progress(bar)
 
     try:
         info = render_folder(args.outdir, progress=progress, paraview=args.paraview)
@@ -345,12 +353,7 @@ def cmd_example(args) -> int:
     out = args.out if args.out is not None else args.name
     bar = _progress(len(getattr(module, "STEPS", ())) or 6, args.quiet)
 
-    def progress(label, index, total):
-        if bar is not None:
-            bar.total = total
-            bar.set_description_str(label[:40])
-            bar.n = index
-            bar.refresh()
+    progress = _step_progress(bar)
 
     try:
         summary = module.run(out, force=args.force, progress=progress)
