@@ -48,6 +48,7 @@ __all__ = ["MfemResult", "solve_mfem", "KINEMATICS"]
 log = logging.getLogger(__name__)
 
 KINEMATICS = ("affine", "interpolated")
+_MAX_CONSTRAINED_COLUMNS = 20000  # the null space of the particle constraints is dense over them
 
 
 @dataclass
@@ -255,7 +256,7 @@ def solve_mfem(
 
     t0 = time.perf_counter()
     U, info, residual = _solve_constrained(
-        K, pattern, f, (mesh.cells[cell], shape, M), cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol
+        K, pattern, f, (cell, shape), cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol
     )
     timings["solve"] = time.perf_counter() - t0
 
@@ -318,14 +319,16 @@ def _post_process(result, packing, contacts, springs, loads, cell, shape, dshape
     result.extra["contact_energy"] = contact_energy
 
 
-def _solve_constrained(K, pattern, f, particle_nodes, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol):
+def _solve_constrained(K, pattern, f, located, cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol):
     """Solve ``K U = f`` with nodal DOFs prescribed and particle constraints ``T_s U = g``.
 
     Nodal constraints are applied in place when ``K`` is a BSR matrix with its
     ``pattern`` (the matrix is changed), else eliminated; particle constraints
-    (``particle_nodes = (nodes, shape)`` of each particle's element) by a
-    sparse saddle-point solve of their independent combinations
-    (:func:`_independent_constraints`, :func:`_solve_kkt`).
+    (``located = (cell, shape)``: each particle's element and shape function
+    values) by a null-space basis of their independent combinations
+    (:func:`_independent_constraints`: per element and component, so that the
+    dense SVD has about as many rows as the nodal DOFs they touch, not one
+    row per supported particle).
     Returns ``(U, info, residual)``.
     """
     n = K.shape[0]
@@ -358,10 +361,16 @@ def _solve_constrained(K, pattern, f, particle_nodes, cdofs, cvals, pdofs, pvals
         U[fidx] = x
         residual = float(np.linalg.norm(Kff @ x - rhs) / (np.linalg.norm(rhs) or 1.0))
         return U, info, residual
-    Gs, gs = _independent_constraints(pdofs, pvals, particle_nodes, d + 1 if d == 2 else 2 * d, ndof)
+    Gs, gs = _independent_constraints(pdofs, pvals, *located, mesh, dofs_per_particle(d), ndof)
     G = Gs[:, fidx].tocsc()
     g = gs - Gs @ U
     cols = np.flatnonzero(np.diff(G.indptr) > 0)
+    if cols.size > _MAX_CONSTRAINED_COLUMNS:
+        msg = (
+            f"particle supports touch {cols.size} nodal DOFs (limit {_MAX_CONSTRAINED_COLUMNS}); "
+            "use supports = \"nodes\" for meshes this large"
+        )
+        raise ParameterError(msg)
     Gd = G[:, cols].toarray()  # the independent group rows: about as many as the columns they touch
     Uu, s, Vt = np.linalg.svd(Gd, full_matrices=Gd.shape[0] < Gd.shape[1])
     rank = int(np.sum(s > 1e-10 * (s[0] if s.size else 1.0)))
@@ -399,7 +408,7 @@ def _rows_at(Zc, cols, nf):
     return sp.csr_matrix((Zc[r, c], (cols[r], c)), shape=(nf, Zc.shape[1]))
 
 
-def _independent_constraints(pdofs, pvals, particle_nodes, nd_full, ndof):
+def _independent_constraints(pdofs, pvals, cell, shape, mesh, nd_full, ndof):
     """Independent combinations of the particle constraints ``T_s U = g``, sparse.
 
     A supported particle's DOF ``k`` is the interpolation (eqn 53) of the
@@ -416,19 +425,19 @@ def _independent_constraints(pdofs, pvals, particle_nodes, nd_full, ndof):
     pdofs : ndarray of int, shape (m,)
         Particle DOFs ``p * nd_full + k`` that are prescribed.
     pvals : ndarray, shape (m,)
-    particle_nodes : (ndarray of int (N, nen), ndarray (N, nen), int)
-        Each particle's element nodes, the shape function values there, and
-        the number of mesh nodes M.
+    cell : ndarray of int, shape (N,)
+        Each particle's element.
+    shape : ndarray, shape (N, nen)
+        The element's shape functions at the particle.
+    mesh : Mesh
 
     Returns
     -------
     G : scipy.sparse.csr_matrix, shape (r, M * ndof)
     g : ndarray, shape (r,)
     """
-    nodes, shape, n_nodes = particle_nodes
     p, k = np.divmod(pdofs, nd_full)
-    elem_key = np.unique(nodes[p], axis=0, return_inverse=True)[1].ravel()  # same element, same nodes
-    key = elem_key * nd_full + k
+    key = cell[p] * nd_full + k
     order = np.argsort(key, kind="stable")
     key, p, k, vals = key[order], p[order], k[order], pvals[order]
     starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
@@ -445,9 +454,9 @@ def _independent_constraints(pdofs, pvals, particle_nodes, nd_full, ndof):
     gi, ji = np.nonzero(keep)
     rhs = np.einsum("gw,gw->g", Uq[gi, :, ji], b[gi]) / sv[gi, ji]
     first = starts[gi]
-    cols = nodes[p[first]] * ndof + k[first][:, None]  # (r, nen)
+    cols = mesh.cells[cell[p[first]]] * ndof + k[first][:, None]  # (r, nen)
     rows = np.repeat(np.arange(gi.size), nen)
-    G = sp.csr_matrix((Vt[gi, ji].ravel(), (rows, cols.ravel())), shape=(gi.size, n_nodes * ndof))
+    G = sp.csr_matrix((Vt[gi, ji].ravel(), (rows, cols.ravel())), shape=(gi.size, mesh.num_nodes * ndof))
     return G, rhs
 
 
