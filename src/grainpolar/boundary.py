@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ParameterError
+from .neighbours import close_pairs
 from .packing import Packing
 
 __all__ = [
@@ -112,42 +113,6 @@ def _candidates(packing: Packing, axis: int, sign: int, tangential) -> np.ndarra
     return _membrane_filter(packing, cand, axis, sign, tangential)
 
 
-def _overlapping_pairs(t: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Pairs ``(i, j)``, ``i < j``, whose projections overlap: ``|t_i - t_j| <= r_i + r_j``.
-
-    Searched by radius classes (factors of 2): the particles of a class are
-    matched with those of the same or smaller classes within twice the
-    class's largest radius, so one large particle costs only the pairs it
-    really has, never a search of every particle within the largest radius.
-
-    Parameters
-    ----------
-    t : ndarray, shape (K, m)
-        Projected centres [length].
-    r : ndarray, shape (K,)
-        Radii [length].
-
-    Returns
-    -------
-    ndarray of int, shape (P, 2)
-    """
-    from scipy.spatial import cKDTree
-
-    if r.size < 2:
-        return np.zeros((0, 2), dtype=np.int64)
-    cls = np.floor(np.log2(r / r.min())).astype(np.int64)
-    out = []
-    for c in np.unique(cls):
-        mine = np.flatnonzero(cls == c)
-        lower = np.flatnonzero(cls <= c)
-        reach = 2.0 * r[mine].max()
-        m = cKDTree(t[mine]).sparse_distance_matrix(cKDTree(t[lower]), reach, output_type="ndarray")
-        i, j = mine[m["i"]], lower[m["j"]]
-        keep = (m["v"] <= r[i] + r[j]) & ((cls[j] < c) | (i < j))
-        out.append(np.stack([np.minimum(i, j), np.maximum(i, j)], axis=1)[keep])
-    return np.concatenate(out)
-
-
 def _membrane_filter(packing: Packing, cand: np.ndarray, axis: int, sign: int, tangential) -> np.ndarray:
     """Drop particles seen only through gaps between their neighbours.
 
@@ -163,10 +128,10 @@ def _membrane_filter(packing: Packing, cand: np.ndarray, axis: int, sign: int, t
     t = packing.centres[np.ix_(cand, list(tangential))]
     r = packing.radii[cand]
     top = sign * packing.centres[cand, axis] + r
-    pairs = _overlapping_pairs(t, r)
+    i, j, _ = close_pairs(t, r, what="surface envelope")  # projections that overlap
     local = top.copy()
-    np.maximum.at(local, pairs[:, 0], top[pairs[:, 1]])
-    np.maximum.at(local, pairs[:, 1], top[pairs[:, 0]])
+    np.maximum.at(local, i, top[j])
+    np.maximum.at(local, j, top[i])
     return cand[top >= local - 2.0 * r]
 
 
