@@ -1009,7 +1009,7 @@ class CaseResult:
         return self.settlements[method].value
 
 
-def settlement(case: Case, packing: Packing, movements: np.ndarray, loads=None, removed=None) -> Settlement:
+def settlement(case: Case, packing: Packing, movements: np.ndarray, loads=None, removed=None, loaded=None) -> Settlement:
     """The settlement of a solution (see the module notes for the rule).
 
     Parameters
@@ -1022,12 +1022,16 @@ def settlement(case: Case, packing: Packing, movements: np.ndarray, loads=None, 
     removed : ndarray of bool, shape (N,), optional
         Particles left out of the solution (rattlers): pressures act on the
         envelope of the others, and so is the settlement read.
+    loaded : (ndarray of int, ndarray), optional
+        The first pressure's rows and forces (:func:`~grainpolar.boundary.pressure_forces`
+        with the same ``removed``), when known: methods that remove the same
+        particles share them.
     """
     d = packing.dim
     loads = case.loads(packing) if loads is None else loads
     for ld in loads:
         if isinstance(ld, PressureLoad):
-            rows, f = pressure_forces(packing, ld, removed)
+            rows, f = pressure_forces(packing, ld, removed) if loaded is None else loaded
             row = ld.settlement_particle(packing, rows)
             axis, sign, _ = side_axis(ld.side, d)
             direction = np.zeros(d)
@@ -1135,13 +1139,18 @@ def run_case(case: Case, methods=None, progress=None) -> CaseResult:
         case._cache[("mfem-mesh",)] = case_mesh(case, packing)
     out = CaseResult(case=case, packing=packing, contacts=contacts, seconds=seconds)
     loads = case.loads(packing)
+    first_pressure = next((ld for ld in loads if isinstance(ld, PressureLoad)), None)
+    loaded = {}  # the first pressure's particles, by the set of removed particles (one envelope each)
     for k, m in enumerate(methods):
         report(steps[2 + k], 2 + k, total)
         t0 = time.perf_counter()
         res = METHODS[m](case, packing, contacts)
         seconds[m] = time.perf_counter() - t0
         out.results[m] = res
-        out.settlements[m] = settlement(case, packing, res.movements, loads, res.removed)
+        key = np.packbits(np.asarray(res.removed, dtype=bool)).tobytes()
+        if first_pressure is not None and key not in loaded:
+            loaded[key] = pressure_forces(packing, first_pressure, res.removed)
+        out.settlements[m] = settlement(case, packing, res.movements, loads, res.removed, loaded.get(key))
     report("done", total, total)
     return out
 
