@@ -492,16 +492,17 @@ def gt_sensitivity(result, values=GT_VALUES) -> list[dict]:
     base = case.springs(p)
     mesh = result.results["mfem"].mesh
     row = result.settlements["dem"].row
+    common = dict(supports=case.supports(p), loads=case.loads(p), side_tolerance=case.side_tolerance)
+    # without rotation w = 0 at every particle: no relative rotation, g_t does no work
+    without = float(-result.results["mfem-no-rotation"].movements[row, 1])
     rows = []
     for gt in values:
         springs = Springs(base.kn, base.ks, gt)
-        common = dict(supports=case.supports(p), loads=case.loads(p), side_tolerance=case.side_tolerance)
         dem = -solve_dem(p, c, springs, **common).movements[row, 1]
-        mf = {rot: -solve_mfem(p, c, springs, mesh, **common, rotation=rot, support_mode="particles",
-                               post=False).movements[row, 1] for rot in (True, False)}
-        rows.append({"g_t [lb in/rad]": gt, "DEM [in]": float(dem), "MFEM [in]": float(mf[True]),
-                     "MFEM without rotation [in]": float(mf[False]), "MFEM / DEM": float(mf[True] / dem),
-                     "no rotation / rotation": float(mf[False] / mf[True])})
+        mf = -solve_mfem(p, c, springs, mesh, **common, support_mode="particles", post=False).movements[row, 1]
+        rows.append({"g_t [lb in/rad]": gt, "DEM [in]": float(dem), "MFEM [in]": float(mf),
+                     "MFEM without rotation [in]": without, "MFEM / DEM": float(mf / dem),
+                     "no rotation / rotation": without / float(mf)})
     return rows
 
 
