@@ -155,6 +155,17 @@ def test_run_3d_writes_every_file(out3d):
     _check_folder(out3d, FIGS_3D, ["mfem"])
 
 
+def test_figures_drawn_in_parallel_equal_those_drawn_in_one_process(out2d, tmp_path):
+    from grainpolar.report.case import draw_figures
+
+    data = ReportData.load(out2d / DATA_FILE)
+    one = draw_figures(tmp_path / "one", data, workers=1, formats=("png",))
+    two = draw_figures(tmp_path / "two", data, workers=2, formats=("png",))
+    assert [c for _, c in one] == [c for _, c in two] and len(one) == len(FIGS_2D)
+    for (p1, _), (p2, _) in zip(one, two):
+        assert p1[0].name == p2[0].name and p1[0].read_bytes() == p2[0].read_bytes()
+
+
 def _strip_time(text):
     return re.sub(r"Generated \d{4}-\d\d-\d\d \d\d:\d\d UTC", "", text)
 

@@ -130,35 +130,83 @@ _NOTES = [
 
 
 def draw_figures(fig_dir, data: ReportData, *, progress=None, formats=FIGURE_FORMATS, first: int = 0,
-                 total: int | None = None) -> list:
+                 total: int | None = None, workers: int | None = None) -> list:
     """Draw every figure of :data:`grainpolar.report.figures.FIGURES` into ``fig_dir``.
+
+    The figure builders run in up to ``workers`` forked processes (default:
+    the CPU count, at most one per builder): matplotlib draws on one core,
+    and the figures are independent.  The files are the same as drawn in
+    one process; where ``fork`` is not available they are drawn here.
 
     Returns
     -------
     list of (list of Path, str)
         Each figure's files (one per format) and caption, in report order.
     """
+    import multiprocessing as mp
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    from .figures import FIGURES
+
+    fig_dir = Path(fig_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    total = len(FIGURES) if total is None else total
+    n = len(FIGURES)
+    workers = min(n, os.cpu_count() or 1) if workers is None else max(1, min(workers, n))
+    if workers == 1 or "fork" not in mp.get_all_start_methods():
+        out = []
+        for k in range(n):
+            _step(progress, _label(k), first + k, total)
+            out += _draw_builder(k, fig_dir, data, formats)
+        return out
+    _FORKED.update(data=data, fig_dir=fig_dir, formats=formats)  # the children read it, nothing is pickled
+    try:
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
+            # the builder of most figures first, so that the others fill the remaining workers
+            order = sorted(range(n), key=lambda k: FIGURES[k].__name__ not in _HEAVY)
+            jobs = {k: pool.submit(_draw_forked, k) for k in order}
+            for k in range(n):
+                _step(progress, _label(k), first + k, total)
+                jobs[k].result()
+            results = [jobs[k].result() for k in range(n)]
+    finally:
+        _FORKED.clear()
+    return [entry for part in results for entry in part]
+
+
+_FORKED: dict = {}
+_HEAVY = ("fig_fields",)  # one figure per field: the longest builder
+
+
+def _label(k: int) -> str:
+    from .figures import FIGURES
+
+    return "figures: " + FIGURES[k].__name__.removeprefix("fig_").replace("_", " ")
+
+
+def _draw_forked(k: int) -> list:
+    return _draw_builder(k, _FORKED["fig_dir"], _FORKED["data"], _FORKED["formats"])
+
+
+def _draw_builder(k: int, fig_dir: Path, data: ReportData, formats) -> list:
+    """The figures of builder ``k``: ``[(paths, caption), ...]``."""
     from ..plots import _pyplot
     from .figures import FIGURES
 
     plt = _pyplot()
-    fig_dir = Path(fig_dir)
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    total = len(FIGURES) if total is None else total
     figures = []
-    for k, build in enumerate(FIGURES):
-        _step(progress, "figures: " + build.__name__.removeprefix("fig_").replace("_", " "), first + k, total)
-        for f in build(data):
-            paths = []
-            try:
-                for fmt in formats:
-                    path = fig_dir / f"{f.name}.{fmt}"
-                    meta = {"Date": None} if fmt == "svg" else {}
-                    f.fig.savefig(path, format=fmt, dpi=_DPI, metadata=meta)  # constrained layout: no tight box needed
-                    paths.append(path)
-            finally:
-                plt.close(f.fig)
-            figures.append((paths, f.caption))
+    for f in FIGURES[k](data):
+        paths = []
+        try:
+            for fmt in formats:
+                path = fig_dir / f"{f.name}.{fmt}"
+                meta = {"Date": None} if fmt == "svg" else {}
+                f.fig.savefig(path, format=fmt, dpi=_DPI, metadata=meta)  # constrained layout: no tight box needed
+                paths.append(path)
+        finally:
+            plt.close(f.fig)
+        figures.append((paths, f.caption))
     return figures
 
 
