@@ -371,41 +371,110 @@ def _solve_constrained(K, pattern, f, located, cdofs, cvals, pdofs, pvals, mesh,
             "use supports = \"nodes\" for meshes this large"
         )
         raise ParameterError(msg)
-    Gd = G[:, cols].toarray()  # the independent group rows: about as many as the columns they touch
-    Uu, s, Vt = np.linalg.svd(Gd, full_matrices=Gd.shape[0] < Gd.shape[1])
-    rank = int(np.sum(s > 1e-10 * (s[0] if s.size else 1.0)))
-    y_p = Vt[:rank].T @ ((Uu[:, :rank].T @ g) / s[:rank])
-    if np.linalg.norm(Gd @ y_p - g) > 1e-8 * (np.linalg.norm(g) + 1e-300) and np.linalg.norm(g) > 0:
-        msg = "the particle supports cannot all hold at once in the MFEM trial space (inconsistent prescribed values)"
-        raise SingularSystemError(msg)
-    Zc = Vt[rank:].T  # (|cols|, |cols| - rank)
-    nf = fidx.size
-    others = np.setdiff1d(np.arange(nf), cols)
-    if Zc.shape[1] + others.size == 0:
-        msg = "the particle supports fix every nodal DOF of this mesh: use a finer mesh or supports = \"nodes\""
-        raise MeshError(msg)
-    # Z maps reduced unknowns (others, then null-space coordinates) to free DOFs
-    Z = sp.hstack(
-        [
-            sp.csr_matrix((np.ones(others.size), (others, np.arange(others.size))), shape=(nf, others.size)),
-            _rows_at(Zc, cols, nf),
-        ]
-    ).tocsr()
-    x_p = np.zeros(nf)
-    x_p[cols] = y_p
-    Kr = (Z.T @ Kff @ Z).tocsr()
-    rr = Z.T @ (rhs - Kff @ x_p)
-    y, info = solve(Kr, rr, method="cholmod" if solver in ("auto", "amg") else solver, dim=d)
-    x = x_p + Z @ y
+    x, info, residual = _solve_nullspace(Kff, G, g, rhs, fidx % ndof, cols, solver, d)
     U[fidx] = x
-    residual = float(np.linalg.norm(Kr @ y - rr) / (np.linalg.norm(rr) or 1.0))
     return U, info, residual
 
 
-def _rows_at(Zc, cols, nf):
-    """Sparse (nf, k) matrix whose rows ``cols`` are those of the dense ``Zc`` (no dense nf x k copy)."""
-    r, c = np.nonzero(Zc)
-    return sp.csr_matrix((Zc[r, c], (cols[r], c)), shape=(nf, Zc.shape[1]))
+def _solve_nullspace(K, G, g, f, component, cols, solver, d):
+    """Minimise ``x.K x / 2 - f.x`` subject to ``G x = g`` by a null-space basis, by component.
+
+    Each constraint row acts on one displacement component (the
+    interpolation is per component), so the rank-revealing SVD and the
+    null-space basis ``Z_k`` are computed for each component's touched
+    columns apart: blocks of a sixth of the size in 3D.  With ``x = x_p + Z y``
+    over the touched columns and the identity over the others (``o``), the
+    reduced matrix has a sparse block ``K_oo``, a dense coupling
+    ``K_oc Z`` and a dense block ``Z^T K_cc Z``; it is solved by the Schur
+    complement of ``K_oo`` (a sparse factor with many right-hand sides and a
+    dense Cholesky factor), never as a sparse matrix with dense blocks.
+
+    Parameters
+    ----------
+    K : sparse (n, n)
+        Stiffness over the free nodal DOFs.
+    G : sparse csc (r, n), g : ndarray (r,)
+        Constraint rows and values.
+    f : ndarray (n,)
+    component : ndarray of int, shape (n,)
+        Component of each free DOF.
+    cols : ndarray of int
+        The columns that ``G`` touches.
+
+    Returns ``(x, info, residual)``.
+    """
+    import scipy.linalg
+
+    from ..solvers import SolveInfo
+
+    t0 = time.perf_counter()
+    n = K.shape[0]
+    K = K.tocsr()
+    Gr = G.tocsr()
+    row_comp = component[Gr.indices[Gr.indptr[:-1]]] if Gr.shape[0] else np.zeros(0, np.int64)
+    x_p = np.zeros(n)
+    blocks = []  # (columns, Z_k) per component
+    for k in np.unique(component[cols]):  # a loop over the few displacement components
+        ck = cols[component[cols] == k]
+        rk = np.flatnonzero(row_comp == k)
+        Gd = Gr[rk][:, ck].toarray()
+        Uu, sv, Vt = np.linalg.svd(Gd, full_matrices=True)
+        rank = int(np.sum(sv > 1e-10 * (sv[0] if sv.size else 1.0)))
+        x_p[ck] = Vt[:rank].T @ ((Uu[:, :rank].T @ g[rk]) / sv[:rank])
+        if Vt.shape[0] > rank:
+            blocks.append((ck, Vt[rank:].T))
+    gx = G @ x_p
+    if np.linalg.norm(gx - g) > 1e-8 * (np.linalg.norm(g) + 1e-300) and np.linalg.norm(g) > 0:
+        msg = "the particle supports cannot all hold at once in the MFEM trial space (inconsistent prescribed values)"
+        raise SingularSystemError(msg)
+    others = np.setdiff1d(np.arange(n), cols)
+    q = sum(Z.shape[1] for _, Z in blocks)
+    if q + others.size == 0:
+        msg = "the particle supports fix every nodal DOF of this mesh: use a finer mesh or supports = \"nodes\""
+        raise MeshError(msg)
+    r = f - K @ x_p
+    # K Z column block by column block: sparse times dense
+    KZ = np.zeros((n, q))
+    start = 0
+    for ck, Z in blocks:
+        KZ[:, start:start + Z.shape[1]] = K[:, ck] @ Z
+        start += Z.shape[1]
+    A_qq = np.zeros((q, q))
+    r_q = np.zeros(q)
+    start = 0
+    for ck, Z in blocks:
+        A_qq[start:start + Z.shape[1]] = Z.T @ KZ[ck]
+        r_q[start:start + Z.shape[1]] = Z.T @ r[ck]
+        start += Z.shape[1]
+    A_oq = KZ[others]
+    r_o = r[others]
+    method = "cholmod" if solver in ("auto", "amg") else solver
+    try:
+        if others.size:
+            X, _ = solve(K[others][:, others].tocsr(), np.column_stack([r_o, A_oq]), method=method, dim=d)
+            S = A_qq - A_oq.T @ X[:, 1:]
+            y_q = scipy.linalg.cho_solve(scipy.linalg.cho_factor(S), r_q - A_oq.T @ X[:, 0]) if q else np.zeros(0)
+            y_o = X[:, 0] - X[:, 1:] @ y_q
+        else:
+            y_q = scipy.linalg.cho_solve(scipy.linalg.cho_factor(A_qq), r_q)
+            y_o = np.zeros(0)
+    except np.linalg.LinAlgError:
+        msg = "the MFEM system with particle supports is singular: the supports leave a rigid motion free"
+        raise SingularSystemError(msg) from None
+    x = x_p.copy()
+    x[others] += y_o
+    start = 0
+    for ck, Z in blocks:
+        x[ck] += Z @ y_q[start:start + Z.shape[1]]
+        start += Z.shape[1]
+    # residual of the reduced equations: the equilibrium left in the directions the constraints leave free
+    res = f - K @ x
+    red = np.r_[res[others], np.concatenate([Z.T @ res[ck] for ck, Z in blocks]) if blocks else np.zeros(0)]
+    red0 = np.r_[r_o, r_q]
+    residual = float(np.linalg.norm(red) / (np.linalg.norm(red0) or 1.0))
+    info = SolveInfo(method=method, reason="particle supports: null space by component, Schur complement",
+                     seconds=time.perf_counter() - t0, extra={"null_space": int(q), "others": int(others.size)})
+    return x, info, residual
 
 
 def _independent_constraints(pdofs, pvals, cell, shape, mesh, nd_full, ndof):
