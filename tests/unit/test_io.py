@@ -276,6 +276,7 @@ ITEM: ATOMS id type xs ys zs diameter vx
 """
 
 
+@pytest.mark.filterwarnings("ignore::grainpolar.io.lammps.PeriodicBoxWarning")  # pp bounds: tested apart
 def test_lammps_last_snapshot_scaled(tmp_path):
     pk = read_packing(_write(tmp_path, "run.lammpstrj", LAMMPS_DUMP))
     assert pk.dim == 3
@@ -285,6 +286,7 @@ def test_lammps_last_snapshot_scaled(tmp_path):
     assert pk.box.tolist() == [0, 0, -1, 10, 4, 1]
 
 
+@pytest.mark.filterwarnings("ignore::grainpolar.io.lammps.PeriodicBoxWarning")  # pp bounds: tested apart
 def test_lammps_2d(tmp_path):
     text = (
         "ITEM: TIMESTEP\n5\nITEM: NUMBER OF ATOMS\n2\nITEM: BOX BOUNDS pp pp pp\n0 4\n0 2\n-0.5 0.5\n"
@@ -593,3 +595,19 @@ def test_fuzz_other_formats(tmp_path, data, fmt):
     p = tmp_path / "fuzz.any"
     p.write_bytes(head + data)
     _read_or_input_error(p, format=fmt)
+
+
+def test_lammps_periodic_box_warns_that_sides_are_walls(tmp_path):
+    """'pp' bounds are periodic in LAMMPS; read as walls they must not pass silently (2D: z ignored)."""
+    from grainpolar.io.lammps import PeriodicBoxWarning
+
+    head = "ITEM: TIMESTEP\n5\nITEM: NUMBER OF ATOMS\n2\nITEM: BOX BOUNDS {}\n0 4\n0 2\n-0.5 0.5\n"
+    atoms = "ITEM: ATOMS id x y z radius\n1 1.0 1.0 0.0 0.5\n2 2.0 1.0 0.0 0.5\n"
+    f = tmp_path / "a.dump"
+    f.write_text(head.format("pp ff pp") + atoms)
+    with pytest.warns(PeriodicBoxWarning, match=r"a.dump, line 5: the box is periodic along x \(BOX BOUNDS 'pp'\)"):
+        read_packing(f)
+    f.write_text(head.format("ff ff pp") + atoms)  # periodic in z only: nothing to say for disks
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert read_packing(f).dim == 2

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import mmap
 import os
+import warnings
 from itertools import chain
 
 import numpy as np
@@ -45,7 +46,11 @@ from .registry import (
     write_text,
 )
 
-__all__ = ["read_lammps", "write_lammps"]
+__all__ = ["read_lammps", "write_lammps", "PeriodicBoxWarning"]
+
+
+class PeriodicBoxWarning(UserWarning):
+    """A dump's box is periodic along some axis; grainpolar reads its sides as walls."""
 
 _AXES = ("x", "y", "z")
 #: accepted coordinate column names per axis, in order of preference
@@ -146,6 +151,8 @@ def _parse_header(path, text: str, lines: _Lines) -> dict:
             out["n_line"] = rel
         elif head.startswith("ITEM: BOX BOUNDS"):
             out["bounds"], pos, rel = _box_item(path, head, text, pos, rel, lines)
+            out["periodic"] = [a for a, flag in zip(_AXES, head.split()[3:]) if flag == "pp"]
+            out["box_line"] = rel - 3
         elif head.startswith("ITEM: ATOMS"):
             out.update(columns=head.split()[2:], atoms_line=rel, body=text[pos:])
             return out
@@ -249,7 +256,16 @@ def read_lammps(path, dim: int | None = None, box=None, overlap_threshold: float
         radius_column=pick["r"],
         z_optional=True,
     )
-    return build_packing(table, dim=dim, box=box, overlap_threshold=overlap_threshold)
+    packing = build_packing(table, dim=dim, box=box, overlap_threshold=overlap_threshold)
+    periodic = [a for a in head.get("periodic", []) if _AXES.index(a) < packing.dim]
+    if periodic:
+        msg = (
+            f"{path}, line {lines(head['box_line'])}: the box is periodic along {', '.join(periodic)} (BOX BOUNDS 'pp'); "
+            "grainpolar reads its sides as walls: no contacts across the periodic boundary, and side supports and "
+            "loads act on particles next to those sides (periodic cells are not supported yet)"
+        )
+        warnings.warn(msg, PeriodicBoxWarning, stacklevel=2)
+    return packing
 
 
 def _unscale(path, got: dict, pick: dict, bounds, where):
