@@ -406,12 +406,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("tensor", parents=[common], help="print the assembly-average constitutive tensor A")
     t.add_argument("packing", metavar="PACKING")
-    t.add_argument("--kn", type=float, required=True)
-    t.add_argument("--ks", type=float, required=True)
-    t.add_argument("--gt", type=float, required=True)
-    t.add_argument("--kt", type=float)
-    t.add_argument("--gn", type=float)
-    t.add_argument("--gs", type=float)
+    t.add_argument("--kn", type=float, required=True, help="normal contact spring k_n [force/length], > 0")
+    t.add_argument("--ks", type=float, required=True, help="tangential contact spring k_s [force/length], >= 0")
+    t.add_argument("--gt", type=float, default=0.0,
+                   help="rotational spring g_t about the contact's t axis (x3 in 2D) [force*length/rad] (default 0, "
+                        "as [springs] gt)")
+    t.add_argument("--kt", type=float, help="3D: second tangential spring k_t [force/length] (default: --ks)")
+    t.add_argument("--gn", type=float, help="3D: twisting spring g_n [force*length/rad] (default: --gt)")
+    t.add_argument("--gs", type=float, help="3D: rolling spring g_s [force*length/rad] (default: --gt)")
     t.add_argument("--tol", type=float, default=0.01, help="relative contact gap tolerance (default 0.01)")
     t.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1]")
     t.add_argument("--format", help="packing file format (default: from the suffix)")
@@ -420,7 +422,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     k = sub.add_parser("pack", parents=[common], help="write a generated packing")
     k.add_argument("kind", choices=list(_PACK_KINDS))
-    k.add_argument("--out", required=True, metavar="FILE")
+    k.add_argument("--out", required=True, metavar="FILE", help="packing file to write (format from its suffix)")
     k.add_argument("--n", type=int, nargs="+", metavar="N", help="particle count (random) or counts per axis (lattices)")
     k.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1]")
     k.add_argument("--radius", type=float, help="particle radius [length units of --box] (lattices: default 0.5; "
@@ -443,7 +445,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--tol", type=float, default=0.01, help="relative contact gap tolerance (default 0.01)")
     i.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1]")
     i.add_argument("--format", help="packing file format (default: from the suffix)")
-    i.add_argument("--json", action="store_true")
+    i.add_argument("--json", action="store_true", help="print the statistics as JSON")
     i.set_defaults(func=cmd_info)
 
     from .examples import EXAMPLES

@@ -297,6 +297,20 @@ def test_tensor_json_on_hexagonal_lattice(tmp_path, capsys):
     assert np.abs(A[:4, 4:]).max() < 1e-9 * np.abs(A).max()  # b = 0 for equal disks
 
 
+def test_tensor_gt_defaults_to_no_rotational_spring(tmp_path, capsys):
+    """Without --gt the rotational spring is 0, as [springs] gt: c = sqrt(3) k_s R^2 in the bulk."""
+    kn, ks = 1000.0, 400.0
+    x = hexagonal(7, 6)
+    path = tmp_path / "hex.csv"
+    write_packing_csv(path, x, R)
+    box = [-R, -R, x[:, 0].max() + R + 0.25, x[:, 1].max() + R + 0.1]
+    V = (box[2] - box[0]) * (box[3] - box[1])
+    code, out, err = run(capsys, "tensor", path, "--kn", kn, "--ks", ks, "--box", *box, "--json")
+    assert code == 0, err
+    np.testing.assert_allclose(np.asarray(json.loads(out)["A"]), expected_tensor_2d(x, kn, ks, 0.0, V),
+                               rtol=0, atol=1e-10 * kn)
+
+
 def test_tensor_table_and_errors(tmp_path, capsys):
     path = tmp_path / "hex.csv"
     write_packing_csv(path, hexagonal(4, 4), R)
