@@ -1008,6 +1008,14 @@ class CaseResult:
         """The settlement of a method's result."""
         return self.settlements[method].value
 
+    def __repr__(self) -> str:
+        runs = ", ".join(f"{m}: settlement {_short(self.settlement(m))}" for m in self.results)
+        return f"CaseResult({self.packing.n} particles, {self.contacts.n} contacts; {runs})"
+
+
+def _short(v) -> str:
+    return "none" if v is None else f"{v:.6g}"
+
 
 def settlement(case: Case, packing: Packing, movements: np.ndarray, loads=None, removed=None, loaded=None) -> Settlement:
     """The settlement of a solution (see the module notes for the rule).
@@ -1151,6 +1159,7 @@ def run_case(case: Case, methods=None, progress=None) -> CaseResult:
         if first_pressure is not None and key not in loaded:
             loaded[key] = pressure_forces(packing, first_pressure, res.removed)
         out.settlements[m] = settlement(case, packing, res.movements, loads, res.removed, loaded.get(key))
+        res.settlement = out.settlements[m]
     report("done", total, total)
     return out
 

@@ -39,7 +39,7 @@ class SolveWarning(UserWarning):
     """A solve whose residual is far above its target."""
 
 
-@dataclass
+@dataclass(repr=False)
 class DemResult:
     """The solution of a static DEM or MFEM problem, particle by particle.
 
@@ -67,6 +67,8 @@ class DemResult:
     seconds : float
     solve_info : SolveInfo
     timings : dict
+    settlement : grainpolar.case.Settlement or None
+        Set by :func:`grainpolar.case.run_case` (the case's settlement rule).
     """
 
     movements: np.ndarray
@@ -82,6 +84,24 @@ class DemResult:
     solve_info: SolveInfo | None = None
     timings: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
+    settlement: object = None
+
+    def __repr__(self) -> str:
+        """A short summary: counts, settlement, residual, energy, solver (not the arrays)."""
+        n, m = self.movements.shape
+        parts = [f"{n} particles ({'2D' if m == 3 else '3D'})", f"{self.dofs} DOFs"]
+        if self.forces is not None:
+            parts.append(f"{self.forces.shape[0]} contacts")
+        if np.any(self.removed):
+            parts.append(f"{int(np.sum(self.removed))} removed")
+        st = getattr(self.settlement, "value", None)
+        if st is not None:
+            parts.append(f"settlement {st:.6g}")
+        parts += [f"residual {self.residual:.2e}", f"energy {self.energy:.6g}"]
+        if self.solve_info is not None:
+            parts.append(f"solver {self.solve_info.method}")
+        parts.append(f"{self.seconds:.3g} s")
+        return f"{type(self).__name__}({', '.join(parts)})"
 
 
 def assemble_stiffness(packing: Packing, contacts: Contacts, springs: Springs, stiffness=None, *, spring_form=None):

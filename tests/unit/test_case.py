@@ -500,3 +500,13 @@ def test_fuzzed_errors_are_grainpolar_errors():
     # the valid base document of the mutations does load
     _check_loads_or_case_error(_VALID)
     assert isinstance(load_case(_FUZZ_DIR / "fuzz.toml"), Case)
+
+
+def test_results_print_a_short_summary_and_carry_their_settlement(folder):
+    case = load_case(write(folder, HEAD + PRESSURE))
+    r = run_case(case)
+    res = r.results["dem"]
+    assert res.settlement is r.settlements["dem"]
+    text = repr(res)
+    assert len(text) < 300 and f"settlement {res.settlement.value:.6g}" in text and "DOFs" in text
+    assert len(repr(r)) < 300 and "dem: settlement" in repr(r)

@@ -51,7 +51,7 @@ KINEMATICS = ("affine", "interpolated")
 _MAX_CONSTRAINED_COLUMNS = 20000  # the null space of the particle constraints is dense over them
 
 
-@dataclass
+@dataclass(repr=False)
 class MfemResult(DemResult):
     """A :class:`DemResult` for the MFEM solution, with the nodal fields.
 
