@@ -101,3 +101,23 @@ def test_no_rotation_energy_is_a_ritz_bound(dim, mode, disks, spheres):
         for rot in (True, False)
     }
     assert 0.0 < e[False] <= e[True] * (1 + 1e-10)
+
+
+@pytest.mark.parametrize("rotation", [True, False])
+def test_particle_supports_that_fix_every_nodal_dof_are_refused(rotation, spheres):
+    """One 27-node hexahedron held by the particles of five sides: nothing is left to move.
+    A clear error, not an almost-zero solution."""
+    from grainpolar.errors import MeshError
+
+    packing, contacts = spheres
+    supports = [
+        Support({"ux": 0.0, "ry": 0.0, "rz": 0.0}, side="left"),
+        Support({"uz": 0.0, "rx": 0.0, "ry": 0.0}, side="back"),
+        Support({"ux": 0.0}, side="right"),
+        Support({"uz": 0.0}, side="front"),
+        Support({"ux": 0.0, "uy": 0.0, "uz": 0.0}, side="bottom"),
+    ]
+    mesh = structured_mesh(packing.extent, (1, 1, 1), 2)
+    with pytest.raises(MeshError, match="fix every nodal DOF"):
+        solve_mfem(packing, contacts, SPRINGS_3D, mesh, supports, _case(3)[2], rotation=rotation,
+                   support_mode="particles", post=False)

@@ -448,6 +448,13 @@ def _solve_nullspace(K, G, g, f, component, cols, solver, d):
         start += Z.shape[1]
     A_oq = KZ[others]
     r_o = r[others]
+    if np.linalg.norm(np.r_[r_o, r_q]) <= 1e-12 * (np.linalg.norm(r) or 1.0) and np.linalg.norm(f) > 0:
+        # what the constraints leave free (e.g. a few nodal rotations) takes none of the loads
+        msg = (
+            "the particle supports fix every nodal DOF that the loads act on (the loads move nothing): "
+            "use a finer mesh or supports = \"nodes\""
+        )
+        raise MeshError(msg)
     method = "cholmod" if solver in ("auto", "amg") else solver
     try:
         if others.size:
