@@ -179,3 +179,22 @@ def test_steps_csv_has_the_columns(tmp_path):
     for col in ("step", "stage", "load_factor", "settlement", "load", "iterations", "residual", "sliding", "open",
                 "rolling", "work", "stored_energy", "dissipated_energy"):
         assert col in head
+
+
+def test_a_particle_without_contacts_on_a_support_is_removed_not_singular():
+    """A contact-free disk on the supported base has a free rotation: it is a rattler, not a mechanism.
+
+    Before: kept because a support held its translations, CHOLMOD found the tangent not
+    positive definite and even the linear law stopped at load factor 0.
+    """
+    x = np.array([[1.0, 1.0], [1.0, 3.0], [6.0, 1.0]])
+    p = Packing(x, np.ones(3))
+    c = gp.contacts_from_pairs(p, [0], [1])
+    sup = [Support({"ux": 0.0, "uy": 0.0}, side="bottom"), Support({"rot": 0.0}, particles=np.array([0]))]
+    stages = [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=sup)]
+    with pytest.warns(gp.dem.RattlerWarning, match="removed 1 particle"):
+        res = solve_steps(p, c, ContactLaw(gp.Springs(KN, KS, GT)), stages, rtol=1e-12)
+    assert res.stopped is None and len(res.table) == 2
+    assert res.removed.tolist() == [False, False, True]
+    weight = 1.0 * 10.0 * np.pi  # the upper disk's, carried by the one contact
+    assert res.forces[0, 1] == pytest.approx(-weight, rel=1e-10)

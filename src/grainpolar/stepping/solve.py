@@ -141,6 +141,7 @@ class _System:
         self.solver = TangentSolver(self.contacts, self.packing.n, self.packing.centres, solver)
         self.rtol, self.max_iter, self.newton, self.floor = rtol, max_iter, newton, floor
         self.line_search = True
+        self.cap_factor = 2.0
 
     def evaluate(self, state_n: ContactState, U: np.ndarray):
         """State, forces, tangent and ``B^T F`` at movements U from the converged state."""
@@ -162,6 +163,21 @@ class _System:
         Kg = self.law.tangent_to_global(_floor(self.law, new, Kl, self.floor))
         return self.solver.factor(Kg, symmetric, cm, r, du_c)
 
+    def _cap(self, du0, du_c):
+        """Largest movement a Newton update may make: ``cap_factor`` x the step's elastic predictor.
+
+        A particle whose contacts all open or slide gets only the floor stiffness, so
+        its Newton update is out of all proportion (weight / (1e-9 k)); it is scaled
+        down, with the whole update, to this bound (never below the prescribed increment).
+        """
+        ref = max(float(np.abs(du0).max()), float(np.abs(du_c).max()))
+        return self.cap_factor * ref if ref > 0 else np.inf
+
+    @staticmethod
+    def _limit(du, cap):
+        big = float(np.abs(du).max())
+        return du * (cap / big) if big > cap else du
+
     def step(self, start: _Converged, f_ext: np.ndarray, cm: np.ndarray, uc: np.ndarray) -> _Converged:
         """Newton iterations from ``start`` to equilibrium with ``f_ext`` and ``U[cm] = uc[cm]``."""
         free = ~cm
@@ -171,9 +187,11 @@ class _System:
         du_c = np.where(cm, uc - U, 0.0)
         try:
             rhs = self._factor(new, Kl, cm, f_ext - P, du_c)
-            U = U + self.solver.solve(rhs)
+            du0 = self.solver.solve(rhs)
         except SingularSystemError as exc:
             raise _StepFailed(str(exc)) from exc
+        cap = self._cap(du0, du_c)
+        U = U + self._limit(du0, cap)
         U[cm] = uc[cm]
         first = None
         du = None
@@ -204,7 +222,7 @@ class _System:
                     rhs = self._factor(new, Kl, cm, r)
                 else:
                     rhs = self.solver.rhs(r)
-                du = self.solver.solve(rhs)
+                du = self._limit(self.solver.solve(rhs), cap)
             except SingularSystemError as exc:
                 raise _StepFailed(str(exc)) from exc
             U = U + du
@@ -224,7 +242,8 @@ def _removed(packing, contacts, stages, side_tolerance, min_contacts):
     while True:  # removing a particle takes a contact from each neighbour
         live = ~drop[contacts.i] & ~drop[contacts.j]
         count = np.bincount(contacts.i[live], minlength=packing.n) + np.bincount(contacts.j[live], minlength=packing.n)
-        weak = ~drop & ~held & (count < min_contacts)  # a support stands in for contacts
+        # a support stands in for contacts, but not for all of them: a particle with none has a free DOF
+        weak = ~drop & (count < min_contacts) & (~held | (count == 0))
         if not weak.any():
             break
         drop |= weak
