@@ -26,19 +26,31 @@ def example(tmp_path_factory):
     return out
 
 
+# the generic case report's figures (grainpolar run's), drawn beside the paper's
+GENERIC = ["settlement_profile", "stress_depth", "displacements", "field_syy", "field_sxx", "difference_uy",
+           "out_of_balance", "force_chains"]
+
+
 def test_every_promised_file_exists_and_is_not_empty(example):
-    for name in FIGURES:
+    for name in FIGURES + GENERIC:
         for ext in ("png", "svg"):
-            assert (example / "figures" / f"{name}.{ext}").stat().st_size > 1000
-    assert len(list((example / "figures").glob("*.png"))) == len(FIGURES)
+            assert (example / "figures" / f"{name}.{ext}").stat().st_size > 1000, name
+    pngs = sorted(f.stem for f in (example / "figures").glob("*.png"))
+    assert sorted(f.stem for f in (example / "figures").glob("*.svg")) == pngs
     for f in ["report.html", "report.md", "case.toml", "packing.csv", "settlements.csv",
               "results/summary.json", "results/dem_particles.csv", "results/mfem_particles.csv",
               "results/mfem-no-rotation_particles.csv", "paraview/particles.vtu", "paraview/mesh_mfem.vtu",
-              "paraview/mesh_mfem-no-rotation.vtu", "paraview/contacts.vtu"]:
+              "paraview/mesh_mfem_no_rotation.vtu", "paraview/contacts.vtu", "paraview/results.pvd"]:
         assert (example / f).stat().st_size > 0, f
     html = (example / "report.html").read_text()
-    assert html.count("data:image/png;base64,") == len(FIGURES)
+    assert html.count("data:image/png;base64,") == len(pngs)  # every figure embedded
+    # the paper's figures come first, then the case figures
+    assert html.index("Fig. 11 - couple stress") < html.index("Settlement profile")
     assert "0.278" in html and "0.946" in html and "0.23" in html  # paper values and the radius note
+    # the example's tables beside the generic ones
+    for heading in ("Settlement ratios", "The packing against the paper", "The other packings",
+                    "Rotational spring g_t", "Force balance", "Isotropic moduli", "Findings"):
+        assert heading in html, heading
 
 
 def test_shipped_packing_and_table(example):

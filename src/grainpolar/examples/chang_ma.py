@@ -28,6 +28,7 @@ import numpy as np
 
 __all__ = [
     "SEED",
+    "STEPS",
     "OTHER_SEEDS",
     "PAPER",
     "make_packing",
@@ -222,51 +223,81 @@ def findings(measured: list[dict]) -> list[dict]:
     return out
 
 
-def _figures(result, fig_dir: Path) -> list:
-    """Figs 2-11: returns (paths, caption) pairs."""
+def _figure_builders(result) -> list:
+    """Figs 2-11 as report figure builders (``builder(data)`` -> list of Figure), one per figure.
+
+    They are drawn by :func:`grainpolar.report.case.draw_figures` beside the
+    case figures, in the same forked workers.
+    """
     from .. import plots
+    from ..report.figures import Figure
 
     p = result.packing
     res = result.results
     dem, mf, nr = res["dem"], res["mfem"], res["mfem-no-rotation"]
     case = result.case
-    out = []
 
-    def save(fig_or_ax, name, caption):
-        out.append((plots.save_figure(fig_or_ax, fig_dir / name, close=True), caption))
+    def builder(name, caption, draw):
+        def build(data):
+            obj = draw()
+            return [Figure(name, getattr(obj, "figure", obj) if not hasattr(obj, "savefig") else obj, caption)]
 
-    ax = plots.plot_packing(p, result.contacts, title=f"Packing: {p.n} disks, {result.contacts.n} contacts")
-    save(ax, "fig02_packing", "Fig. 2 - the packing and its contact network.")
-    ax = plots.plot_boundary_conditions(p, case.supports(p), case.loads(p), case.side_tolerance)
-    row = result.settlements["dem"].row
-    ax.plot(*p.centres[row], marker="*", markersize=14, color="crimson", zorder=10,
-            label=f"settlement read here (particle {row})")
-    ax.legend(loc="lower right", fontsize=8)
-    save(ax, "fig03_boundary_conditions", "Fig. 3 - boundary conditions and the strip load (half model); the star "
-         "marks the particle whose movement is the settlement.")
-    ax = plots.plot_mesh(p, mf.mesh)
-    save(ax, "fig04_mesh", "Fig. 4 - the MFEM mesh: 2 x 2 bicubic elements of 16 nodes over the packing.")
-    fig = plots.comparison_figure(p, {"DEM": dem, "MFEM": mf}, kind="displacement")
-    save(fig, "fig05_displacements_dem_mfem", "Fig. 5 - particle displacements, DEM against MFEM (same arrow scale).")
-    fig = plots.comparison_figure(p, {"DEM": dem, "MFEM": mf}, kind="rotation")
-    save(fig, "fig06_rotations_dem_mfem", "Fig. 6 - particle rotations, DEM against MFEM.")
-    fig = plots.comparison_figure(p, {"MFEM with rotation": mf, "MFEM without rotation": nr}, kind="displacement")
-    save(fig, "fig07_displacements_rotation", "Fig. 7 - particle displacements by MFEM with and without rotation.")
+        build.__name__ = name
+        return build
+
+    def packing():
+        return plots.plot_packing(p, result.contacts, title=f"Packing: {p.n} disks, {result.contacts.n} contacts")
+
+    def boundary():
+        ax = plots.plot_boundary_conditions(p, case.supports(p), case.loads(p), case.side_tolerance)
+        row = result.settlements["dem"].row
+        ax.plot(*p.centres[row], marker="*", markersize=14, color="crimson", zorder=10,
+                label=f"settlement read here (particle {row})")
+        ax.legend(loc="lower right", fontsize=8)
+        return ax
+
+    def compare(fields, kind):
+        return lambda: plots.comparison_figure(p, fields, kind=kind)
+
+    out = [
+        builder("fig02_packing", "Fig. 2 - the packing and its contact network.", packing),
+        builder("fig03_boundary_conditions", "Fig. 3 - boundary conditions and the strip load (half model); the "
+                "star marks the particle whose movement is the settlement.", boundary),
+        builder("fig04_mesh", "Fig. 4 - the MFEM mesh: 2 x 2 bicubic elements of 16 nodes over the packing.",
+                lambda: plots.plot_mesh(p, mf.mesh)),
+        builder("fig05_displacements_dem_mfem", "Fig. 5 - particle displacements, DEM against MFEM (same arrow "
+                "scale).", compare({"DEM": dem, "MFEM": mf}, "displacement")),
+        builder("fig06_rotations_dem_mfem", "Fig. 6 - particle rotations, DEM against MFEM.",
+                compare({"DEM": dem, "MFEM": mf}, "rotation")),
+        builder("fig07_displacements_rotation", "Fig. 7 - particle displacements by MFEM with and without rotation.",
+                compare({"MFEM with rotation": mf, "MFEM without rotation": nr}, "displacement")),
+    ]
     pair = {"with rotation": mf, "without rotation": nr}
     for num, name, q, what in [
         (8, "vertical_stress", "s22", "vertical stress s22"),
         (9, "horizontal_stress", "s11", "horizontal stress s11"),
         (10, "shear_stress", "shear", "shear stress (s12 + s21)/2"),
     ]:
-        fig = plots.comparison_figure(p, pair, kind=q)
-        save(fig, f"fig{num:02d}_{name}", f"Fig. {num} - {what} by MFEM with and without rotation (tension positive).")
-    fig = plots.comparison_figure(p, {"MFEM": mf, "DEM": dem}, kind="couple")
-    save(fig, "fig11_couple_stress", "Fig. 11 - couple stress magnitude |m| = |(m13, m23)|, MFEM and DEM.")
+        out.append(builder(f"fig{num:02d}_{name}", f"Fig. {num} - {what} by MFEM with and without rotation "
+                           "(tension positive).", compare(pair, q)))
+    out.append(builder("fig11_couple_stress", "Fig. 11 - couple stress magnitude |m| = |(m13, m23)|, MFEM and DEM.",
+                       compare({"MFEM": mf, "DEM": dem}, "couple")))
     return out
+
+
+#: The steps ``run`` reports to ``progress`` before the report's own (ParaView, one per figure builder, document).
+STEPS = ("packing", "solve (DEM, MFEM, MFEM without rotation)", "findings on more packings")
 
 
 def run(out_dir, force: bool = False, progress=None, seeds=OTHER_SEEDS) -> dict:
     """Run the example end to end and write everything into ``out_dir`` (atomically).
+
+    The generic part (the case figures, ParaView files, settlement, force
+    balance and moduli tables, timings) is
+    :func:`grainpolar.report.case.write_case_report`, as for
+    ``grainpolar run``; the example adds Figs 2-11, the paper's columns,
+    ratios with both support modes, the g_t table, the packing against the
+    paper's, the findings and the other seeds.
 
     Parameters
     ----------
@@ -284,24 +315,23 @@ def run(out_dir, force: bool = False, progress=None, seeds=OTHER_SEEDS) -> dict:
         ``table`` (settlements), ``ratios``, ``findings``, ``files`` and ``seconds``.
     """
     from .. import __version__
-    from ..io.vtk import write_contacts_vtu, write_mesh_vtu, write_particles_vtu
     from ..output import check_output_dir, staged_folder
-    from ..report import collect_versions, packing_statistics, write_report
+    from ..report.case import write_case_report
+    from ..report.data import ReportData
     from ..results import summary, write_particles_csv, write_summary
 
-    steps = ["packing", "solve (DEM, MFEM, MFEM without rotation)", "figures", "ParaView files",
-             f"findings on {len(seeds)} more packings", "report"]
     report = progress or (lambda *a: None)
+    n0 = len(STEPS)
     t_all = time.perf_counter()
     seconds = {}
     check_output_dir(out_dir, force)
     with staged_folder(out_dir, force) as tmp:
-        report(steps[0], 0, len(steps))
+        report(STEPS[0], 0, n0 + 1)
         t0 = time.perf_counter()
         packing = shipped_packing()
         seconds["packing"] = time.perf_counter() - t0
 
-        report(steps[1], 1, len(steps))
+        report(STEPS[1], 1, n0 + 1)
         t0 = time.perf_counter()
         result = solve(packing, tmp)
         seconds["solve"] = time.perf_counter() - t0
@@ -338,22 +368,7 @@ def run(out_dir, force: bool = False, progress=None, seeds=OTHER_SEEDS) -> dict:
         ]
         _write_table(tmp / "settlements.csv", table, ratios)
 
-        report(steps[2], 2, len(steps))
-        t0 = time.perf_counter()
-        figures = _figures(result, tmp / "figures")
-        seconds["figures"] = time.perf_counter() - t0
-
-        report(steps[3], 3, len(steps))
-        t0 = time.perf_counter()
-        pv = tmp / "paraview"
-        pv.mkdir()
-        write_particles_vtu(pv / "particles.vtu", packing, result.results)
-        write_contacts_vtu(pv / "contacts.vtu", packing, result.contacts, result.results)
-        for k in ("mfem", "mfem-no-rotation"):
-            write_mesh_vtu(pv / f"mesh_{k}.vtu", result.results[k])
-        seconds["paraview"] = time.perf_counter() - t0
-
-        report(steps[4], 4, len(steps))
+        report(f"findings on {len(seeds)} more packings", 2, n0 + 1)
         t0 = time.perf_counter()
         measured = [measure(result)]
         others = []
@@ -367,33 +382,22 @@ def run(out_dir, force: bool = False, progress=None, seeds=OTHER_SEEDS) -> dict:
         gt_table = gt_sensitivity(result)
         seconds["findings"] = time.perf_counter() - t0
 
-        content["example"] = {"name": "chang-ma", "seed": SEED, "paper": PAPER, "ratios": ratios,
-                              "findings": found, "other_seeds": others, "variants": sensitivity,
-                              "gt_sensitivity": gt_table, "packing": structure_vs_paper(packing, result.contacts),
-                              "settlement_particle": _settlement_particle(result), "seconds": seconds}
-        write_summary(tmp / "results" / "summary.json", content)
-
-        report(steps[5], 5, len(steps))
-        stats = packing_statistics(packing, result.contacts)
+        t0 = time.perf_counter()
         sp = _settlement_particle(result)
-        timings = {LABELS[k]: result.results[k].timings for k in METHODS}
-        write_report(
-            tmp,
-            "Chang & Ma (section 4): strip load on a disk packing",
+        data = ReportData.from_case_result(result, length="in", force="lb")
+        info = write_case_report(
+            tmp, data,
+            progress=lambda label, k, n: report(label, n0 + k, n0 + n),
+            title="Chang & Ma (section 4): strip load on a disk packing",
             summary=_summary_text(result, s, ratios),
             findings=[{**f, "unit": "packings"} for f in found],
-            settlement=table,
-            tables={"Settlement ratios": ratios,
+            tables={"Settlement": table,
+                    "Settlement ratios": ratios,
                     "The packing against the paper's": [structure_vs_paper(packing, result.contacts)],
                     "The other packings": others,
                     "MFEM on the paper's mesh: kinematics and supports": sensitivity,
-                    "Rotational spring g_t: the ratios over a decade": gt_table,
-                    "Steps [s]": {k: v for k, v in seconds.items()}},
-            packing=stats,
-            figures=figures,
-            timings=timings,
-            versions=collect_versions(),
-            case_text=case_text(),
+                    "Rotational spring g_t: the ratios over a decade": gt_table},
+            figure_builders=_figure_builders(result),
             notes=[
                 "The paper gives a radius of 0.25 in; 276 such disks would cover 95.6 % of the 7 x 8.1 in box. "
                 "Equal rods placed at random crystallise into hexagonal patches, which is how the paper's 276 rods "
@@ -414,7 +418,15 @@ def run(out_dir, force: bool = False, progress=None, seeds=OTHER_SEEDS) -> dict:
                 f"grainpolar {__version__}; seeds: shipped packing {SEED}, others {list(seeds)}.",
             ],
         )
+        seconds.update({f"report: {k}": v for k, v in info["seconds"].items()})
+        seconds["report"] = time.perf_counter() - t0
         seconds["total"] = time.perf_counter() - t_all
+
+        content["example"] = {"name": "chang-ma", "seed": SEED, "paper": PAPER, "ratios": ratios,
+                              "findings": found, "other_seeds": others, "variants": sensitivity,
+                              "gt_sensitivity": gt_table, "packing": structure_vs_paper(packing, result.contacts),
+                              "settlement_particle": sp, "seconds": seconds}
+        write_summary(tmp / "results" / "summary.json", content)
     files = sorted(str(f.relative_to(Path(out_dir).absolute())) for f in Path(out_dir).absolute().rglob("*") if f.is_file())
     return {"table": table, "ratios": ratios, "findings": found, "files": files, "seconds": seconds,
             "packing": {"n": packing.n, "contacts": result.contacts.n}}

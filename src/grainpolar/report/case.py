@@ -130,13 +130,16 @@ _NOTES = [
 
 
 def draw_figures(fig_dir, data: ReportData, *, progress=None, formats=FIGURE_FORMATS, first: int = 0,
-                 total: int | None = None, workers: int | None = None) -> list:
+                 total: int | None = None, workers: int | None = None, builders=None) -> list:
     """Draw every figure of :data:`grainpolar.report.figures.FIGURES` into ``fig_dir``.
 
     The figure builders run in up to ``workers`` forked processes (default:
     the CPU count, at most one per builder): matplotlib draws on one core,
     and the figures are independent.  The files are the same as drawn in
     one process; where ``fork`` is not available they are drawn here.
+    ``builders`` replaces the list of builders: callables ``builder(data)``
+    returning a list of :class:`grainpolar.report.figures.Figure` (an
+    example's own figures; closures are fine, the workers are forked).
 
     Returns
     -------
@@ -151,23 +154,27 @@ def draw_figures(fig_dir, data: ReportData, *, progress=None, formats=FIGURE_FOR
 
     fig_dir = Path(fig_dir)
     fig_dir.mkdir(parents=True, exist_ok=True)
-    total = len(FIGURES) if total is None else total
-    n = len(FIGURES)
+    builders = list(FIGURES if builders is None else builders)
+    total = len(builders) if total is None else total
+    n = len(builders)
+    if n == 0:
+        return []
     workers = min(n, os.cpu_count() or 1) if workers is None else max(1, min(workers, n))
     if workers == 1 or "fork" not in mp.get_all_start_methods():
         out = []
         for k in range(n):
-            _step(progress, _label(k), first + k, total)
-            out += _draw_builder(k, fig_dir, data, formats)
+            _step(progress, _label(builders[k]), first + k, total)
+            out += _draw_builder(builders[k], fig_dir, data, formats)
         return out
-    _FORKED.update(data=data, fig_dir=fig_dir, formats=formats)  # the children read it, nothing is pickled
+    # the children read it, nothing is pickled
+    _FORKED.update(data=data, fig_dir=fig_dir, formats=formats, builders=builders)
     try:
         with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
             # the builder of most figures first, so that the others fill the remaining workers
-            order = sorted(range(n), key=lambda k: FIGURES[k].__name__ not in _HEAVY)
+            order = sorted(range(n), key=lambda k: getattr(builders[k], "__name__", "") not in _HEAVY)
             jobs = {k: pool.submit(_draw_forked, k) for k in order}
             for k in range(n):
-                _step(progress, _label(k), first + k, total)
+                _step(progress, _label(builders[k]), first + k, total)
                 jobs[k].result()
             results = [jobs[k].result() for k in range(n)]
     finally:
@@ -179,55 +186,59 @@ _FORKED: dict = {}
 _HEAVY = ("fig_fields",)  # one figure per field: the longest builder
 
 
-def _label(k: int) -> str:
-    from .figures import FIGURES
-
-    return "figures: " + FIGURES[k].__name__.removeprefix("fig_").replace("_", " ")
+def _label(builder) -> str:
+    name = getattr(builder, "__name__", "figure")
+    return "figures: " + name.removeprefix("fig_").replace("_", " ")
 
 
 def _draw_forked(k: int) -> list:
-    return _draw_builder(k, _FORKED["fig_dir"], _FORKED["data"], _FORKED["formats"])
+    return _draw_builder(_FORKED["builders"][k], _FORKED["fig_dir"], _FORKED["data"], _FORKED["formats"])
 
 
-def _draw_builder(k: int, fig_dir: Path, data: ReportData, formats) -> list:
-    """The figures of builder ``k``: ``[(paths, caption), ...]``."""
+def _draw_builder(builder, fig_dir: Path, data: ReportData, formats) -> list:
+    """The figures of one builder: ``[(paths, caption), ...]``."""
     from ..plots import _pyplot
-    from .figures import FIGURES
 
     plt = _pyplot()
     figures = []
-    for f in FIGURES[k](data):
+    for f in builder(data):
         paths = []
         try:
-            for fmt in formats:
+            for n, fmt in enumerate(formats):
                 path = fig_dir / f"{f.name}.{fmt}"
                 meta = {"Date": None} if fmt == "svg" else {}
                 f.fig.savefig(path, format=fmt, dpi=_DPI, metadata=meta)  # constrained layout: no tight box needed
                 paths.append(path)
+                if n == 0:  # the layout is settled by the first draw: the other formats keep it, not redo it
+                    f.fig.set_layout_engine("none")
         finally:
             plt.close(f.fig)
         figures.append((paths, f.caption))
     return figures
 
 
-def write_document(out_dir, data: ReportData, figures, *, title=None, findings=(), sections=(), extra_figures=(),
-                   notes=(), paraview: bool = True):
+def write_document(out_dir, data: ReportData, figures, *, title=None, summary=None, findings=(), sections=(),
+                   extra_figures=(), notes=(), tables=None, paraview: bool = True):
     """``report.md`` and ``report.html`` of a case from its drawn figures (see :func:`write_case_report`)."""
+    redraw = ("report_data.npz (what `grainpolar report` redraws this report from), "
+              if (Path(out_dir) / DATA_FILE).is_file() else "")
     secs = [Section("Files", "ParaView: open paraview/results.pvd (particles: Point Gaussian representation scaled "
                     "by 'radius'; contacts as lines; each MFEM mesh with its nodal fields).  Figures: figures/ "
-                    "(PNG and SVG).  Data: report_data.npz (what `grainpolar report` redraws this report from), "
-                    "summary.json and <method>_particles.csv.")] if paraview else []
+                    f"(PNG and SVG).  Data: {redraw}summary.json and <method>_particles.csv.")] if paraview else []
     timings = {k: dict(m.timings) | {"total": m.seconds} for k, m in data.results.items()}
+    # an example's table of the same heading replaces the generic one in place; new ones come after
+    all_tables = report_tables(data) | dict(tables or {})
     return write_report(
-        out_dir, title or data.title, summary=_summary_text(data), findings=findings, tables=report_tables(data),
-        packing=_packing_table(data), figures=list(figures) + list(extra_figures), timings=timings,
-        versions=collect_versions(), case_text=data.case_text, notes=list(_NOTES) + list(notes),
+        out_dir, title or data.title, summary=_summary_text(data) if summary is None else summary, findings=findings,
+        tables=all_tables, packing=_packing_table(data), figures=list(figures) + list(extra_figures),
+        timings=timings, versions=collect_versions(), case_text=data.case_text, notes=list(_NOTES) + list(notes),
         sections=list(secs) + list(sections),
     )
 
 
 def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: bool = True, formats=FIGURE_FORMATS,
-                      title: str | None = None, findings=(), sections=(), extra_figures=(), notes=()) -> dict:
+                      title: str | None = None, summary: str | None = None, findings=(), sections=(),
+                      extra_figures=(), notes=(), tables=None, figure_builders=()) -> dict:
     """Draw every figure of a case and write the report (and the ParaView files) into ``out_dir``.
 
     Parameters
@@ -243,10 +254,19 @@ def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: boo
         Figure formats; the PNG is embedded in the HTML.
     title : str, optional
         Default ``data.title``.
+    summary : str, optional
+        The report's opening paragraph (default: counts and settlements).
     findings, sections, extra_figures, notes
         An example's own content, passed on to
-        :func:`grainpolar.report.write_report` (``extra_figures`` come after
-        the case figures).
+        :func:`grainpolar.report.write_report` (``extra_figures``, already
+        drawn files, come after the case figures).
+    tables : dict, optional
+        An example's tables (heading -> rows): one with the heading of a
+        generic table (e.g. ``"Settlement"``) replaces it, the others follow.
+    figure_builders : sequence of callable
+        An example's own figure builders, ``builder(data)`` returning a list
+        of :class:`grainpolar.report.figures.Figure`; drawn with the case
+        figures in the same forked workers, and placed before them.
 
     Returns
     -------
@@ -258,7 +278,8 @@ def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: boo
 
     out_dir = Path(out_dir)
     seconds = {}
-    total = len(FIGURES) + 2 + (1 if paraview else 0)
+    builders = list(figure_builders) + list(FIGURES)
+    total = len(builders) + 2 + (1 if paraview else 0)
     pv = []
     if paraview:
         t0 = time.perf_counter()
@@ -267,12 +288,13 @@ def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: boo
         seconds["paraview"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     figures = draw_figures(out_dir / "figures", data, progress=progress, formats=formats, first=int(paraview),
-                           total=total)
+                           total=total, builders=builders)
     seconds["figures"] = time.perf_counter() - t0
     _step(progress, "report", total - 1, total)
     t0 = time.perf_counter()
-    md, html = write_document(out_dir, data, figures, title=title, findings=findings, sections=sections,
-                              extra_figures=extra_figures, notes=notes, paraview=paraview)
+    md, html = write_document(out_dir, data, figures, title=title, summary=summary, findings=findings,
+                              sections=sections, extra_figures=extra_figures, notes=notes, tables=tables,
+                              paraview=paraview)
     seconds["report"] = time.perf_counter() - t0
     _step(progress, "done", total, total)
     return {"figures": figures, "report": (md, html), "paraview": pv, "seconds": seconds}
