@@ -1,0 +1,27 @@
+"""Reproduces issue 13's stall: gravity then a rigid footing on a random_disks packing.
+
+python benchmarks/stepping_gravity_stall.py CASE N [TANGENT_FLOOR] [MAX_ITER]
+CASE: a (tension=False), b (tension=False, friction 0.5), c (friction 0.5, rolling 0.1),
+d (all three), l (linear law, the baseline that converges). Prints step, stage, iterations, cuts, residual, sliding, open, rolling, load.
+"""
+import sys, time, warnings
+import numpy as np
+import grainpolar as gp
+from grainpolar.boundary import Support
+from grainpolar.generate import random_disks
+from grainpolar.laws import ContactLaw
+from grainpolar.stepping import GravityLoad, RigidFooting, Stage, solve_steps
+warnings.simplefilter("ignore")
+case = sys.argv[1]; n = int(sys.argv[2]) if len(sys.argv) > 2 else 400
+L = np.sqrt(n * 0.25 * np.pi / 0.8)
+p = random_disks(n, (0, 0, L, L), seed=3)
+c = gp.detect_contacts(p, 0.01)
+kw = dict(a=dict(tension=False), b=dict(tension=False, friction=0.5), c=dict(friction=0.5, rolling=0.1),
+          d=dict(tension=False, friction=0.5, rolling=0.1), l={})[case]
+law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), **kw)
+sup = [Support({"ux": 0.0, "uy": 0.0}, side="bottom"), Support({"ux": 0.0}, side="left"), Support({"ux": 0.0}, side="right")]
+st = [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=sup),
+      Stage(4, supports=sup, footing=RigidFooting(0.002 * L, side="top", start=0, stop=L / 4))]
+t = time.time()
+res = solve_steps(p, c, law, st, rtol=1e-8, max_iter=int(sys.argv[4]) if len(sys.argv) > 4 else 40, tangent_floor=float(sys.argv[3]) if len(sys.argv) > 3 else 1e-9, progress=lambda r: print(r["step"], r["stage"], r["iterations"], r["cuts"], f'{r["residual"]:.1e}', r["sliding"], r["open"], r["rolling"], f'{r["load"]:.4g}', flush=True))
+print("stopped:", res.stopped, "removed", res.removed.sum(), "time", time.time() - t)
