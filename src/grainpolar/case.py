@@ -71,6 +71,7 @@ magnitude (positive when the particle moves with its force).  With neither
 from __future__ import annotations
 
 import difflib
+import inspect
 import math
 import re
 import time
@@ -1073,7 +1074,7 @@ def case_steps(case: Case, methods=None) -> list[str]:
     return ["read packing", "contacts"] + [f"solve {m}" for m in methods]
 
 
-def _dem(case: Case, packing: Packing, contacts: Contacts):
+def _dem(case: Case, packing: Packing, contacts: Contacts, progress=None):
     from .dem import solve_dem
 
     return solve_dem(
@@ -1086,6 +1087,7 @@ def _dem(case: Case, packing: Packing, contacts: Contacts):
         solver=case.solver,
         rattlers=case.rattlers,
         rtol=case.rtol,
+        progress=progress,
     )
 
 
@@ -1104,7 +1106,9 @@ def run_case(case: Case, methods=None, progress=None) -> CaseResult:
     progress : callable, optional
         ``progress(label, index, total)`` is called when each step starts
         (labels from :func:`case_steps`, index 0-based) and once more with
-        ``("done", total, total)`` at the end.
+        ``("done", total, total)`` at the end; a method that reports its
+        stages (the DEM: boundary, assembly, constraints, solve, post) calls
+        it again with the same index and the label ``"solve dem: assembly"``.
 
     Returns
     -------
@@ -1152,7 +1156,11 @@ def run_case(case: Case, methods=None, progress=None) -> CaseResult:
     for k, m in enumerate(methods):
         report(steps[2 + k], 2 + k, total)
         t0 = time.perf_counter()
-        res = METHODS[m](case, packing, contacts)
+        # a method taking ``progress`` reports its stages (assembly, solve, ...) under the same step index
+        stages = {}
+        if progress is not None and "progress" in inspect.signature(METHODS[m]).parameters:
+            stages["progress"] = (lambda label, k=k: report(f"{steps[2 + k]}: {label}", 2 + k, total))
+        res = METHODS[m](case, packing, contacts, **stages)
         seconds[m] = time.perf_counter() - t0
         out.results[m] = res
         key = np.packbits(np.asarray(res.removed, dtype=bool)).tobytes()

@@ -211,8 +211,8 @@ def _generator(kind: str):
     raise ParameterError(f"pack: kind {kind!r} is not available in this version of grainpolar.generate")
 
 
-def _call_generator(fn, args):
-    """Call a generator with the options its signature accepts."""
+def _call_generator(fn, args, progress=None):
+    """Call a generator with the options its signature accepts (and ``progress`` where it takes one)."""
     params = inspect.signature(fn).parameters
     lattice = not args.kind.startswith("random")
     if not lattice and (args.n is None or args.box is None):
@@ -270,6 +270,8 @@ def _call_generator(fn, args):
         ignored.append("--n")
     if ignored:
         raise ParameterError(f"pack {args.kind}: option(s) {', '.join(ignored)} do not apply to this kind")
+    if progress is not None and ("progress" in params or accepts_kw):
+        kwargs["progress"] = progress
     try:
         return fn(**kwargs)
     except TypeError as exc:
@@ -280,7 +282,12 @@ def cmd_pack(args) -> int:
     from .io import write_packing
 
     fn = _generator(args.kind)
-    packing = _call_generator(fn, args)
+    bar = _progress(6, args.quiet)  # the jamming's stages (a bar on a terminal only)
+    try:
+        packing = _call_generator(fn, args, progress=None if bar is None else _step_progress(bar))
+    finally:
+        if bar is not None:
+            bar.close()
     write_packing(args.out, packing, format=args.format)
     if not args.quiet:
         print(f"wrote {packing.n} particles ({packing.dim}D) to {args.out}")

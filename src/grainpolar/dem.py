@@ -237,6 +237,7 @@ def solve_dem(
     solver: str = "auto",
     rattlers: str = "remove",
     rtol: float = 1e-10,
+    progress=None,
 ) -> DemResult:
     """Solve the exact linear static DEM problem.
 
@@ -255,12 +256,17 @@ def solve_dem(
         What to do with particles without contacts and clusters without supports.
     rtol : float
         Relative residual target of iterative solvers.
+    progress : callable, optional
+        ``progress(stage)`` when each stage starts: ``"boundary"``,
+        ``"assembly"``, ``"constraints"``, ``"solve"``, ``"post"`` (the
+        stages of ``timings``).  Nothing is printed.
 
     Returns
     -------
     DemResult
     """
-    return _solve(packing, contacts, springs, supports, [loads], side_tolerance, solver, rattlers, rtol)[0]
+    return _solve(packing, contacts, springs, supports, [loads], side_tolerance, solver, rattlers, rtol,
+                  progress)[0]
 
 
 def solve_dem_cases(
@@ -299,7 +305,9 @@ def solve_dem_cases(
     return _solve(packing, contacts, springs, supports, list(load_cases), side_tolerance, solver, rattlers, rtol)
 
 
-def _solve(packing, contacts, springs, supports, load_cases, side_tolerance, solver, rattlers, rtol) -> list[DemResult]:
+def _solve(packing, contacts, springs, supports, load_cases, side_tolerance, solver, rattlers, rtol,
+           progress=None) -> list[DemResult]:
+    stage = progress if progress is not None else (lambda name: None)
     if rattlers not in ("remove", "error"):
         msg = f"rattlers must be 'remove' or 'error', got {rattlers!r}"
         raise ParameterError(msg)
@@ -308,6 +316,7 @@ def _solve(packing, contacts, springs, supports, load_cases, side_tolerance, sol
     d = packing.dim
     ndof = dofs_per_particle(d)
     nd = packing.n * ndof
+    stage("boundary")
     t0 = time.perf_counter()
     cdofs, cvals = constraints(packing, supports, side_tolerance)
     constrained = np.zeros(nd, dtype=bool)
@@ -330,6 +339,7 @@ def _solve(packing, contacts, springs, supports, load_cases, side_tolerance, sol
     timings["boundary"] = time.perf_counter() - t0
 
     # the system over the kept particles (contacts never touch removed ones)
+    stage("assembly")
     t0 = time.perf_counter()
     sub = packing.subset(keep_rows) if drop.any() else packing
     new_index = new_index_of(keep_rows, packing.n)
@@ -340,6 +350,7 @@ def _solve(packing, contacts, springs, supports, load_cases, side_tolerance, sol
     K, pattern = assemble_stiffness(sub, sub_contacts, springs, stiffness=Kc[keep_c], spring_form=True)
     timings["assembly"] = time.perf_counter() - t0
 
+    stage("constraints")
     t0 = time.perf_counter()
     u_c = np.zeros(nd)
     u_c[cdofs] = cvals
@@ -350,14 +361,18 @@ def _solve(packing, contacts, springs, supports, load_cases, side_tolerance, sol
     near_null = rigid_body_modes(sub.centres)
     near_null[cm] = 0.0
     timings["constraints"] = time.perf_counter() - t0
+    stage("solve")  # the solver's setup (factor, hierarchy) is part of the first solve
     prepared = PreparedSolver(K, solver, d, near_null, rtol)
     results = []
     for k, f in enumerate(fs):
         # f - K u_c on the free DOFs, diag * u_c on the prescribed ones: only f changes
         rhs = rhs0 + np.where(cm, 0.0, f[kept_dofs] - f0)
+        if k:
+            stage("solve")
         x, info = prepared.solve(rhs)
         if k == len(fs) - 1:
             del prepared, K  # the hierarchy or factor goes before the last post stage (peak memory)
+        stage("post")
         results.append(_post_case(x, info, rhs, f, dict(timings), packing, contacts, springs, Kc, drop, constrained,
                                   u_c, kept_dofs, cm, rtol, t_start))
     return results

@@ -811,7 +811,7 @@ def _random_positions(lengths: np.ndarray, a: np.ndarray, rng: np.random.Generat
 
 
 def _grow(
-    system: _SoftSystem, X: np.ndarray, lns: float, lns_max: float, pressure: float, max_iter: int
+    system: _SoftSystem, X: np.ndarray, lns: float, lns_max: float, pressure: float, max_iter: int, on_iter=None
 ) -> tuple:
     """Grow the particles under a small imposed pressure until the packing jams.
 
@@ -836,6 +836,8 @@ def _grow(
         Imposed mean relative overlap p (dimensionless).
     max_iter : int
         Iteration budget.
+    on_iter : callable, optional
+        ``on_iter(iterations)`` after every iteration (progress).
 
     Returns
     -------
@@ -871,6 +873,8 @@ def _grow(
 
     def converged(z, h, g):
         count[0] += 1
+        if on_iter is not None:
+            on_iter(count[0])
         if lns0 + z[-1] / root_n >= lns_max:
             return True
         if count[0] % _PLATEAU_WINDOW == 0:
@@ -887,12 +891,12 @@ def _grow(
     return z[:-1].reshape(dim, n).copy(), min(lns0 + z[-1] / root_n, lns_max), it
 
 
-def _settle(system: _SoftSystem, X: np.ndarray, s: float, overlap: float, max_iter: int) -> tuple:
+def _settle(system: _SoftSystem, X: np.ndarray, s: float, overlap: float, max_iter: int, on_iter=None) -> tuple:
     """Minimise E over the positions at fixed radii until no relative overlap exceeds ``overlap``.
 
     Also stops when the net forces balance (the packing is jammed at this
     size and its overlaps cannot be relaxed) or after ``max_iter``
-    iterations.
+    iterations.  ``on_iter(iterations)`` is called after every iteration.
 
     Returns
     -------
@@ -918,6 +922,8 @@ def _settle(system: _SoftSystem, X: np.ndarray, s: float, overlap: float, max_it
 
     def converged(z, e, g):
         state["iteration"] += 1
+        if on_iter is not None:
+            on_iter(state["iteration"])
         if e <= e_floor:
             return True
         # Many small overlaps can hold more energy than one large one: look
@@ -931,7 +937,12 @@ def _settle(system: _SoftSystem, X: np.ndarray, s: float, overlap: float, max_it
     return X, it, system.max_overlap(X, s)
 
 
-def _jam(system: _SoftSystem, X: np.ndarray, lns_target: float, overlap: float, max_iter: int) -> tuple:
+#: Iterations between two progress reports of the jamming.
+_PROGRESS_EVERY = 20
+
+
+def _jam(system: _SoftSystem, X: np.ndarray, lns_target: float, overlap: float, max_iter: int,
+         progress=None) -> tuple:
     """Grow the packing to jamming (or to ``lns_target``) and relax its overlaps.
 
     Jammed mode (``lns_target = inf``): for each pressure of ``_PRESSURES``,
@@ -939,7 +950,10 @@ def _jam(system: _SoftSystem, X: np.ndarray, lns_target: float, overlap: float, 
     by ``_UNLOAD`` times the pressure (about twice the mean overlap, which
     takes the packing just below its jamming point) and settle at that size.
     Target mode: grow under the first pressure up to ``lns_target`` and
-    settle there.
+    settle there.  ``progress(label, index, total)`` (optional) is called at
+    the start of each grow and settle stage (``index`` of ``total`` stages)
+    and every :data:`_PROGRESS_EVERY` iterations within one (the label then
+    counts the iterations).
 
     Returns
     -------
@@ -952,14 +966,31 @@ def _jam(system: _SoftSystem, X: np.ndarray, lns_target: float, overlap: float, 
     # Settling normally takes some tens of iterations; keep a reserve for it.
     reserve = max(1, max_iter // 5)
     pressures = _PRESSURES if math.isinf(lns_target) else _PRESSURES[:1]
+    total = 2 * len(pressures)
+
+    def stage(index, label):
+        if progress is None:
+            return None
+        progress(label, index, total)
+
+        def on_iter(it):
+            if it % _PROGRESS_EVERY == 0:
+                progress(f"{label}: {used + it} iterations", index, total)
+
+        return on_iter
+
     lns, worst = 0.0, math.inf
-    for p in pressures:
+    for k, p in enumerate(pressures):
         if lns_target > 0.0:  # else the start is already at the target fraction
-            X, lns, it = _grow(system, X, lns, lns_target, p, max(1, max_iter - used - reserve))
+            tick = stage(2 * k, f"jamming: grow at p={p:g}")
+            X, lns, it = _grow(system, X, lns, lns_target, p, max(1, max_iter - used - reserve), tick)
             used += it
         lns = lns_target if math.isfinite(lns_target) else lns - _UNLOAD * p
-        X, it, worst = _settle(system, X, math.exp(lns), _SETTLE_OVERLAP * overlap, max(1, max_iter - used))
+        tick = stage(2 * k + 1, f"jamming: settle at p={p:g}")
+        X, it, worst = _settle(system, X, math.exp(lns), _SETTLE_OVERLAP * overlap, max(1, max_iter - used), tick)
         used += it
+    if progress is not None:
+        progress(f"jammed: {used} iterations", total, total)
     return X, lns, worst
 
 
@@ -992,6 +1023,7 @@ def random_packing(
     workers: int | None = None,
     init: str = "random",
     vacancies: float | None = None,
+    progress=None,
 ) -> Packing:
     """A dense random packing of ``n`` disks (2D) or spheres (3D) in a box with rigid walls.
 
@@ -1046,6 +1078,12 @@ def random_packing(
         ``init="hex"`` only: smallest fraction of the lattice sites left
         empty, in [0, 0.5) (default 0.03); the realised fraction is
         ``1 - N / len(hexagonal_sites(n, box, vacancies))``, a little more.
+    progress : callable, optional
+        ``progress(label, index, total)``: at the start of each of the
+        jamming's stages (grow and settle per pressure: ``index`` of
+        ``total`` stages done) and every few tens of iterations within one
+        (the label counts the iterations).  The library prints nothing; the
+        CLI draws a bar from it.  The result does not depend on it.
 
     Returns
     -------
@@ -1137,7 +1175,7 @@ def random_packing(
     pool = ThreadPoolExecutor(workers) if workers > 1 else None
     try:
         system = _SoftSystem(L, a, _SKIN, pool)
-        X, lns, worst = _jam(system, X, lns_target, overlap, max_iter)
+        X, lns, worst = _jam(system, X, lns_target, overlap, max_iter, progress)
     finally:
         if pool is not None:
             pool.shutdown()

@@ -279,8 +279,9 @@ def test_progress_and_method_registry(folder, monkeypatch):
     case = load_case(write(folder, HEAD + PRESSURE + '[solve]\nmethods = ["dem", "fake"]\n'))
     r = run_case(case, progress=lambda label, k, n: calls.append((label, k, n)))
     assert list(r.results) == ["dem", "fake"]
-    assert calls == [(s, k, 4) for k, s in enumerate(case_steps(case))] + [("done", 4, 4)]
-    assert [c[0] for c in calls[:4]] == ["read packing", "contacts", "solve dem", "solve fake"]
+    steps = [c for c in calls if ": " not in c[0]]  # the DEM's stages ("solve dem: assembly") come between
+    assert steps == [(s, k, 4) for k, s in enumerate(case_steps(case))] + [("done", 4, 4)]
+    assert [c[0] for c in steps[:4]] == ["read packing", "contacts", "solve dem", "solve fake"]
     np.testing.assert_array_equal(r.results["dem"].movements, r.results["fake"].movements)
     with pytest.raises(CaseError, match="unknown method 'nope'.*known methods: dem"):
         run_case(case, methods=["nope"])
