@@ -132,3 +132,23 @@ def test_mesh_round_trip(case, tmp_path, order, cell_type):
 def test_mesh_needs_an_mfem_result(case, tmp_path):
     with pytest.raises(ParameterError, match="MFEM"):
         write_mesh_vtu(tmp_path / "m.vtu", case[2]["dem"])
+
+
+def test_vtu_arrays_compressed_at_the_fast_zlib_level(case, tmp_path, monkeypatch):
+    """Float64 fields hardly compress: level 1 costs about half of meshio's default 6 for 1 % more bytes."""
+    import zlib
+
+    import meshio.vtu._vtu as vtu
+
+    from grainpolar.io import vtk
+
+    P, C, results = case
+    levels = []
+    real = zlib.compress
+    monkeypatch.setattr(zlib, "compress", lambda data, level=None: levels.append(level) or real(data, level or 6))
+    path = write_particles_vtu(tmp_path / "p.vtu", P, results)
+    assert levels and set(levels) == {vtk.VTU_ZLIB_LEVEL} == {1}
+    assert vtu.zlib is zlib  # meshio's module is restored
+    assert 'compressor="vtkZLibDataCompressor"' in path.read_text()[:2000]
+    m = meshio.read(path)
+    assert np.array_equal(m.point_data["dem_displacement"][:, :2], results["dem"].movements[:, :2])

@@ -110,12 +110,41 @@ def _vtu_path(path) -> Path:
     return path
 
 
+#: zlib level of the ``.vtu`` arrays: 1 instead of meshio's default 6.  The arrays are float64 fields, whose
+#: mantissas do not compress: at 1e5 disks level 6 made the files 1 % smaller than level 1 and took 60 %
+#: longer (and 5x longer than uncompressed, which makes them 1.8x bigger: the zero padding of 2D vectors).
+VTU_ZLIB_LEVEL = 1
+
+
+class _Zlib:
+    """meshio's ``zlib`` with a chosen level (meshio calls ``zlib.compress(block)``, level 6)."""
+
+    def __init__(self, module, level: int):
+        self._module, self._level = module, level
+
+    def compress(self, data):
+        return self._module.compress(data, self._level)
+
+    def __getattr__(self, name):
+        return getattr(self._module, name)
+
+
 def _write(path: Path, mesh) -> None:
+    import zlib
+
+    import meshio.vtu._vtu as vtu  # its writer compresses through the module attribute ``zlib``
+
+    patched = getattr(vtu, "zlib", None) is zlib
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        mesh.write(path, file_format="vtu")
+        if patched:
+            vtu.zlib = _Zlib(zlib, VTU_ZLIB_LEVEL)
+        mesh.write(path, file_format="vtu")  # binary, zlib-compressed (meshio's defaults)
     except OSError as exc:
         raise OutputError(f"{path}: cannot write ({exc})") from exc
+    finally:
+        if patched:
+            vtu.zlib = zlib
 
 
 def write_particles_vtu(path, packing, results: dict | None = None) -> Path:
