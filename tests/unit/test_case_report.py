@@ -324,3 +324,15 @@ def test_force_balance_table(out2d):
     dem = rows[0]
     assert dem["applied load [force]"] == pytest.approx(75.0 * 1.5)
     assert dem["reaction / load"] == pytest.approx(1.0, rel=1e-6)  # the DEM is in equilibrium
+
+
+def test_field_captions_name_their_field_whole(out2d):
+    """A caption is the field's label less its sign note; the couple stress's formula was cut at its '('."""
+    data = ReportData.load(out2d)
+    figs = F.fig_fields(data)
+    caps = {f.name: f.caption for f in figs}
+    for f in figs:
+        F._plt().close(f.fig)
+    assert caps["field_couple"].startswith(r"couple stress $|m| = (m_{xz}^2+m_{yz}^2)^{1/2}$ (")
+    assert caps["field_sxx"].startswith(r"normal stress $\sigma_{xx}$ (particles")  # "(tension +)" dropped
+    assert all(c.count("$") % 2 == 0 for c in caps.values())

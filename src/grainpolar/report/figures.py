@@ -341,8 +341,9 @@ def fig_fields(data) -> list[Figure]:
     for key, label, kind, get in quantities(data, normal):
         panels = {method_label(k): get(m)[view.rows] for k, m in data.results.items()}
         diverging = False if key == "couple" else None
-        out.append(comparison(data, view, panels, label, _units(data, kind), f"field_{key}",
-                              f"{label.split(' (')[0]}", diverging))
+        # the caption drops a trailing sign note "(tension +)", never a parenthesis inside the math
+        caption = label.rsplit(" (", 1)[0] if label.endswith("+)") else label
+        out.append(comparison(data, view, panels, label, _units(data, kind), f"field_{key}", caption, diverging))
     return out
 
 
