@@ -1,6 +1,8 @@
 """Reproduces issue 13's stall: gravity then a rigid footing on a random_disks packing.
 
-python benchmarks/stepping_gravity_stall.py CASE N [TANGENT_FLOOR] [MAX_ITER]
+python benchmarks/stepping_gravity_stall.py CASE N [TANGENT_FLOOR] [MAX_ITER] [PRESTRESS] [FOOTING_STEPS]
+PRESTRESS: 1 solves the gravity stage with the linear law (Stage(law="linear")), then switches the law on;
+0 (default) reproduces the stall.
 CASE: a (tension=False), b (tension=False, friction 0.5), c (friction 0.5, rolling 0.1),
 d (all three), l (linear law, the baseline that converges). Prints step, stage, iterations, cuts, residual, sliding, open, rolling, load.
 """
@@ -20,8 +22,14 @@ kw = dict(a=dict(tension=False), b=dict(tension=False, friction=0.5), c=dict(fri
           d=dict(tension=False, friction=0.5, rolling=0.1), l={})[case]
 law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), **kw)
 sup = [Support({"ux": 0.0, "uy": 0.0}, side="bottom"), Support({"ux": 0.0}, side="left"), Support({"ux": 0.0}, side="right")]
-st = [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=sup),
-      Stage(4, supports=sup, footing=RigidFooting(0.002 * L, side="top", start=0, stop=L / 4))]
+pre = len(sys.argv) > 5 and sys.argv[5] == "1"
+nf = int(sys.argv[6]) if len(sys.argv) > 6 else 4
+st = [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=sup, law="linear" if pre else None),
+      Stage(nf, supports=sup, footing=RigidFooting(0.002 * L, side="top", start=0, stop=L / 4))]
 t = time.time()
 res = solve_steps(p, c, law, st, rtol=1e-8, max_iter=int(sys.argv[4]) if len(sys.argv) > 4 else 40, tangent_floor=float(sys.argv[3]) if len(sys.argv) > 3 else 1e-9, progress=lambda r: print(r["step"], r["stage"], r["iterations"], r["cuts"], f'{r["residual"]:.1e}', r["sliding"], r["open"], r["rolling"], f'{r["load"]:.4g}', flush=True))
+T = res.table
+if len(T):
+    bal = np.abs(T["work"] - T["stored_energy"] - T["dissipated_energy"]) / np.abs(T["work"]).max()
+    print("max |work - stored - dissipated| / max work:", f"{bal.max():.2e}", "max residual", f"{T['residual'].max():.1e}")
 print("stopped:", res.stopped, "removed", res.removed.sum(), "time", time.time() - t)

@@ -198,3 +198,47 @@ def test_a_particle_without_contacts_on_a_support_is_removed_not_singular():
     assert res.removed.tolist() == [False, False, True]
     weight = 1.0 * 10.0 * np.pi  # the upper disk's, carried by the one contact
     assert res.forces[0, 1] == pytest.approx(-weight, rel=1e-10)
+
+
+def _column_of_three():
+    """Disk 1 between two held disks 0 (below) and 2 (above), loaded by its weight."""
+    p = Packing(np.array([[0.0, 0.0], [0.0, 2.0], [0.0, 4.0]]), np.ones(3))
+    c = gp.contacts_from_pairs(p, [0, 1], [1, 2])
+    sup = [Support({"ux": 0.0, "uy": 0.0, "rot": 0.0}, particles=np.array([0, 2]))]
+    return p, c, sup
+
+
+def test_prestressed_stage_switches_the_law_on_and_releases_the_tension():
+    """Stage(law="linear"): the linear state (lower contact pressed by W/2, upper pulled by W/2), then
+    tension=False switched on: the upper contact opens, its W/2 is released and the lower carries W.
+
+    Energies (closed form): linear stage W^2/(4 k_n); the opened contact's tension energy
+    W^2/(8 k_n) is lost at the switch; the release does 3 W^2/(8 k_n); stored at the end W^2/(2 k_n).
+    """
+    p, c, sup = _column_of_three()
+    W = 1.0 * 10.0 * np.pi
+    law = ContactLaw(gp.Springs(KN, KS, GT), tension=False)
+    stages = [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=sup, law="linear", release=3), Stage(1, supports=sup)]
+    res = solve_steps(p, c, law, stages, rtol=1e-12, min_contacts=1)
+    T = res.table
+    assert res.stopped is None and len(T) == 2 + 3 + 1
+    assert T["open"].tolist() == [0, 0, 1, 1, 1, 1] and T["stage"].tolist() == [0] * 5 + [1]
+    # the linear stage: both springs share the weight
+    assert T["stored_energy"][1] == pytest.approx(W**2 / (4 * KN), rel=1e-10)
+    assert res.movements[1, 1] == pytest.approx(-W / KN, rel=1e-10)
+    assert res.forces[0, 1] == pytest.approx(-W, rel=1e-10) and res.forces[1, 1] == 0.0
+    assert T["opening_loss"][-1] == pytest.approx(W**2 / (8 * KN), rel=1e-10)
+    assert T["work"][-1] == pytest.approx(5 * W**2 / (8 * KN), rel=1e-10)
+    assert T["stored_energy"][-1] == pytest.approx(W**2 / (2 * KN), rel=1e-10)
+    np.testing.assert_allclose(T["work"], T["stored_energy"] + T["dissipated_energy"], rtol=1e-10)
+    # the same end state as the contact law from the stress-free state (path-independent here)
+    direct = solve_steps(p, c, law, [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=sup), Stage(1, supports=sup)],
+                         rtol=1e-12, min_contacts=1)
+    np.testing.assert_allclose(direct.movements, res.movements, atol=1e-12 * W / KN)
+
+
+def test_stage_law_and_release_are_checked():
+    with pytest.raises(gp.errors.ParameterError, match="stage law: expected None"):
+        Stage(1, law="elastic")
+    with pytest.raises(gp.errors.ParameterError, match="stage release: expected an integer >= 1"):
+        Stage(1, law="linear", release=0)

@@ -136,6 +136,8 @@ class _System:
         self.packing = packing.subset(keep_rows) if keep_rows.size < packing.n else packing
         self.contacts = self.contacts_full.renumber(self.new_index) if keep_rows.size < packing.n else contacts
         self.law = law.bind(self.packing, self.contacts)
+        self.linear_law = ContactLaw(law.springs).bind(self.packing, self.contacts)
+        self.active = self.law  # the law of the stage being solved
         self.ndof = dofs_per_particle(packing.dim)
         self.kept_dofs = (keep_rows[:, None] * self.ndof + np.arange(self.ndof)).ravel()
         self.solver = TangentSolver(self.contacts, self.packing.n, self.packing.centres, solver)
@@ -146,8 +148,8 @@ class _System:
     def evaluate(self, state_n: ContactState, U: np.ndarray):
         """State, forces, tangent and ``B^T F`` at movements U from the converged state."""
         D = relative_movements(self.contacts, U.reshape(-1, self.ndof))
-        new, Kl = update_local(self.law, state_n, self.law.to_local(D) - state_n.total)
-        F = self.law.to_global(new.forces)
+        new, Kl = update_local(self.active, state_n, self.active.to_local(D) - state_n.total)
+        F = self.active.to_global(new.forces)
         zero = np.zeros(U.size)
         P = -out_of_balance(self.packing, self.contacts, F, zero).ravel()
         return new, F, Kl, P
@@ -160,7 +162,7 @@ class _System:
 
     def _factor(self, new, Kl, cm, r, du_c=None):
         symmetric = not (new.sliding.any() or new.rolling.any() or new.twisting.any())
-        Kg = self.law.tangent_to_global(_floor(self.law, new, Kl, self.floor))
+        Kg = self.active.tangent_to_global(_floor(self.active, new, Kl, self.floor))
         return self.solver.factor(Kg, symmetric, cm, r, du_c)
 
     def _cap(self, du0, du_c):
@@ -367,7 +369,98 @@ def solve_steps(
     stopped = None
     step_no = 0
 
+    def ramp(s_idx, n_steps, max_cuts, f_at, uc_at, cm, stage, record):
+        """Steps t = 1/n_steps .. 1 (halved on failure); False when the run stopped."""
+        nonlocal cur, f_prev, step_no, limit, stopped
+        t, dt_nom = 0.0, 1.0 / n_steps
+        dt = dt_nom
+        dt_min = dt_nom / 2**max_cuts
+        cuts = 0
+        while t < 1.0 - 1e-12:
+            dt = min(dt, 1.0 - t)
+            t_new = 1.0 if 1.0 - (t + dt) < 1e-12 else t + dt
+            f_ext = f_at(t_new)
+            uc = uc_at(t_new)
+            t0 = time.perf_counter()
+            try:
+                new = sysm.step(cur, f_ext, cm, uc)
+            except _StepFailed as exc:
+                if dt / 2 < dt_min * (1 - 1e-9):
+                    lf, ld, dc = record(t, None, None)
+                    reason = f"stage {s_idx}, load factor {lf:.6g}: {exc} after {cuts} cut(s)"
+                    if dc:
+                        stopped = reason
+                    else:
+                        limit = {"stage": s_idx, "load_factor": lf, "load": ld, "step": step_no, "reason": reason}
+                        stopped = "limit point: " + reason
+                    log.info("stepping stopped: %s", stopped)
+                    return False
+                dt /= 2
+                cuts += 1
+                continue
+            # energies: work of the loads on free DOFs and of the reactions on prescribed ones
+            A_old = np.where(cm, cur.P, f_prev)
+            A_new = np.where(cm, new.P, f_ext)
+            energy["work"] += 0.5 * float((A_old + A_new) @ (new.U - cur.U))
+            diss = dissipation(sysm.active, cur.state, new.state)
+            for k in ("friction", "rolling", "twisting", "opening"):
+                energy[k] += float(diss[k].sum())
+            stored = float(stored_energy(sysm.active, new.state).sum())
+            lf, load, settlement = record(t_new, new, f_ext)
+            step_no += 1
+            row = dict(
+                step=step_no, stage=s_idx, load_factor=lf, settlement=settlement, load=load,
+                iterations=new.iterations, residual=new.residual, sliding=int(new.state.sliding.sum()),
+                open=int(new.state.open.sum()), rolling=int(new.state.rolling.sum()),
+                twisting=int(new.state.twisting.sum()), cuts=cuts, work=energy["work"], stored_energy=stored,
+                dissipated_energy=energy["friction"] + energy["rolling"] + energy["twisting"] + energy["opening"],
+                friction_dissipation=energy["friction"], rolling_dissipation=energy["rolling"],
+                twisting_dissipation=energy["twisting"], opening_loss=energy["opening"],
+                seconds=time.perf_counter() - t0,
+            )
+            table.append(**row)
+            if progress is not None:
+                progress(row)
+            log.debug("step %d (stage %d, t = %.4g): %d iterations, residual %.1e", step_no, s_idx, t_new,
+                      new.iterations, new.residual)
+            cur, f_prev, t = new, f_ext, t_new
+            if keep_movements:
+                history.append(_expand(cur.U, kd, packing.n, ndof))
+            if cuts and dt < dt_nom:
+                dt = min(2 * dt, dt_nom)
+            cuts = 0
+        return True
+
+
+    def _release(s_idx, stage, f_end, cm, uc, record):
+        """Switch the contact law on from the linear state and release the forces it removes."""
+        nonlocal cur, f_prev
+        lin = cur.state
+        start = ContactState(total=lin.total, plastic=np.zeros_like(lin.plastic), forces=lin.forces,
+                             open=lin.open, sliding=lin.sliding, rolling=lin.rolling, twisting=lin.twisting)
+        sysm.active = sysm.law
+        mapped, _ = update_local(sysm.law, start, np.zeros_like(lin.total))
+        F = sysm.law.to_global(mapped.forces)
+        P = -out_of_balance(sysm.packing, sysm.contacts, F, np.zeros(cur.U.size)).ravel()
+        # the switch moves nothing: what the contacts lose is dissipated there (the trapezoidal rule is exact
+        # for the cones; the tension energy of the contacts that open goes to the opening loss)
+        diss = dissipation(sysm.law, start, mapped)
+        lost = float(stored_energy(sysm.linear_law, lin).sum() - stored_energy(sysm.law, mapped).sum())
+        for k in ("friction", "rolling", "twisting"):
+            energy[k] += float(diss[k].sum())
+            lost -= float(diss[k].sum())
+        energy["opening"] += lost
+        f_rel = np.where(cm, 0.0, P - f_end)
+        cur = _Converged(cur.U, mapped, F, P, 0, 0.0)
+        f_prev = f_end + f_rel
+        log.info("stage %d: contact law switched on, %d open, %d sliding, %d rolling; out-of-balance %.2e released in "
+                 "%d sub-steps", s_idx, int(mapped.open.sum()), int(mapped.sliding.sum()), int(mapped.rolling.sum()),
+                 float(np.linalg.norm(f_rel)), stage.release)
+        return ramp(s_idx, stage.release, stage.max_cuts, lambda t: f_end + (1.0 - t) * f_rel, lambda t: uc, cm,
+                    stage, lambda t, new, f: record(1.0, new, f))
+
     for s_idx, stage in enumerate(stages):
+        sysm.active = sysm.linear_law if stage.law == "linear" else sysm.law
         f_stage = _stage_loads(packing, stage, drop)[kd]
         cdofs, cvals = constraints(packing, stage.supports, side_tolerance)
         target = np.zeros(packing.n * ndof)
@@ -393,72 +486,33 @@ def solve_steps(
         fsum = float(np.abs(f_stage).sum())
         resultant = float(np.linalg.norm(f_stage.reshape(-1, ndof)[:, : packing.dim].sum(axis=0)))
         base_settlement = footing_settlement
-        t, dt_nom = 0.0, 1.0 / stage.steps
-        dt = dt_nom
-        dt_min = dt_nom / 2**stage.max_cuts
-        cuts = 0
-        while t < 1.0 - 1e-12:
-            dt = min(dt, 1.0 - t)
-            t_new = 1.0 if 1.0 - (t + dt) < 1e-12 else t + dt
-            f_ext = f_base + stage.factor * t_new * f_stage
-            uc = np.where(cm, u_from + t_new * (u_to - u_from), 0.0)
-            t0 = time.perf_counter()
-            try:
-                new = sysm.step(cur, f_ext, cm, uc)
-            except _StepFailed as exc:
-                if dt / 2 < dt_min * (1 - 1e-9):
-                    reason = f"stage {s_idx}, load factor {stage.factor * t:.6g}: {exc} after {cuts} cut(s)"
-                    if displacement_control:
-                        stopped = reason
-                    else:
-                        limit = {"stage": s_idx, "load_factor": stage.factor * t, "load": stage.factor * t * resultant,
-                                 "step": step_no, "reason": reason}
-                        stopped = "limit point: " + reason
-                    log.info("stepping stopped: %s", stopped)
-                    break
-                dt /= 2
-                cuts += 1
-                continue
-            # energies: work of the loads on free DOFs and of the reactions on prescribed ones
-            A_old = np.where(cm, cur.P, f_prev)
-            A_new = np.where(cm, new.P, f_ext)
-            energy["work"] += 0.5 * float((A_old + A_new) @ (new.U - cur.U))
-            diss = dissipation(sysm.law, cur.state, new.state)
-            for k in ("friction", "rolling", "twisting", "opening"):
-                energy[k] += float(diss[k].sum())
-            stored = float(stored_energy(sysm.law, new.state).sum())
+
+        def record(t_new, new, f_ext, stage=stage, f_stage=f_stage, fsum=fsum, resultant=resultant,
+                   base_settlement=base_settlement, displacement_control=displacement_control):
+            nonlocal footing_settlement
+            lf = stage.factor * t_new
+            if new is None:
+                return lf, lf * resultant, displacement_control
             if stage.footing is not None:
                 footing_settlement = base_settlement + t_new * stage.footing.settlement
-                settlement = footing_settlement
                 load = float(-f_sign * (new.P[fnormal] - f_ext[fnormal]).sum())
-            else:
-                settlement = float(f_stage @ new.U) / fsum if fsum > 0 else footing_settlement
-                load = stage.factor * t_new * resultant
-            step_no += 1
-            row = dict(
-                step=step_no, stage=s_idx, load_factor=stage.factor * t_new, settlement=settlement, load=load,
-                iterations=new.iterations, residual=new.residual, sliding=int(new.state.sliding.sum()),
-                open=int(new.state.open.sum()), rolling=int(new.state.rolling.sum()),
-                twisting=int(new.state.twisting.sum()), cuts=cuts, work=energy["work"], stored_energy=stored,
-                dissipated_energy=energy["friction"] + energy["rolling"] + energy["twisting"] + energy["opening"],
-                friction_dissipation=energy["friction"], rolling_dissipation=energy["rolling"],
-                twisting_dissipation=energy["twisting"], opening_loss=energy["opening"],
-                seconds=time.perf_counter() - t0,
-            )
-            table.append(**row)
-            if progress is not None:
-                progress(row)
-            log.debug("step %d (stage %d, t = %.4g): %d iterations, residual %.1e", step_no, s_idx, t_new,
-                      new.iterations, new.residual)
-            cur, f_prev, t = new, f_ext, t_new
-            if keep_movements:
-                history.append(_expand(cur.U, kd, packing.n, ndof))
-            if cuts and dt < dt_nom:
-                dt = min(2 * dt, dt_nom)
-            cuts = 0
-        if stopped is not None:
+                return lf, load, footing_settlement
+            settlement = float(f_stage @ new.U) / fsum if fsum > 0 else footing_settlement
+            return lf, lf * resultant, settlement
+
+        def f_at(t, f_base=f_base, stage=stage, f_stage=f_stage):
+            return f_base + stage.factor * t * f_stage
+
+        def uc_at(t, cm=cm, u_from=u_from, u_to=u_to):
+            return np.where(cm, u_from + t * (u_to - u_from), 0.0)
+
+        if not ramp(s_idx, stage.steps, stage.max_cuts, f_at, uc_at, cm, stage, record):
             break
         f_base = f_base + stage.factor * f_stage
+        later = any(st.law is None for st in stages[s_idx + 1:])
+        if stage.law == "linear" and later and not law.linear:
+            if not _release(s_idx, stage, f_base, cm, uc_at(1.0), record):
+                break
 
     forces = np.zeros((contacts.n, ndof))
     keep_c = (sysm.new_index[contacts.i] >= 0) & (sysm.new_index[contacts.j] >= 0)

@@ -149,6 +149,24 @@ class Stage:
     max_cuts : int
         How many times a step may be halved when it does not converge.
     name : str, optional
+    law : {None, "linear"}
+        ``None`` (default): the stage is solved with the contact law of
+        :func:`~grainpolar.stepping.solve_steps`.  ``"linear"``: a pre-stressing
+        (geostatic) stage, solved with the linear springs of that law (tension
+        allowed, no sliding or rolling), as implicit DEM/FEM codes compute the
+        initial stresses.  From the stress-free state every Coulomb and rolling
+        limit is proportional to a normal force that starts at zero, so the
+        first steps of a nonlinear gravity stage are homogeneous in the load and
+        step cutting cannot help Newton; the linear stage avoids that.  When a
+        later stage uses the contact law, the law is switched on at the end of
+        this stage: the linear state is mapped onto the law's limits (contacts
+        in tension open at once, shear and moments above their cones return to
+        them) and the forces this removes are released in ``release`` equal
+        sub-steps (rows of this stage, load factor at its end) by an
+        out-of-balance load ramped from its full value to zero, so the stage
+        ends in equilibrium under the contact law.
+    release : int
+        Sub-steps of that release (each may be cut), >= 1.
     """
 
     steps: int
@@ -158,6 +176,8 @@ class Stage:
     factor: float = 1.0
     max_cuts: int = 6
     name: str | None = None
+    law: str | None = None
+    release: int = 4
 
     def __post_init__(self):
         if not (isinstance(self.steps, (int, np.integer)) and self.steps >= 1):
@@ -165,6 +185,12 @@ class Stage:
             raise ParameterError(msg)
         if not (isinstance(self.max_cuts, (int, np.integer)) and self.max_cuts >= 0):
             msg = f"stage max_cuts: expected an integer >= 0, got {self.max_cuts!r}"
+            raise ParameterError(msg)
+        if self.law not in (None, "linear"):
+            msg = f"stage law: expected None (the contact law) or 'linear', got {self.law!r}"
+            raise ParameterError(msg)
+        if not (isinstance(self.release, (int, np.integer)) and self.release >= 1):
+            msg = f"stage release: expected an integer >= 1, got {self.release!r}"
             raise ParameterError(msg)
         if not math.isfinite(float(self.factor)):
             msg = f"stage factor: expected a finite number, got {self.factor!r}"
