@@ -134,21 +134,21 @@ def test_mesh_needs_an_mfem_result(case, tmp_path):
         write_mesh_vtu(tmp_path / "m.vtu", case[2]["dem"])
 
 
-def test_vtu_arrays_compressed_at_the_fast_zlib_level(case, tmp_path, monkeypatch):
-    """Float64 fields hardly compress: level 1 costs about half of meshio's default 6 for 1 % more bytes."""
-    import zlib
-
-    import meshio.vtu._vtu as vtu
-
-    from grainpolar.io import vtk
+def test_particle_and_contact_arrays_are_appended_raw_once(case, tmp_path):
+    """Binary, uncompressed, each array once: the file is its arrays' bytes plus an XML header."""
+    from grainpolar.io.vtk import particle_fields
 
     P, C, results = case
-    levels = []
-    real = zlib.compress
-    monkeypatch.setattr(zlib, "compress", lambda data, level=None: levels.append(level) or real(data, level or 6))
     path = write_particles_vtu(tmp_path / "p.vtu", P, results)
-    assert levels and set(levels) == {vtk.VTU_ZLIB_LEVEL} == {1}
-    assert vtu.zlib is zlib  # meshio's module is restored
-    assert 'compressor="vtkZLibDataCompressor"' in path.read_text()[:2000]
-    m = meshio.read(path)
-    assert np.array_equal(m.point_data["dem_displacement"][:, :2], results["dem"].movements[:, :2])
+    raw = path.read_bytes()
+    assert b'<AppendedData encoding="raw">' in raw[:20000] and b"compressor" not in raw[:20000]
+    arrays = particle_fields(P, results)
+    payload = P.n * 3 * 8 + P.n * (8 + 8 + 1) + sum(np.asarray(a).nbytes for a in arrays.values())
+    n_arrays = 4 + len(arrays)  # points, connectivity, offsets, types, the fields
+    header = raw.index(b"_", raw.index(b"<AppendedData")) + 1
+    assert len(raw) - header == payload + 8 * n_arrays + len(b"\n</AppendedData>\n</VTKFile>\n")
+    m = meshio.read(path)  # bit for bit
+    assert np.array_equal(m.point_data["mfem_stress"][:, [0, 1, 3, 4]], results["mfem"].stresses[:, :4])
+    assert m.point_data["dem_removed"].dtype == np.int8 and m.point_data["id"].dtype == np.int64
+    c = meshio.read(write_contacts_vtu(tmp_path / "c.vtu", P, C, results))
+    assert np.array_equal(c.cell_data["dem_moment"][0], results["dem"].forces[:, 2])

@@ -1,4 +1,4 @@
-"""ParaView output (VTK XML ``.vtu`` through meshio).
+"""ParaView output (VTK XML ``.vtu``: particles and contacts written directly, meshes through meshio).
 
 Public functions::
 
@@ -13,6 +13,11 @@ components (z = 0 in 2D) and tensors 9, row-major ``T[j, k]`` at ``3 j + k``
 the direction of the branch vector (the face normal), ``s_jk = (1/2V) sum l_j f_k``.
 2D tensors are padded with zeros; the 2D couple stress is the vector
 ``(m13, m23, 0)``.
+
+The particle and contact files hold every array once, binary and
+uncompressed, appended raw after the XML header (:func:`_write_raw`):
+zlib does not shrink float64 fields (5 %) and cost most of the writing
+time at scale.
 
 In ParaView, show the particles with the "Point Gaussian" representation,
 "Scale By Array" = ``radius`` (the points are ``vertex`` cells); colour by
@@ -110,41 +115,77 @@ def _vtu_path(path) -> Path:
     return path
 
 
-#: zlib level of the ``.vtu`` arrays: 1 instead of meshio's default 6.  The arrays are float64 fields, whose
-#: mantissas do not compress: at 1e5 disks level 6 made the files 1 % smaller than level 1 and took 60 %
-#: longer (and 5x longer than uncompressed, which makes them 1.8x bigger: the zero padding of 2D vectors).
-VTU_ZLIB_LEVEL = 1
+_VTK_TYPES = {"f8": "Float64", "f4": "Float32", "i8": "Int64", "i4": "Int32", "i1": "Int8", "u1": "UInt8"}
+#: VTK cell type numbers of the cells written by :func:`_write_raw`.
+_VTK_VERTEX, _VTK_LINE = 1, 3
 
 
-class _Zlib:
-    """meshio's ``zlib`` with a chosen level (meshio calls ``zlib.compress(block)``, level 6)."""
-
-    def __init__(self, module, level: int):
-        self._module, self._level = module, level
-
-    def compress(self, data):
-        return self._module.compress(data, self._level)
-
-    def __getattr__(self, name):
-        return getattr(self._module, name)
+def _little(a: np.ndarray) -> np.ndarray:
+    a = np.asarray(a)
+    if a.dtype.kind == "b":
+        a = a.astype(np.uint8)
+    code = a.dtype.kind + str(a.dtype.itemsize)
+    if code not in _VTK_TYPES:
+        a, code = a.astype(np.float64), "f8"
+    return np.ascontiguousarray(a, dtype=np.dtype(code).newbyteorder("<"))
 
 
-def _write(path: Path, mesh) -> None:
-    import zlib
+def _write_raw(path: Path, points: np.ndarray, cells: np.ndarray, cell_type: int, point_data: dict,
+               cell_data: dict) -> None:
+    """A ``.vtu`` of one cell type with every array appended raw (binary, uncompressed, written once).
 
-    import meshio.vtu._vtu as vtu  # its writer compresses through the module attribute ``zlib``
+    Parameters
+    ----------
+    points : ndarray, shape (N, 3)
+    cells : ndarray of int, shape (C, k)
+        Point indices of each cell (k per cell).
+    cell_type : int
+        The VTK cell type of all cells.
+    point_data, cell_data : dict of str -> ndarray, shape (N,) / (N, m) and (C,) / (C, m)
 
-    patched = getattr(vtu, "zlib", None) is zlib
+    Notes
+    -----
+    Large outputs are bound by writing, not by compressing: the arrays are
+    float64 fields whose mantissas zlib cannot shrink (level 6 saved 5 % of
+    their bytes at 1e5 disks and took most of the time), so they go to the
+    file as they are, each once, behind VTK's ``UInt64`` byte count.
+    """
+    c, k = cells.shape
+    blocks = [("Points", _little(points))]
+    blocks += [("connectivity", _little(cells.astype(np.int64).ravel())),
+               ("offsets", _little(np.arange(1, c + 1, dtype=np.int64) * k)),
+               ("types", _little(np.full(c, cell_type, dtype=np.uint8)))]
+    pd = [(name, _little(a)) for name, a in point_data.items()]
+    cd = [(name, _little(a)) for name, a in cell_data.items()]
+    offsets, pos = {}, 0
+    for name, a in blocks + [("p:" + n, a) for n, a in pd] + [("c:" + n, a) for n, a in cd]:
+        offsets[name] = pos
+        pos += 8 + a.nbytes
+
+    def array(name, key, a):
+        comps = f' NumberOfComponents="{a.shape[1]}"' if a.ndim == 2 else ""  # a scalar array has none
+        code = _VTK_TYPES[a.dtype.kind + str(a.dtype.itemsize)]
+        label = f' Name="{name}"' if name else ""
+        return f'<DataArray type="{code}"{label}{comps} format="appended" offset="{offsets[key]}"/>'
+
+    xml = ['<?xml version="1.0"?>',
+           '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64">',
+           "<UnstructuredGrid>", f'<Piece NumberOfPoints="{points.shape[0]}" NumberOfCells="{c}">',
+           "<Points>", array("", "Points", blocks[0][1]), "</Points>", "<Cells>"]
+    xml += [array(n, n, a) for n, a in blocks[1:]]
+    xml += ["</Cells>", "<PointData>"] + [array(n, "p:" + n, a) for n, a in pd] + ["</PointData>"]
+    xml += ["<CellData>"] + [array(n, "c:" + n, a) for n, a in cd] + ["</CellData>"]
+    xml += ["</Piece>", "</UnstructuredGrid>", '<AppendedData encoding="raw">', "_"]
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        if patched:
-            vtu.zlib = _Zlib(zlib, VTU_ZLIB_LEVEL)
-        mesh.write(path, file_format="vtu")  # binary, zlib-compressed (meshio's defaults)
+        with open(path, "wb") as fh:
+            fh.write("\n".join(xml).encode())
+            for _, a in blocks + pd + cd:
+                fh.write(np.array([a.nbytes], dtype="<u8").tobytes())
+                fh.write(memoryview(a).cast("B") if a.size else b"")
+            fh.write(b"\n</AppendedData>\n</VTKFile>\n")
     except OSError as exc:
         raise OutputError(f"{path}: cannot write ({exc})") from exc
-    finally:
-        if patched:
-            vtu.zlib = zlib
 
 
 def write_particles_vtu(path, packing, results: dict | None = None) -> Path:
@@ -168,12 +209,10 @@ def write_particles_vtu(path, packing, results: dict | None = None) -> Path:
     -----
     The arrays are those of :func:`particle_fields`.
     """
-    import meshio
-
     path = _vtu_path(path)
     data = particle_fields(packing, results)
-    cells = [("vertex", np.arange(packing.n, dtype=np.int64)[:, None])]
-    _write(path, meshio.Mesh(_points(packing.centres), cells, point_data=data))
+    _write_raw(path, _points(packing.centres), np.arange(packing.n, dtype=np.int64)[:, None], _VTK_VERTEX,
+               data, {})
     return path
 
 
@@ -198,21 +237,19 @@ def write_contacts_vtu(path, packing, contacts, results: dict | None = None) -> 
     Path
         Cell data also hold ``gap`` (C,) [length] and ``normal`` (C, 3).
     """
-    import meshio
-
     path = _vtu_path(path)
     d = packing.dim
     m = 3 if d == 2 else 6
-    cdata = {"gap": [np.asarray(contacts.gap, dtype=float)], "normal": [_points(contacts.normal)]}
+    cdata = {"gap": np.asarray(contacts.gap, dtype=float), "normal": _points(contacts.normal)}
     for name, res in (results or {}).items():
         key = method_key(name)
         F = _check(res.forces, f"{name}: forces", (contacts.n, m))
-        cdata[f"{key}_force"] = [_points(F[:, :d])]
-        cdata[f"{key}_normal_force"] = [np.einsum("cd,cd->c", F[:, :d], contacts.normal)]
-        cdata[f"{key}_moment"] = [np.ascontiguousarray(F[:, 2] if d == 2 else F[:, 3:6])]
+        cdata[f"{key}_force"] = _points(F[:, :d])
+        cdata[f"{key}_normal_force"] = np.einsum("cd,cd->c", F[:, :d], contacts.normal)
+        cdata[f"{key}_moment"] = np.ascontiguousarray(F[:, 2] if d == 2 else F[:, 3:6])
     lines = np.stack([contacts.i, contacts.j], axis=1).astype(np.int64)
     pdata = {"radius": np.asarray(packing.radii, dtype=float), "id": np.asarray(packing.ids, dtype=np.int64)}
-    _write(path, meshio.Mesh(_points(packing.centres), [("line", lines)], point_data=pdata, cell_data=cdata))
+    _write_raw(path, _points(packing.centres), lines, _VTK_LINE, pdata, cdata)
     return path
 
 
