@@ -7,6 +7,16 @@ a strip load on the top from the left (symmetry) side over a quarter of the
 width, solved by the DEM and MFEM (quad9 mesh); prints and writes JSON with
 the solve time, the time of the tables alone, of the report data, the
 ParaView files, the figures and the document, and the size of report.html.
+
+Measured (2 cores shared with other work, load 2-3; seconds):
+
+    N      solve  report  paraview  figures  data  html
+    1e3     0.25   16.6     0.10     16.2    0.02  4.6 MB
+    1e5     7.0    12.1     0.09     11.5    0.45  1.2 MB
+    1e6    41.9    19.0     2.0      12.2    4.0   1.2 MB   (report / solve 0.45; paraview was 19.1 s with meshio's zlib)
+
+The figures cost about the same at every size (15 figures, PNG and SVG); at 1e6
+the report data (the assembly tensor and report_data.npz, 490 MB) is the next cost.
 """
 
 from __future__ import annotations
