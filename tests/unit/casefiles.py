@@ -27,6 +27,17 @@ ux = 0.0
 """
 
 
+# a strip load on the top from x = 0.05 (the strip case's first surface particle covers it)
+PRESSURE = """
+[[load]]
+kind = "pressure"
+side = "top"
+from = 0.05
+to = 1.33
+value = 75.0
+"""
+
+
 def write(folder: Path, text: str, name: str = "case.toml") -> Path:
     """Write a case file into ``folder``."""
     p = folder / name

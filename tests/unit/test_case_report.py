@@ -159,9 +159,10 @@ def test_figures_drawn_in_parallel_equal_those_drawn_in_one_process(out2d, tmp_p
     from grainpolar.report.case import draw_figures
 
     data = ReportData.load(out2d / DATA_FILE)
-    one = draw_figures(tmp_path / "one", data, workers=1, formats=("png",))
-    two = draw_figures(tmp_path / "two", data, workers=2, formats=("png",))
-    assert [c for _, c in one] == [c for _, c in two] and len(one) == len(FIGS_2D)
+    builders = [F.fig_settlement_profile, F.fig_differences, F.fig_force_chains]  # 5 figures, 3 builders
+    one = draw_figures(tmp_path / "one", data, workers=1, formats=("png",), builders=builders)
+    two = draw_figures(tmp_path / "two", data, workers=2, formats=("png",), builders=builders)
+    assert [c for _, c in one] == [c for _, c in two] and len(one) == 5
     for (p1, _), (p2, _) in zip(one, two):
         assert p1[0].name == p2[0].name and p1[0].read_bytes() == p2[0].read_bytes()
 

@@ -11,16 +11,7 @@ import pytest
 from grainpolar import cli
 from grainpolar import results as results_mod
 
-from casefiles import HEAD, write  # noqa: E402
-
-PRESSURE = """
-[[load]]
-kind = "pressure"
-side = "top"
-from = 0.05
-to = 1.33
-value = 75.0
-"""
+from casefiles import HEAD, PRESSURE, write  # noqa: E402
 
 
 def run(capsys, *argv):

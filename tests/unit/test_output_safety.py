@@ -26,16 +26,8 @@ from grainpolar import results as results_mod
 from grainpolar.errors import Interrupted, OutputError, ResourceError
 from grainpolar.output import MARKER, _signals_deferred, check_output_dir, read_manifest, staged_folder
 
-from casefiles import HEAD, write  # noqa: E402
+from casefiles import HEAD, PRESSURE, write  # noqa: E402
 
-PRESSURE = """
-[[load]]
-kind = "pressure"
-side = "top"
-from = 0.05
-to = 1.33
-value = 75.0
-"""
 
 posix_only = pytest.mark.skipif(not hasattr(signal, "SIGHUP"), reason="POSIX signals")
 

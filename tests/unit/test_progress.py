@@ -8,16 +8,7 @@ from grainpolar import cli
 from grainpolar.case import load_case, run_case
 from grainpolar.generate import random_disks
 
-from casefiles import HEAD, write  # noqa: E402
-
-PRESSURE = """
-[[load]]
-kind = "pressure"
-side = "top"
-from = 0.05
-to = 1.33
-value = 75.0
-"""
+from casefiles import HEAD, PRESSURE, write  # noqa: E402
 
 
 def test_random_packing_reports_its_jamming_stages_and_is_unchanged_by_it():
