@@ -337,3 +337,21 @@ def test_field_captions_name_their_field_whole(out2d):
     assert caps["field_couple"].startswith(r"couple stress $|m| = (m_{xz}^2+m_{yz}^2)^{1/2}$ (")
     assert caps["field_sxx"].startswith(r"normal stress $\sigma_{xx}$ (particles")  # "(tension +)" dropped
     assert all(c.count("$") % 2 == 0 for c in caps.values())
+
+
+def test_force_chains_of_a_large_packing_zoom_on_the_load(out2d, monkeypatch):
+    """Beyond CHAIN_LIMIT contacts the figure shows a window under the load's start holding about
+    that many contacts (a whole large packing draws as a blur), and says so."""
+    import matplotlib.pyplot as plt
+
+    data = ReportData.load(out2d / DATA_FILE)
+    monkeypatch.setattr(F, "CHAIN_LIMIT", data.contacts.n // 4)
+    (fig,) = F.fig_force_chains(data)
+    plt.close(fig.fig)
+    idx = fig.data["contacts"]
+    assert 0 < idx.size <= data.contacts.n // 4 and "Zoomed on the loaded region" in fig.caption
+    xy = data.packing.centres[np.r_[data.contacts.i[idx], data.contacts.j[idx]]]
+    x0, y0, x1, y1 = data.packing.extent
+    side = np.sqrt(0.25 * (x1 - x0) * (y1 - y0))  # a quarter of the contacts: a window of a quarter of the area
+    assert np.ptp(xy[:, 0]) <= side and np.ptp(xy[:, 1]) <= side
+    assert xy[:, 0].min() <= x0 + 0.1 * side and xy[:, 1].max() >= y1 - 0.1 * side  # under the load's start

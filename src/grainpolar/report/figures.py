@@ -476,9 +476,14 @@ def fig_force_chains(data) -> list[Figure]:
         keep = inside[c.i] & inside[c.j]
     idx = np.flatnonzero(keep)
     note = ""
+    geo = load_geometry(data) if p.dim == 2 else None
+    if idx.size > CHAIN_LIMIT and geo is not None:
+        # a window under the load holding about CHAIN_LIMIT / 4 contacts: a whole large packing is a blur
+        view, idx = _chain_window(view, geo, p.centres, c, idx)
+        note = f" Zoomed on the loaded region: {idx.size} of the packing's {int(keep.sum())} contacts."
     if idx.size > CHAIN_LIMIT:
         idx = idx[np.argsort(-np.abs(fn[idx]))[:CHAIN_LIMIT]]
-        note = f" The {CHAIN_LIMIT} largest of {int(keep.sum())} contacts are drawn."
+        note += f" The {CHAIN_LIMIT} largest of {int(keep.sum())} contacts are drawn."
     cols = [k for k in range(p.dim) if _AX[k] in view.axes]
     seg = np.stack([p.centres[c.i[idx]][:, cols], p.centres[c.j[idx]][:, cols]], axis=1)
     top = float(np.abs(fn[idx]).max()) if idx.size else 1.0
@@ -503,6 +508,26 @@ def fig_force_chains(data) -> list[Figure]:
                    f"between the centres, its width proportional to |f_n| (widest {wmax:.2g} pt = {top:.3g} "
                    f"{data.force}); black compression, red tension.{note}{where}",
                    {"normal_force": fn[idx], "widths": widths, "contacts": idx})]
+
+
+def _chain_window(view, geo: LoadGeometry, centres: np.ndarray, contacts, idx: np.ndarray):
+    """The view and contacts of a square window at the load's start, of about CHAIN_LIMIT / 4 contacts (2D)."""
+    import dataclasses
+
+    x0, y0, x1, y1 = view.extent
+    lo, hi = np.array([x0, y0]), np.array([x1, y1])
+    side = float(np.sqrt(CHAIN_LIMIT / 4 / idx.size * np.prod(hi - lo)))  # lines a few points apart
+    t, a = geo.tang[0], geo.axis
+    w_lo, w_hi = lo.copy(), hi.copy()
+    start = float(np.clip(geo.interval[0] - 0.25 * side, lo[t], max(lo[t], hi[t] - side)))
+    w_lo[t], w_hi[t] = start, min(hi[t], start + side)
+    if geo.sign > 0:
+        w_lo[a], w_hi[a] = max(lo[a], geo.face - side), geo.face
+    else:
+        w_lo[a], w_hi[a] = geo.face, min(hi[a], geo.face + side)
+    inside = np.all((centres >= w_lo) & (centres <= w_hi), axis=1)
+    sel = idx[inside[contacts.i[idx]] & inside[contacts.j[idx]]]
+    return dataclasses.replace(view, extent=(w_lo[0], w_lo[1], w_hi[0], w_hi[1])), sel
 
 
 def settlement_profile(data, geo: LoadGeometry) -> dict:
