@@ -56,10 +56,10 @@ def mfem_method(rotation: bool):
 
 
 def _register():
-    from ..case import register_method
+    from ..cases.registry import register_method
 
     register_method("mfem", mfem_method(rotation=True))
     register_method("mfem-no-rotation", mfem_method(rotation=False))
 
 
-_register()  # case.py imports this module at its end, after register_method exists
+_register()  # cases/run.py imports this module at its end

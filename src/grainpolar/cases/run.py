@@ -1,0 +1,241 @@
+"""Running a case: each method of ``[solve] methods``, the settlement rule, :class:`CaseResult`."""
+
+from __future__ import annotations
+
+import difflib
+import inspect
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..boundary import PointLoad, PressureLoad, load_names, pressure_forces, side_axis
+from ..contacts import Contacts
+from ..packing import Packing
+from .case import Case
+from .registry import METHODS, register_method
+
+__all__ = ["Settlement", "CaseResult", "settlement", "case_steps", "run_case"]
+
+
+@dataclass
+class Settlement:
+    """The settlement of one result and how it was taken.
+
+    Attributes
+    ----------
+    value : float or None
+        [length]; None when the case defines none (no force in its loads).
+    row : int or None
+        The particle it was taken at.
+    direction : ndarray, shape (d,), or None
+        Unit vector along which the displacement was measured.
+    rule : str
+        ``"pressure"`` (inward movement of the loaded particle nearest the
+        first pressure's start) or ``"force"`` (largest displacement along
+        the load among the first force load's particles) or ``"none"``.
+    weighted : float or None
+        [length] The load-weighted settlement ``sum f.u / sum |f|`` over
+        the particles the same load acts on (work-conjugate to it, and
+        independent of which particle is picked); None with no force.
+    """
+
+    value: float | None
+    row: int | None
+    direction: np.ndarray | None
+    rule: str
+    weighted: float | None = None
+
+
+@dataclass
+class CaseResult:
+    """What :func:`run_case` computed.
+
+    Attributes
+    ----------
+    case : Case
+    packing : Packing
+    contacts : Contacts
+    results : dict of str -> DemResult
+        One result per method, in the order run.
+    settlements : dict of str -> Settlement
+    seconds : dict of str -> float
+        Wall time of each step (``read``, ``contacts``, each method).
+    """
+
+    case: Case
+    packing: Packing
+    contacts: Contacts
+    results: dict = field(default_factory=dict)
+    settlements: dict = field(default_factory=dict)
+    seconds: dict = field(default_factory=dict)
+
+    def settlement(self, method: str) -> float | None:
+        """The settlement of a method's result."""
+        return self.settlements[method].value
+
+    def __repr__(self) -> str:
+        runs = ", ".join(f"{m}: settlement {_short(self.settlement(m))}" for m in self.results)
+        return f"CaseResult({self.packing.n} particles, {self.contacts.n} contacts; {runs})"
+
+
+def _short(v) -> str:
+    return "none" if v is None else f"{v:.6g}"
+
+
+def settlement(case: Case, packing: Packing, movements: np.ndarray, loads=None, removed=None, loaded=None) -> Settlement:
+    """The settlement of a solution (see the module notes for the rule).
+
+    Parameters
+    ----------
+    case : Case
+    packing : Packing
+    movements : ndarray, shape (N, 3) or (N, 6)
+    loads : list, optional
+        :meth:`Case.loads` (default: computed).
+    removed : ndarray of bool, shape (N,), optional
+        Particles left out of the solution (rattlers): pressures act on the
+        envelope of the others, and so is the settlement read.
+    loaded : (ndarray of int, ndarray), optional
+        The first pressure's rows and forces (:func:`~grainpolar.boundary.pressure_forces`
+        with the same ``removed``), when known: methods that remove the same
+        particles share them.
+    """
+    d = packing.dim
+    loads = case.loads(packing) if loads is None else loads
+    for ld in loads:
+        if isinstance(ld, PressureLoad):
+            rows, f = pressure_forces(packing, ld, removed) if loaded is None else loaded
+            row = ld.settlement_particle(packing, rows)
+            axis, sign, _ = side_axis(ld.side, d)
+            direction = np.zeros(d)
+            direction[axis] = -sign
+            weighted = float(np.sum(f * movements[rows, :d]) / np.sum(np.linalg.norm(f, axis=1)))
+            return Settlement(float(movements[row, :d] @ direction), int(row), direction, "pressure", weighted)
+    for ld in loads:
+        if isinstance(ld, PointLoad):
+            rows = np.asarray(ld.particles, dtype=np.int64)
+            f = np.zeros((rows.size, d))
+            names = load_names(d)
+            for key, val in ld.values.items():
+                k = names.index(key)
+                if k < d:
+                    f[:, k] += np.broadcast_to(np.asarray(val, dtype=float), rows.shape)
+            norm = np.linalg.norm(f, axis=1)
+            ok = norm > 0
+            if not ok.any():
+                return Settlement(None, None, None, "none")
+            dirs = f[ok] / norm[ok, None]
+            along = np.einsum("kd,kd->k", movements[rows[ok], :d], dirs)
+            k = int(np.argmax(np.abs(along)))
+            weighted = float(np.sum(f * movements[rows, :d]) / np.sum(norm))
+            return Settlement(float(along[k]), int(rows[ok][k]), dirs[k], "force", weighted)
+    return Settlement(None, None, None, "none")
+
+
+def case_steps(case: Case, methods=None) -> list[str]:
+    """Labels of the steps :func:`run_case` reports to ``progress``."""
+    methods = case.methods if methods is None else list(methods)
+    return ["read packing", "contacts"] + [f"solve {m}" for m in methods]
+
+
+def _dem(case: Case, packing: Packing, contacts: Contacts, progress=None):
+    from ..dem import solve_dem
+
+    return solve_dem(
+        packing,
+        contacts,
+        case.springs(packing),
+        supports=case.supports(packing),
+        loads=case.loads(packing),
+        side_tolerance=case.side_tolerance,
+        solver=case.solver,
+        rattlers=case.rattlers,
+        rtol=case.rtol,
+        progress=progress,
+    )
+
+
+register_method("dem", _dem)
+
+
+def run_case(case: Case, methods=None, progress=None) -> CaseResult:
+    """Solve a case by each of its methods.
+
+    Parameters
+    ----------
+    case : Case
+        From :func:`load_case`.
+    methods : sequence of str, optional
+        Overrides ``[solve] methods``; each must be in :data:`METHODS`.
+    progress : callable, optional
+        ``progress(label, index, total)`` is called when each step starts
+        (labels from :func:`case_steps`, index 0-based) and once more with
+        ``("done", total, total)`` at the end; a method that reports its
+        stages (the DEM: boundary, assembly, constraints, solve, post) calls
+        it again with the same index and the label ``"solve dem: assembly"``.
+
+    Returns
+    -------
+    CaseResult
+
+    Raises
+    ------
+    CaseError
+        An unknown method or a case inconsistent with its packing.
+    GrainpolarError
+        Unreadable inputs (InputFileError), singular systems, ...
+    """
+    methods = case.methods if methods is None else list(methods)
+    if not methods:
+        raise case.error(f"no method to run; known methods: {', '.join(METHODS)}")
+    for m in methods:
+        if m not in METHODS:
+            close = difflib.get_close_matches(m, list(METHODS), n=1, cutoff=0.5)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise case.error(f"unknown method {m!r}; known methods: {', '.join(METHODS)}{hint}")
+    steps = case_steps(case, methods)
+    total = len(steps)
+    report = progress if progress is not None else (lambda *a: None)
+    seconds = {}
+
+    report(steps[0], 0, total)
+    t0 = time.perf_counter()
+    packing = case.packing()
+    case.validate(packing)
+    seconds["read"] = time.perf_counter() - t0
+
+    report(steps[1], 1, total)
+    t0 = time.perf_counter()
+    contacts = case.contacts(packing)
+    seconds["contacts"] = time.perf_counter() - t0
+
+    if any(m.startswith("mfem") for m in methods):  # a missing mesh is a case error: say so before solving
+        from ..mfem.methods import case_mesh
+
+        case._cache[("mfem-mesh",)] = case_mesh(case, packing)
+    out = CaseResult(case=case, packing=packing, contacts=contacts, seconds=seconds)
+    loads = case.loads(packing)
+    first_pressure = next((ld for ld in loads if isinstance(ld, PressureLoad)), None)
+    loaded = {}  # the first pressure's particles, by the set of removed particles (one envelope each)
+    for k, m in enumerate(methods):
+        report(steps[2 + k], 2 + k, total)
+        t0 = time.perf_counter()
+        # a method taking ``progress`` reports its stages (assembly, solve, ...) under the same step index
+        stages = {}
+        if progress is not None and "progress" in inspect.signature(METHODS[m]).parameters:
+            stages["progress"] = (lambda label, k=k: report(f"{steps[2 + k]}: {label}", 2 + k, total))
+        res = METHODS[m](case, packing, contacts, **stages)
+        seconds[m] = time.perf_counter() - t0
+        out.results[m] = res
+        key = np.packbits(np.asarray(res.removed, dtype=bool)).tobytes()
+        if first_pressure is not None and key not in loaded:
+            loaded[key] = pressure_forces(packing, first_pressure, res.removed)
+        out.settlements[m] = settlement(case, packing, res.movements, loads, res.removed, loaded.get(key))
+        res.settlement = out.settlements[m]
+    report("done", total, total)
+    return out
+
+
+
+from ..mfem import methods as _mfem_methods  # noqa: E402,F401  registers "mfem" and "mfem-no-rotation"
