@@ -122,6 +122,8 @@ def cmd_run(args) -> int:
     bar = _progress(len(steps) + n_write, args.quiet)
 
     def progress(label, index, total):
+        if ": step " in label and not args.quiet:  # a nonlinear case: one line per converged step
+            (bar.write if bar is not None else _err)(label.removeprefix("solve "))
         if bar is not None:
             bar.set_description_str(label)
             bar.n = index
@@ -140,6 +142,15 @@ def cmd_run(args) -> int:
         for name, res in result.results.items():
             rows.append([name, _fmt(result.settlement(name)), _fmt(res.residual, ".2e"), _fmt(res.seconds, ".3f"), str(res.dofs)])
         print(_table(rows, ["method", "settlement", "residual", "seconds", "dofs"]))
+        for name, res in result.results.items():
+            if getattr(res, "steps", None) is not None:  # a nonlinear case: its path in a line
+                from .cases.outputs import stepping_summary
+
+                info = stepping_summary(res)
+                line = f"{name}: {info['steps']} steps"
+                if info.get("peak_load") is not None:
+                    line += f", peak load {_fmt(info['peak_load'])} at settlement {_fmt(info['settlement_at_peak'])}"
+                print(line + (f"; stopped: {info['stopped']}" if info["stopped"] else ""))
         print(f"results written to {out}" + ("" if not report else f" (report: {out / 'report.html'})"))
     return 0
 

@@ -219,6 +219,10 @@ def write_results(case_result, out_dir=None, force: bool = False, report: bool =
         cannot be written, or a result holds NaN or infinity (naming the
         method and the field).  Nothing is left behind on failure.
     """
+    from .cases.outputs import is_stepped, write_stepped_results
+
+    if is_stepped(case_result):  # a nonlinear case: also the steps, the contacts and their report figures
+        return write_stepped_results(case_result, out_dir, force=force, report=report, progress=progress)
     inputs = case_result.case.inputs  # never written over, even with force
     out = check_output_dir(case_result.case.output_dir if out_dir is None else out_dir, force, protect=inputs)
     _check_finite(case_result)

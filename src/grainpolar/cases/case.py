@@ -20,8 +20,9 @@ from ..contacts import Contacts, contacts_from_pairs, detect_contacts
 from ..errors import CaseError, InputFileError, ParameterError
 from ..packing import Packing
 from ..springs import Springs
+from ..stepping import GravityLoad, RigidFooting, Stage
 from .registry import METHODS
-from .schema import CaseSpec, CaseWarning, PressureSpec, _parse_toml, _validation_error
+from .schema import CaseSpec, CaseWarning, FootingSpec, GravitySpec, PressureSpec, _parse_toml, _validation_error
 
 __all__ = ["Case", "case_from_dict", "load_case"]
 
@@ -204,11 +205,14 @@ class Case:
             A side or DOF that the packing's dimension lacks, a side with no
             particles, particle rows out of range, conflicting prescriptions.
         """
-        packing = self.packing() if packing is None else packing
+        return self._supports_of(self.spec.support, "support", self.packing() if packing is None else packing)
+
+    def _supports_of(self, specs, prefix: str, packing: Packing) -> list[Support]:
+        """``[[support]]`` tables (or a stage's) as Support objects; ``prefix`` names them in messages."""
         dim, names = packing.dim, dof_names(packing.dim)
         out = []
-        for k, s in enumerate(self.spec.support):
-            where = f"support[{k}]"
+        for k, s in enumerate(specs):
+            where = f"{prefix}[{k}]"
             for dof in s.dofs():
                 if dof not in names:
                     other = "3D" if dim == 2 else "2D"
@@ -230,7 +234,7 @@ class Case:
         try:
             constraints(packing, out, self.side_tolerance)
         except ParameterError as exc:
-            raise self.error(f"support: {exc}") from None
+            raise self.error(f"{prefix}: {exc}") from None
         return out
 
     def loads(self, packing: Packing | None = None) -> list[PressureLoad | PointLoad]:
@@ -243,12 +247,21 @@ class Case:
             interval outside the side, an interval with no particle under it,
             particle rows out of range.
         """
-        packing = self.packing() if packing is None else packing
+        return self._loads_of(self.spec.load, "load", self.packing() if packing is None else packing)
+
+    def _loads_of(self, specs, prefix: str, packing: Packing) -> list:
+        """``[[load]]`` tables (or a stage's, gravity included) as load objects, checked against the packing."""
         dim = packing.dim
         out: list = []
-        for k, ld in enumerate(self.spec.load):
-            where = f"load[{k}]"
-            if isinstance(ld, PressureSpec):
+        for k, ld in enumerate(specs):
+            where = f"{prefix}[{k}]"
+            if isinstance(ld, GravitySpec):
+                axis = "xyz".index(ld.axis)
+                if axis >= dim:
+                    raise self.error(f"{where}.axis: axis {ld.axis!r} needs a 3D packing; the packing is {dim}D: "
+                                     "expected 'x' or 'y'")
+                out.append(GravityLoad(density=ld.density, g=ld.g, axis=axis))
+            elif isinstance(ld, PressureSpec):
                 self._check_side(ld.side, dim, where)
                 if dim == 2 and (ld.from2 is not None or ld.to2 is not None):
                     key = "from2" if ld.from2 is not None else "to2"
@@ -299,6 +312,92 @@ class Case:
             span = " x ".join(f"[{iv[0]:.10g}, {iv[1]:.10g}]" for iv in ivs if iv is not None)
             raise self.error(f"{where}: no particle lies under the loaded interval {span} of side {pl.side!r}")
 
+    # ------------------------------------------------------ nonlinear case
+    @property
+    def nonlinear(self) -> bool:
+        """True with a ``[contact]`` table or ``[[stage]]`` s: ``"dem"`` runs :func:`grainpolar.stepping.solve_steps`."""
+        return self.spec.nonlinear
+
+    @property
+    def stepping_rtol(self) -> float:
+        """``[solve] rtol`` when given, else 1e-8 (the equilibrium tolerance of each step)."""
+        return self.spec.solve.rtol if "rtol" in self.spec.solve.model_fields_set else 1e-8
+
+    def contact_law(self, packing: Packing | None = None):
+        """The :class:`~grainpolar.laws.ContactLaw` of ``[contact]`` (the linear law without the table).
+
+        Raises
+        ------
+        CaseError
+            ``twisting`` for a 2D packing, or a law the springs do not allow.
+        """
+        from ..laws import ContactLaw
+
+        packing = self.packing() if packing is None else packing
+        c = self.spec.contact
+        springs = self.springs(packing)
+        if c is None:
+            return ContactLaw(springs)
+        if packing.dim == 2 and c.twisting is not None:
+            raise self.error("contact.twisting: only for 3D packings; the packing is 2D (its rolling moment is 'rolling')")
+        try:
+            law = ContactLaw(springs, friction=c.friction, tension=c.tension, rolling=c.rolling, twisting=c.twisting)
+        except ParameterError as exc:
+            raise self.error(f"contact: {exc}") from None
+        return law
+
+    def _footing(self, f: FootingSpec, where: str, packing: Packing) -> RigidFooting:
+        dim = packing.dim
+        self._check_side(f.side, dim, where)
+        if dim == 2 and (f.from2 is not None or f.to2 is not None):
+            key = "from2" if f.from2 is not None else "to2"
+            raise self.error(f"{where}.{key}: a second interval is only for 3D packings; the packing is 2D")
+        if f.particles is not None:
+            self._check_rows(f.particles, packing.n, where)
+        else:
+            self._check_interval(packing, PressureLoad(f.side, 1.0, f.from_, f.to, f.from2, f.to2), where)
+        footing = RigidFooting(settlement=f.settlement, side=f.side, start=f.from_, stop=f.to, start2=f.from2,
+                               stop2=f.to2, rough=f.rough,
+                               particles=None if f.particles is None else np.asarray(f.particles, dtype=np.int64))
+        try:
+            footing.rows(packing)
+        except ParameterError as exc:
+            raise self.error(f"{where}: {exc}") from None
+        return footing
+
+    def stages(self, packing: Packing | None = None) -> list:
+        """The loading path as :class:`~grainpolar.stepping.Stage` s, checked against the packing.
+
+        Without ``[[stage]]`` tables, one stage of ``[solve] steps`` steps
+        with the case's loads and supports.  A stage naming no
+        ``[[stage.support]]`` holds the case's ``[[support]]``.
+
+        Raises
+        ------
+        CaseError
+            As :meth:`supports` and :meth:`loads`, with the key path
+            ``stage[k].load[j]``, ``stage[k].footing``.
+        """
+        packing = self.packing() if packing is None else packing
+        if not self.spec.stage:
+            return [Stage(self.spec.solve.steps, loads=self.loads(packing), supports=self.supports(packing),
+                          name="loads")]
+        default = None
+        out = []
+        for k, st in enumerate(self.spec.stage):
+            where = f"stage[{k}]"
+            if st.support is None:
+                default = self.supports(packing) if default is None else default
+                sup = default
+            else:
+                sup = self._supports_of(st.support, f"{where}.support", packing)
+            loads = self._loads_of(st.load, f"{where}.load", packing)
+            footing = None if st.footing is None else self._footing(st.footing, f"{where}.footing", packing)
+            out.append(Stage(st.steps, loads=loads, supports=sup, footing=footing, factor=st.factor,
+                             max_cuts=st.max_cuts, name=st.name or f"stage {k}",
+                             law="linear" if st.law == "linear" else None, release=st.release))
+        return out
+
     def validate(self, packing: Packing | None = None) -> None:
         """Run every check that needs the packing (springs, supports, loads, mfem sizes).
 
@@ -310,6 +409,9 @@ class Case:
         self.springs(packing)
         self.supports(packing)
         self.loads(packing)
+        if self.nonlinear:
+            self.contact_law(packing)
+            self.stages(packing)
         el = self.spec.mfem.elements
         if el is not None and len(el) != packing.dim:
             raise self.error(
@@ -351,8 +453,15 @@ def _semantic_checks(path, spec: CaseSpec) -> None:
                 raise CaseError(path, f"{where}.particles: particle row {r} is listed twice")
             seen.add(r)
 
-    for k, s in enumerate(spec.support):
-        where = f"support[{k}]"
+    def supports_ok(specs, prefix):
+        for k, s in enumerate(specs):
+            support_ok(s, f"{prefix}[{k}]")
+
+    def loads_ok(specs, prefix):
+        for k, ld in enumerate(specs):
+            load_ok(ld, f"{prefix}[{k}]")
+
+    def support_ok(s, where):
         if (s.side is None) == (s.particles is None):
             found = "both" if s.side is not None else "neither"
             raise CaseError(path, f"{where}: expected exactly one of 'side' or 'particles', found {found}")
@@ -363,9 +472,11 @@ def _semantic_checks(path, spec: CaseSpec) -> None:
         else:
             rows_ok(s.particles, where)
         values_ok(s.dofs(), None if s.particles is None else len(s.particles), where)
-    for k, ld in enumerate(spec.load):
-        where = f"load[{k}]"
-        if isinstance(ld, PressureSpec):
+
+    def load_ok(ld, where):
+        if isinstance(ld, GravitySpec):
+            return
+        if isinstance(ld, (PressureSpec, FootingSpec)):
             side_ok(ld.side, where)
             for a, b, ka, kb in ((ld.from_, ld.to, "from", "to"), (ld.from2, ld.to2, "from2", "to2")):
                 if a is not None and b is not None and not a < b:
@@ -375,6 +486,22 @@ def _semantic_checks(path, spec: CaseSpec) -> None:
             if not ld.components():
                 raise CaseError(path, f"{where}: expected at least one component (fx fy m in 2D; fx fy fz mx my mz in 3D), found none")
             values_ok(ld.components(), len(ld.particles), where)
+
+    supports_ok(spec.support, "support")
+    loads_ok(spec.load, "load")
+    if spec.stage and spec.load:
+        raise CaseError(path, f"load: a case with [[stage]] tables takes its loads inside the stages ([[stage.load]]); "
+                              f"found {len(spec.load)} top-level [[load]] table(s)")
+    for k, st in enumerate(spec.stage):
+        where = f"stage[{k}]"
+        if st.support is not None:
+            supports_ok(st.support, f"{where}.support")
+        loads_ok(st.load, f"{where}.load")
+        if st.footing is not None:
+            f = st.footing
+            if f.particles is not None:
+                rows_ok(f.particles, f"{where}.footing")
+            load_ok(f, f"{where}.footing")
     methods = spec.solve.methods
     if not methods:
         raise CaseError(path, f"solve.methods: expected at least one method ({', '.join(METHODS)}), found an empty array")
@@ -385,6 +512,16 @@ def _semantic_checks(path, spec: CaseSpec) -> None:
             raise CaseError(path, f"solve.methods[{k}]: unknown method {m!r}; known methods: {', '.join(METHODS)}{hint}")
         if m in methods[:k]:
             raise CaseError(path, f"solve.methods[{k}]: method {m!r} is listed twice")
+        if spec.nonlinear and m != "dem":
+            raise CaseError(path, f"solve.methods[{k}]: {nonlinear_method_message(m)}")
+
+
+def nonlinear_method_message(method: str) -> str:
+    """Why ``method`` cannot solve a case with contact laws or stages."""
+    if method.startswith("mfem"):
+        return (f"{method!r}: mfem with contact laws is not available yet (issue 14); a case with [contact] or "
+                "[[stage]] runs by 'dem' only")
+    return f"{method!r} cannot solve a case with [contact] or [[stage]] (contact laws, load steps); use 'dem'"
 
 
 def case_from_dict(data: dict, path=None, base=None) -> Case:

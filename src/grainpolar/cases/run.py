@@ -12,10 +12,10 @@ import numpy as np
 from ..boundary import PointLoad, PressureLoad, load_names, pressure_forces, side_axis
 from ..contacts import Contacts
 from ..packing import Packing
-from .case import Case
+from .case import Case, nonlinear_method_message
 from .registry import METHODS, register_method
 
-__all__ = ["Settlement", "CaseResult", "settlement", "case_steps", "run_case"]
+__all__ = ["Settlement", "CaseResult", "settlement", "stepped_settlement", "case_steps", "run_case"]
 
 
 @dataclass
@@ -33,7 +33,8 @@ class Settlement:
     rule : str
         ``"pressure"`` (inward movement of the loaded particle nearest the
         first pressure's start) or ``"force"`` (largest displacement along
-        the load among the first force load's particles) or ``"none"``.
+        the load among the first force load's particles) or ``"footing"``
+        (a nonlinear case's footing settlement) or ``"none"``.
     weighted : float or None
         [length] The load-weighted settlement ``sum f.u / sum |f|`` over
         the particles the same load acts on (work-conjugate to it, and
@@ -139,7 +140,28 @@ def case_steps(case: Case, methods=None) -> list[str]:
     return ["read packing", "contacts"] + [f"solve {m}" for m in methods]
 
 
+def stepped_settlement(case: Case, packing: Packing, res) -> Settlement:
+    """The settlement of a stepped result (:class:`~grainpolar.cases.steps.SteppedResult`).
+
+    With a footing in some stage: the footing's settlement at the last
+    converged step (the ``settlement`` column; rule ``"footing"``).  Else the
+    rule of :func:`settlement` on the loads of every stage.
+    """
+    from .steps import footing_stages, stage_pressure_loads
+
+    T = res.steps.table
+    if footing_stages(case):
+        value = float(T.rows[-1]["settlement"]) if len(T) else 0.0
+        return Settlement(value, None, None, "footing", value)
+    loads = stage_pressure_loads(case.stages(packing))
+    return settlement(case, packing, res.movements, loads, res.removed)
+
+
 def _dem(case: Case, packing: Packing, contacts: Contacts, progress=None):
+    if case.nonlinear:
+        from .steps import solve_case_steps
+
+        return solve_case_steps(case, packing, contacts, progress=progress)
     from ..dem import solve_dem
 
     return solve_dem(
@@ -194,6 +216,8 @@ def run_case(case: Case, methods=None, progress=None) -> CaseResult:
             close = difflib.get_close_matches(m, list(METHODS), n=1, cutoff=0.5)
             hint = f"; did you mean {close[0]!r}?" if close else ""
             raise case.error(f"unknown method {m!r}; known methods: {', '.join(METHODS)}{hint}")
+        if case.nonlinear and m != "dem":
+            raise case.error(nonlinear_method_message(m))
     steps = case_steps(case, methods)
     total = len(steps)
     report = progress if progress is not None else (lambda *a: None)
@@ -231,7 +255,10 @@ def run_case(case: Case, methods=None, progress=None) -> CaseResult:
         key = np.packbits(np.asarray(res.removed, dtype=bool)).tobytes()
         if first_pressure is not None and key not in loaded:
             loaded[key] = pressure_forces(packing, first_pressure, res.removed)
-        out.settlements[m] = settlement(case, packing, res.movements, loads, res.removed, loaded.get(key))
+        if getattr(res, "steps", None) is not None:  # a stepped (nonlinear) result
+            out.settlements[m] = stepped_settlement(case, packing, res)
+        else:
+            out.settlements[m] = settlement(case, packing, res.movements, loads, res.removed, loaded.get(key))
         res.settlement = out.settlements[m]
     report("done", total, total)
     return out

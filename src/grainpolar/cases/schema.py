@@ -23,7 +23,8 @@ from ..errors import CaseError
 
 __all__ = [
     "CaseWarning", "KNOWN_SOLVERS", "CaseSpec", "PackingSpec", "SpringsSpec", "SupportSpec", "PressureSpec",
-    "ForceSpec", "SolveSpec", "MfemSpec", "OutputSpec", "parse_toml", "validation_error",
+    "ForceSpec", "SolveSpec", "MfemSpec", "OutputSpec", "ContactSpec", "GravitySpec", "FootingSpec", "StageSpec",
+    "parse_toml", "validation_error",
 ]
 
 
@@ -152,6 +153,11 @@ class SolveSpec(_Model):
     methods: list[str] = ["dem"]
     solver: Literal["auto", "cholmod", "amg", "superlu", "pardiso"] = "auto"
     rtol: Annotated[float, Field(allow_inf_nan=False, gt=0.0)] = 1e-10
+    # stepping (a nonlinear case): steps of the one stage made of [[load]] when there is no [[stage]],
+    # Newton iterations a step may take before it is cut, and the Newton variant
+    steps: Annotated[int, Field(ge=1)] = 10
+    max_iter: Annotated[int, Field(ge=1)] = 30
+    newton: Literal["full", "modified"] = "full"
 
 
 class MfemSpec(_Model):
@@ -175,6 +181,57 @@ class OutputSpec(_Model):
     """The ``[output]`` table."""
 
     dir: str = "results"
+    # a nonlinear case: particle fields of these steps (the ``step`` column, from 1), or of every k-th step
+    steps: list[Annotated[int, Field(ge=1)]] | None = None
+    every: Annotated[int, Field(ge=1)] | None = None
+
+
+class ContactSpec(_Model):
+    """The ``[contact]`` table: the contact law (:class:`grainpolar.laws.ContactLaw`); each option off by default."""
+
+    friction: Annotated[float, Field(ge=0.0)] = math.inf  # Coulomb mu; inf: no sliding
+    tension: bool = True  # false: contacts open and carry nothing in tension
+    rolling: Annotated[float, Field(ge=0.0)] | None = None  # eta: |m_r| <= eta r* f_n
+    twisting: Annotated[float, Field(ge=0.0)] | None = None  # eta_t (3D)
+
+
+class GravitySpec(_Model):
+    """A ``[[stage.load]]`` table with ``kind = "gravity"``: the weight of every particle."""
+
+    kind: Literal["gravity"]
+    density: NonNegative
+    g: NonNegative = 9.81
+    axis: Literal["x", "y", "z"] = "y"
+
+
+StageLoadSpec = Annotated[PressureSpec | ForceSpec | GravitySpec, Field(discriminator="kind")]
+
+
+class FootingSpec(_Model):
+    """The ``[stage.footing]`` table: a rigid footing pushed in by a settlement (displacement control)."""
+
+    settlement: Finite
+    side: str = "top"
+    from_: Finite | None = Field(None, alias="from")
+    to: Finite | None = None
+    from2: Finite | None = None
+    to2: Finite | None = None
+    rough: bool = True
+    particles: list[Row] | None = None
+
+
+class StageSpec(_Model):
+    """One ``[[stage]]`` table (:class:`grainpolar.stepping.Stage`)."""
+
+    name: str | None = None
+    steps: Annotated[int, Field(ge=1)] = 10
+    factor: Finite = 1.0
+    max_cuts: Annotated[int, Field(ge=0)] = 6
+    law: Literal["contact", "linear"] = "contact"
+    release: Annotated[int, Field(ge=1)] = 4
+    load: list[StageLoadSpec] = []
+    support: list[SupportSpec] | None = None  # None: the case's [[support]]
+    footing: FootingSpec | None = None
 
 
 class CaseSpec(_Model):
@@ -185,9 +242,16 @@ class CaseSpec(_Model):
     springs: SpringsSpec
     support: list[SupportSpec] = []
     load: list[LoadSpec] = []
+    contact: ContactSpec | None = None
+    stage: list[StageSpec] = []
     solve: SolveSpec = SolveSpec()
     mfem: MfemSpec = MfemSpec()
     output: OutputSpec = OutputSpec()
+
+    @property
+    def nonlinear(self) -> bool:
+        """A ``[contact]`` table or ``[[stage]]`` s: solved step by step (:func:`grainpolar.stepping.solve_steps`)."""
+        return self.contact is not None or bool(self.stage)
 
 
 #: section path (without list indices and union tags) -> model, for key suggestions
@@ -201,7 +265,21 @@ _SECTIONS: dict[tuple, type[_Model]] = {
     ("solve",): SolveSpec,
     ("mfem",): MfemSpec,
     ("output",): OutputSpec,
+    ("contact",): ContactSpec,
+    ("stage",): StageSpec,
+    ("stage", "load", "pressure"): PressureSpec,
+    ("stage", "load", "force"): ForceSpec,
+    ("stage", "load", "gravity"): GravitySpec,
+    ("stage", "support"): SupportSpec,
+    ("stage", "footing"): FootingSpec,
 }
+
+_TAGS = ("pressure", "force", "gravity")
+
+
+def _load_kinds(section: tuple) -> list[str]:
+    """The ``kind`` s a load table of this section may have."""
+    return list(_TAGS) if section[:1] == ("stage",) else ["pressure", "force"]
 
 
 def _keys(model: type[_Model]) -> list[str]:
@@ -248,7 +326,7 @@ def _clean_loc(loc: tuple) -> tuple[tuple, tuple]:
         out.append(part)
         if isinstance(part, str):
             section.append(part)
-        if part == "load" and k + 2 < len(loc) and isinstance(loc[k + 1], int) and loc[k + 2] in ("pressure", "force"):
+        if part == "load" and k + 2 < len(loc) and isinstance(loc[k + 1], int) and loc[k + 2] in _TAGS:
             out.append(loc[k + 1])
             section.append(loc[k + 2])
             k += 3
@@ -292,21 +370,26 @@ def _message(err: dict) -> str:
         close = difflib.get_close_matches(key, valid, n=1, cutoff=0.5)
         hint = f"; did you mean {close[0]!r}?" if close else ""
         what = ""
-        if parent_sec == ("support",):
+        if parent_sec[-1:] == ("support",):
             what = " (not a DOF: ux uy rot in 2D, ux uy uz rx ry rz in 3D)"
-        elif parent_sec and parent_sec[0] == "load" and parent_sec[-1] == "force":
+        elif parent_sec[-2:] == ("load", "force"):
             what = " (not a load component: fx fy m in 2D, fx fy fz mx my mz in 3D)"
         return f"unknown key {key!r} {where}{what}{hint} (valid keys: {', '.join(valid)})"
     path = _path_text(loc)
     if typ == "missing":
         what = "table" if section in _SECTIONS else "key"
         return f"{path}: missing required {what}; expected {_expected_for(section)}, found nothing"
-    if typ == "union_tag_not_found":
-        return f"{path}: missing required key 'kind'; expected 'pressure' or 'force'"
-    if typ == "union_tag_invalid":
-        close = difflib.get_close_matches(str(ctx.get("tag")), ["pressure", "force"], n=1, cutoff=0.5)
+    if typ in ("union_tag_not_found", "union_tag_invalid"):
+        kinds = _load_kinds(section)
+        expected = " or ".join(", ".join(repr(k) for k in kinds).rsplit(", ", 1))
+        if typ == "union_tag_not_found":
+            return f"{path}: missing required key 'kind'; expected {expected}"
+        tag = ctx.get("tag")
+        if tag == "gravity":
+            return f"{path}.kind: a 'gravity' load goes in a stage ([[stage.load]]); a [[load]] is {expected}"
+        close = difflib.get_close_matches(str(tag), kinds, n=1, cutoff=0.5)
         hint = f"; did you mean {close[0]!r}?" if close else ""
-        return f"{path}.kind: expected 'pressure' or 'force', found {_describe(ctx.get('tag'))}{hint}"
+        return f"{path}.kind: expected {expected}, found {_describe(tag)}{hint}"
     if typ == "literal_error":
         exp = ctx.get("expected", "")
         close = difflib.get_close_matches(str(value), re.findall(r"'([^']*)'", str(exp)), n=1, cutoff=0.5)
@@ -325,8 +408,13 @@ def _message(err: dict) -> str:
 def _expected_for(section: tuple) -> str:
     model = _SECTIONS.get(section)
     if model is not None:
-        return f"a table [{section[0]}] with keys {', '.join(_keys(model))}"
+        name = ".".join(p for p in section if p not in _TAGS)
+        return f"a table [{name}] with keys {', '.join(_keys(model))}"
+    if section[:1] == ("stage",) and section[1:2] == ("load",):
+        section = section[1:]  # a stage's loads: as [[load]]
     return {
+        ("stage", "footing", "settlement"): "the footing's settlement into the packing over the stage (a number)",
+        ("load", "gravity", "density"): "the density of the particles (a number >= 0)",
         ("packing", "file"): "the packing file name (a string)",
         ("springs", "kn"): "the normal spring constant kn (a number > 0)",
         ("springs", "ks"): "the tangential spring constant ks (a number >= 0)",

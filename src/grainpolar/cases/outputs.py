@@ -1,0 +1,213 @@
+"""The output folder of a nonlinear case (contact laws, load stages).
+
+Beside what :func:`grainpolar.results.write_results` writes for a linear run
+(``summary.json``, ``<method>_particles.csv`` of the final state,
+``case.toml``, and the report unless ``--no-report``), a stepped method
+writes::
+
+    <method>_steps.csv       one row per converged step (grainpolar.stepping.table.COLUMNS)
+    <method>_contacts.csv    the final contacts: ids, forces, moments, normal force, flags, state
+    paraview/steps_<method>.pvd, paraview/steps/<method>_step_<k>.vtu
+                             particle movements at the steps of [output] steps / every
+
+and ``summary.json`` gains ``results.<method>.stepping``: why the run
+stopped (``stopped``, ``limit``), the peak load and the settlement at the
+peak, the number of steps and the seconds.  The report adds the
+load-settlement curve and the contact-state map (:mod:`grainpolar.report.steps`).
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from ..output import check_output_dir, staged_folder
+from ..stepping import write_steps_csv
+from .steps import contact_state_names
+
+__all__ = ["is_stepped", "stepping_summary", "write_contacts_csv", "contact_columns", "write_step_series",
+           "write_stepped_results", "stepped_write_steps"]
+
+_CHUNK = 100_000
+
+
+def is_stepped(case_result) -> bool:
+    """Whether some result of a case is a stepped (nonlinear) one."""
+    return any(getattr(r, "steps", None) is not None for r in case_result.results.values())
+
+
+def _num(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def stepping_summary(res) -> dict:
+    """``results.<method>.stepping`` of ``summary.json`` for a stepped result.
+
+    Keys: ``stopped`` (None when every stage ran to its end), ``limit`` (the
+    load-control limit point or None), ``steps``, ``stages``, ``peak_load``,
+    ``settlement_at_peak``, ``peak_step`` (at the largest footing reaction
+    over the footing stages, or without a footing the largest applied load),
+    ``curve`` (``"footing"`` or ``"loads"``), ``final_load``, ``final_settlement``, ``iterations``
+    (total), ``cuts``, ``sliding``/``open``/``rolling``/``twisting`` (final
+    counts), ``work``, ``stored_energy``, ``dissipated_energy`` and ``seconds``.
+    """
+    sr = res.steps
+    T = sr.table
+    out = {"stopped": sr.stopped, "limit": None, "steps": len(T), "stages": list(res.stage_names),
+           "seconds": float(sr.seconds)}
+    if sr.limit is not None:
+        out["limit"] = {k: (_num(v) if isinstance(v, (float, np.floating)) else v) for k, v in sr.limit.items()}
+    on = res.curve_rows()
+    if on.any():
+        load, s = T["load"][on], T["settlement"][on]
+        k = int(np.argmax(load))
+        last = T.rows[-1]
+        out.update(peak_load=_num(load[k]), settlement_at_peak=_num(s[k]), peak_step=int(T["step"][on][k]),
+                   final_load=_num(last["load"]), final_settlement=_num(last["settlement"]),
+                   curve="footing" if res.footing_stages else "loads",
+                   iterations=int(T["iterations"].sum()), cuts=int(T["cuts"].sum()),
+                   sliding=int(last["sliding"]), open=int(last["open"]), rolling=int(last["rolling"]),
+                   twisting=int(last["twisting"]), work=_num(last["work"]), stored_energy=_num(last["stored_energy"]),
+                   dissipated_energy=_num(last["dissipated_energy"]))
+    return out
+
+
+def contact_columns(dim: int) -> list[str]:
+    """Columns of ``<method>_contacts.csv``.
+
+    ``id_i, id_j`` (particle ids), the force and moment on particle ``i``
+    (global: 2D ``fx fy m``, 3D ``fx fy fz mx my mz``), ``fn`` (normal
+    force, tension positive), ``fs`` (size of the tangential force), the
+    flags ``open sliding rolling twisting`` (0/1) and ``state``
+    (stick, slip, open or rolling).
+    """
+    comps = ["fx", "fy", "m"] if dim == 2 else ["fx", "fy", "fz", "mx", "my", "mz"]
+    return ["id_i", "id_j"] + comps + ["fn", "fs", "open", "sliding", "rolling", "twisting", "state"]
+
+
+def write_contacts_csv(path, packing, contacts, res) -> None:
+    """Write a stepped result's final contacts (columns of :func:`contact_columns`), floats as ``%.17g``."""
+    d = packing.dim
+    from ..laws import components
+
+    F = np.asarray(res.forces, dtype=float)
+    local = np.asarray(res.local_forces, dtype=float)  # contact frame (n, s(, t), ...): f_n > 0 is tension
+    fn = local[:, 0]
+    fs = np.linalg.norm(local[:, components(d)["tangential"]], axis=1)
+    ids = np.asarray(packing.ids, dtype=np.int64)
+    flags = np.column_stack([res.open, res.sliding, res.rolling, res.twisting]).astype(np.int64)
+    states = contact_state_names(res.state_codes)
+    nums = np.column_stack([F, fn, fs])
+    row_fmt = "%d,%d" + ",%.17g" * nums.shape[1] + ",%d,%d,%d,%d,%s\n"
+    with open(path, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write(",".join(contact_columns(d)) + "\n")
+        for start in range(0, contacts.n, _CHUNK):
+            stop = min(contacts.n, start + _CHUNK)
+            ii = ids[contacts.i[start:stop]].tolist()
+            jj = ids[contacts.j[start:stop]].tolist()
+            vals, fl, st = nums[start:stop].tolist(), flags[start:stop].tolist(), states[start:stop].tolist()
+            flat = [x for a, b, v, f, s in zip(ii, jj, vals, fl, st) for x in (a, b, *v, *f, s)]
+            fh.write((row_fmt * (stop - start)) % tuple(flat))
+
+
+def write_step_series(folder, packing, name: str, res) -> list[Path]:
+    """``paraview/steps/<name>_step_<k>.vtu`` for the kept steps and ``paraview/steps_<name>.pvd`` (time = step).
+
+    Each ``.vtu`` holds ``radius``, ``id``, ``displacement`` (N, 3) and
+    ``rotation`` of that step (the stepping keeps movements, not forces, per step).
+    """
+    from xml.sax.saxutils import quoteattr
+
+    from ..io.vtk import _VTK_VERTEX, _movement_fields, _points, _write_raw, method_key
+
+    folder = Path(folder)
+    key = method_key(name)
+    sub = folder / "steps"
+    sub.mkdir(parents=True, exist_ok=True)
+    files = []
+    cells = np.arange(packing.n, dtype=np.int64)[:, None]
+    base = {"radius": np.asarray(packing.radii, dtype=float), "id": np.asarray(packing.ids, dtype=np.int64)}
+    lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
+             "  <Collection>"]
+    for step, U in sorted(res.kept_steps.items()):
+        disp, rot = _movement_fields(np.asarray(U, dtype=float), packing.dim)
+        path = sub / f"{key}_step_{step:05d}.vtu"
+        _write_raw(path, _points(packing.centres), cells, _VTK_VERTEX, base | {"displacement": disp, "rotation": rot}, {})
+        files.append(path)
+        rel = path.relative_to(folder).as_posix()
+        lines.append(f'    <DataSet timestep="{step}" part="0" file={quoteattr(rel)}/>')
+    lines += ["  </Collection>", "</VTKFile>", ""]
+    pvd = folder / f"steps_{key}.pvd"
+    pvd.write_text("\n".join(lines), encoding="utf-8")
+    return files + [pvd]
+
+
+def stepped_write_steps(case_result, report: bool) -> list[str]:
+    """Labels of the steps :func:`write_stepped_results` reports to ``progress``."""
+    from ..results import write_steps
+
+    return write_steps(case_result, report)
+
+
+def write_stepped_results(case_result, out_dir=None, force: bool = False, report: bool = False, progress=None) -> Path:
+    """Write a nonlinear case's results atomically (what :func:`grainpolar.results.write_results` does for one).
+
+    Parameters and errors as :func:`grainpolar.results.write_results`; the
+    files are listed in the module notes.
+    """
+    from ..results import _check_finite, summary, write_particles_csv, write_summary
+
+    case = case_result.case
+    inputs = case.inputs
+    out = check_output_dir(case.output_dir if out_dir is None else out_dir, force, protect=inputs)
+    _check_finite(case_result)
+    content = summary(case_result)
+    stepped = {k: r for k, r in case_result.results.items() if getattr(r, "steps", None) is not None}
+    for name, res in stepped.items():
+        entry = content["results"][name]
+        entry["stepping"] = stepping_summary(res)
+        entry["files"] |= {"steps": f"{name}_steps.csv", "contacts": f"{name}_contacts.csv"}
+        if res.kept_steps:
+            entry["files"]["paraview_steps"] = f"paraview/steps_{name}.pvd"
+    c = case.spec.contact
+    content["contact"] = None if c is None else {"friction": _num(c.friction), "tension": c.tension,
+                                                 "rolling": c.rolling, "twisting": c.twisting}
+    steps = stepped_write_steps(case_result, report)
+    step = (lambda k: progress(steps[k], k, len(steps))) if progress is not None else (lambda k: None)
+    with staged_folder(out, force, protect=inputs) as tmp:
+        step(0)
+        for name, res in case_result.results.items():
+            write_particles_csv(tmp / f"{name}_particles.csv", case_result.packing, res)
+        for name, res in stepped.items():
+            write_steps_csv(tmp, res.steps.table, name)
+            write_contacts_csv(tmp / f"{name}_contacts.csv", case_result.packing, case_result.contacts, res)
+            if res.kept_steps:
+                write_step_series(tmp / "paraview", case_result.packing, name, res)
+        write_summary(tmp / "summary.json", content)
+        if case.path is not None and Path(case.path).is_file():
+            shutil.copyfile(case.path, tmp / "case.toml")
+        if report:
+            _write_report(tmp, case_result, stepped, step, len(steps))
+    return out
+
+
+def _write_report(tmp: Path, case_result, stepped: dict, step, n_steps: int) -> None:
+    """The report data, ParaView files, the case figures with the steps' figures first, and the document."""
+    from ..report.case import write_case_report
+    from ..report.data import DATA_FILE, ReportData
+    from ..report.steps import step_figure_builders, steps_section
+
+    step(1)
+    data = ReportData.from_case_result(case_result)
+    data.save(tmp / DATA_FILE)
+
+    def sub(label, index, total):
+        step(min(2 + index, n_steps - 1))
+
+    write_case_report(tmp, data, progress=sub, figure_builders=step_figure_builders(case_result.contacts, stepped),
+                      sections=[steps_section(name, res) for name, res in stepped.items()])
+

@@ -1,0 +1,195 @@
+"""The ``"dem"`` method of a nonlinear case: contact laws and load stages through :func:`grainpolar.stepping.solve_steps`.
+
+A case with a ``[contact]`` table or ``[[stage]]`` s is solved step by step
+(:meth:`grainpolar.cases.case.Case.stages`, :meth:`~grainpolar.cases.case.Case.contact_law`).
+The result is a :class:`SteppedResult`: the final state as the
+:class:`~grainpolar.dem.DemResult` fields that every writer and report figure
+reads (movements, contact forces, particle stresses, out-of-balance forces),
+plus the path (``steps``: the :class:`~grainpolar.stepping.SteppingResult`)
+and the contact states of the full contact list.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..boundary import load_vector
+from ..contacts import Contacts
+from ..dem import DemResult, out_of_balance
+from ..kinematics import dofs_per_particle, relative_movements
+from ..micropolar import particle_stresses
+from ..packing import Packing
+from ..stepping import GravityLoad, gravity_vector, solve_steps
+
+__all__ = ["SteppedResult", "solve_case_steps", "contact_state_names", "CONTACT_STATES", "footing_stages",
+           "stage_pressure_loads"]
+
+#: Contact states of the state map and of ``<method>_contacts.csv``'s ``state`` column, by code.
+CONTACT_STATES = ("stick", "slip", "open", "rolling")
+
+
+@dataclass(repr=False)
+class SteppedResult(DemResult):
+    """The last converged state of a stepped solution (a :class:`~grainpolar.dem.DemResult`) and its path.
+
+    Attributes
+    ----------
+    steps : grainpolar.stepping.SteppingResult
+        The table of steps, limit point, stop reason, contact states (of the kept contacts).
+    open, sliding, rolling, twisting : ndarray of bool, shape (C,)
+        Contact flags over the case's full contact list (False for contacts of removed particles).
+    local_forces : ndarray, shape (C, m)
+        Contact forces and moments in the contact frame (``f_n`` first, tension positive).
+    stage_names : list of str
+    footing_stages : list of int
+        Indices of the stages that push a footing (their rows make the load-settlement curve and its peak).
+    kept_steps : dict of int -> ndarray (N, ndof)
+        Movements at the steps ``[output] steps`` / ``every`` ask for (the ``step`` column, from 1).
+    """
+
+    steps: object = None
+    open: np.ndarray | None = None
+    sliding: np.ndarray | None = None
+    rolling: np.ndarray | None = None
+    twisting: np.ndarray | None = None
+    local_forces: np.ndarray | None = None
+    stage_names: list = field(default_factory=list)
+    footing_stages: list = field(default_factory=list)
+    kept_steps: dict = field(default_factory=dict)
+
+    @property
+    def state_codes(self) -> np.ndarray:
+        """Per contact, shape (C,): 0 stick, 1 slip, 2 open, 3 rolling (open wins, then slip, then rolling)."""
+        code = np.zeros(self.open.size, dtype=np.int8)
+        code[self.rolling | self.twisting] = 3
+        code[self.sliding] = 1
+        code[self.open] = 2
+        return code
+
+    def curve_rows(self) -> np.ndarray:
+        """Rows of the step table on the load-settlement curve, shape (k,) of bool: the footing stages' when
+        some stage pushes a footing (the other stages' ``load`` is their applied load), else every row."""
+        stage = self.steps.table["stage"]
+        if not self.footing_stages:
+            return np.ones(stage.size, dtype=bool)
+        return np.isin(stage, self.footing_stages)
+
+
+def contact_state_names(codes: np.ndarray) -> np.ndarray:
+    """The names of :data:`CONTACT_STATES` for codes, shape (C,)."""
+    return np.asarray(CONTACT_STATES, dtype=object)[np.asarray(codes, dtype=np.int64)]
+
+
+def _stage_vector(packing: Packing, stage, removed: np.ndarray) -> np.ndarray:
+    """A stage's load vector over all DOFs, shape (N * ndof,) (as the stepping applies it)."""
+    ordinary = [ld for ld in stage.loads if not isinstance(ld, GravityLoad)]
+    f = load_vector(packing, ordinary, exclude=removed)
+    for ld in stage.loads:
+        if isinstance(ld, GravityLoad):
+            f = f + gravity_vector(packing, ld, exclude=removed)
+    return f
+
+
+def _final_loads(packing: Packing, stages, table, removed) -> np.ndarray:
+    """The applied loads at the last converged step, shape (N * ndof,)."""
+    f = np.zeros(packing.n * dofs_per_particle(packing.dim))
+    if not len(table):
+        return f
+    last = table.rows[-1]
+    for s_idx, stage in enumerate(stages[: int(last["stage"]) + 1]):
+        lf = stage.factor if s_idx < int(last["stage"]) else float(last["load_factor"])
+        if lf:
+            f = f + lf * _stage_vector(packing, stage, removed)
+    return f
+
+
+def _kept(steps_wanted, every, n_steps: int) -> set[int]:
+    out = set(int(s) for s in (steps_wanted or ()) if 1 <= int(s) <= n_steps)
+    if every:
+        out |= set(range(every, n_steps + 1, every))
+    return out
+
+
+def solve_case_steps(case, packing: Packing, contacts: Contacts, progress=None) -> SteppedResult:
+    """Solve a nonlinear case along its stages.
+
+    Parameters
+    ----------
+    case : grainpolar.cases.case.Case
+    packing : Packing
+    contacts : Contacts
+    progress : callable, optional
+        ``progress(label)`` after each converged step, e.g.
+        ``"step 3 (stage 1 'footing', load factor 0.3): 4 iterations"``.
+
+    Returns
+    -------
+    SteppedResult
+        ``steps.stopped`` says why a run ended early (a limit point under
+        load control, or a step that did not converge at its smallest size).
+
+    Raises
+    ------
+    CaseError
+        A stage inconsistent with the packing.
+    """
+    t0 = time.perf_counter()
+    law = case.contact_law(packing)
+    stages = case.stages(packing)
+    spec_out, spec_solve = case.spec.output, case.spec.solve
+    keep = bool(spec_out.steps or spec_out.every)
+    names = [s.name for s in stages]
+
+    def on_step(row):
+        if progress is not None:
+            s = int(row["stage"])
+            progress(f"step {row['step']} (stage {s} {names[s]!r}, load factor {row['load_factor']:.4g}): "
+                     f"{row['iterations']} iterations")
+
+    res = solve_steps(packing, contacts, law, stages, side_tolerance=case.side_tolerance, solver=case.solver,
+                      rtol=case.stepping_rtol, max_iter=spec_solve.max_iter, newton=spec_solve.newton,
+                      keep_movements=keep, progress=on_step)
+    removed = np.asarray(res.removed, dtype=bool)
+    U, F = res.movements, res.forces
+    D = relative_movements(contacts, U)
+    S = particle_stresses(packing, contacts, F)
+    f_ext = _final_loads(packing, stages, res.table, removed)
+    net = out_of_balance(packing, contacts, F, f_ext)
+    flags = {}
+    kept_c = ~(removed[contacts.i] | removed[contacts.j])
+    for name in ("open", "sliding", "rolling", "twisting"):
+        a = np.zeros(contacts.n, dtype=bool)
+        a[kept_c] = np.asarray(getattr(res.state, name), dtype=bool)
+        flags[name] = a
+    local = np.zeros((contacts.n, np.asarray(res.state.forces).shape[1]))
+    local[kept_c] = res.state.forces
+    T = res.table
+    kept_steps = {}
+    if keep:
+        for s in sorted(_kept(spec_out.steps, spec_out.every, len(res.history))):
+            kept_steps[s] = res.history[s - 1]
+    ndof = dofs_per_particle(packing.dim)
+    return SteppedResult(
+        movements=U, relative=D, forces=F, stresses=S,
+        residual=float(T.rows[-1]["residual"]) if len(T) else 0.0,
+        energy=float(T.rows[-1]["stored_energy"]) if len(T) else 0.0,
+        out_of_balance=net, removed=removed, dofs=int((~removed).sum() * ndof),
+        seconds=time.perf_counter() - t0, solve_info=None,
+        timings={"stepping": float(res.seconds)},
+        steps=res, local_forces=local, stage_names=names,
+        footing_stages=[k for k, st in enumerate(stages) if st.footing is not None], kept_steps=kept_steps, **flags,
+    )
+
+
+def footing_stages(case) -> bool:
+    """Whether any stage of the case pushes a footing (the settlement is the footing's)."""
+    return any(st.footing is not None for st in case.spec.stage)
+
+
+def stage_pressure_loads(stages) -> list:
+    """The pressure and point loads of every stage, in order (for the settlement rule)."""
+    return [ld for st in stages for ld in st.loads if not isinstance(ld, GravityLoad)]
+

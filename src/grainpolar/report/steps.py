@@ -1,0 +1,135 @@
+"""Report figures of a stepped (nonlinear) run: the load-settlement curve and the contact-state map.
+
+:func:`step_figure_builders` returns builders in the form
+:func:`grainpolar.report.case.write_case_report` takes (``builder(data)`` ->
+list of :class:`~grainpolar.report.figures.Figure`), closed over the stepped
+results (the step table and the final contact states are not in
+:class:`~grainpolar.report.data.ReportData`).  :func:`steps_section` is the
+report's section with the run's limit, peak and stop reason.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .document import Section
+from .figures import Figure, _plt, method_label
+
+__all__ = ["step_figure_builders", "steps_section", "fig_load_settlement", "fig_contact_states", "STATE_COLOURS"]
+
+#: Colour of each contact state (codes of :data:`grainpolar.cases.steps.CONTACT_STATES`).
+STATE_COLOURS = ("0.65", "tab:red", "tab:blue", "tab:green")
+
+
+def fig_load_settlement(stepped: dict, force: str = "force", length: str = "length") -> list[Figure]:
+    """The load (footing reaction or applied load) against the settlement, one curve per stepped method.
+
+    ``stepped``: method name -> :class:`~grainpolar.cases.steps.SteppedResult`.
+    The peak is marked; stage boundaries are where the marker changes.
+    """
+    if not stepped:
+        return []
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), layout="constrained")
+    data = {}
+    for name, res in stepped.items():
+        T = res.steps.table
+        on = res.curve_rows()
+        if not on.any():
+            continue
+        s, load, stage = T["settlement"][on], T["load"][on], T["stage"][on]
+        s, load = np.concatenate([[0.0], s]), np.concatenate([[0.0], load])
+        ax.plot(s, load, lw=1.2, label=method_label(name))
+        for k in np.unique(stage):
+            sel = np.concatenate([[False], stage == k])
+            ax.plot(s[sel], load[sel], "o", ms=3 if sel.sum() < 200 else 0, label=f"stage {k}: {res.stage_names[k]}")
+        p = int(np.argmax(load))
+        ax.plot([s[p]], [load[p]], "k*", ms=10, label=f"peak {load[p]:.4g} at {s[p]:.4g}")
+        data[name] = {"settlement": s, "load": load}
+    ax.axhline(0.0, color="0.6", lw=0.6)
+    ax.set_xlabel(f"settlement [{length}]")
+    ax.set_ylabel(f"load [{force}]")
+    ax.legend(fontsize="small")
+    ax.set_title("Load-settlement curve", fontsize="medium")
+    stops = [f"{method_label(k)}: {r.steps.stopped}" for k, r in stepped.items() if r.steps.stopped]
+    caption = ("Load against settlement, one point per converged step: with a footing, its reaction against its "
+               "settlement over the footing's stages; else the resultant of the applied loads against the "
+               "load-weighted movement along them; the star marks the peak.")
+    if stops:
+        caption += " Stopped early: " + "; ".join(stops) + "."
+    return [Figure("load_settlement", fig, caption, data)]
+
+
+def fig_contact_states(contacts, stepped: dict, packing) -> list[Figure]:
+    """Contacts as centre-to-centre lines coloured by their final state (stick, slip, open, rolling).
+
+    3D: the contacts whose midpoint lies within one mean diameter of the
+    middle ``z`` plane, projected on ``x``-``y``.
+    """
+    from matplotlib.collections import LineCollection
+
+    from ..cases.steps import CONTACT_STATES
+
+    out = []
+    x = np.asarray(packing.centres, dtype=float)
+    i, j = np.asarray(contacts.i), np.asarray(contacts.j)
+    for name, res in stepped.items():
+        code = res.state_codes
+        keep = ~(res.removed[i] | res.removed[j])
+        where = ""
+        if packing.dim == 3:
+            mid = 0.5 * (x[i, 2] + x[j, 2])
+            zc = 0.5 * (packing.extent[2] + packing.extent[5])
+            keep &= np.abs(mid - zc) <= 2.0 * float(np.mean(packing.radii))
+            where = f" Contacts within one mean diameter of z = {zc:.3g}, projected on x-y."
+        plt = _plt()
+        fig, ax = plt.subplots(figsize=(6.4, 5.0), layout="constrained")
+        counts = {}
+        for k, (state, colour) in enumerate(zip(CONTACT_STATES, STATE_COLOURS)):
+            sel = keep & (code == k)
+            counts[state] = int((code[~(res.removed[i] | res.removed[j])] == k).sum())
+            if sel.any():
+                seg = np.stack([x[i[sel], :2], x[j[sel], :2]], axis=1)
+                ax.add_collection(LineCollection(seg, colors=colour, linewidths=0.6 if state == "stick" else 1.4,
+                                                 label=f"{state} ({counts[state]})"))
+        ax.set_xlim(packing.extent[0], packing.extent[packing.dim])
+        ax.set_ylim(packing.extent[1], packing.extent[packing.dim + 1])
+        ax.set_aspect("equal")
+        ax.legend(fontsize="small", loc="upper right")
+        ax.set_title(f"Contact states at the last step, {method_label(name)}", fontsize="medium")
+        out.append(Figure(f"contact_states_{name}", fig,
+                          "Contact states at the last converged step: stick (grey), sliding on the Coulomb cone "
+                          "(red), open (blue), rolling or twisting on its limit (green); a contact both sliding and "
+                          f"rolling is drawn as sliding.{where}", counts))
+    return out
+
+
+def step_figure_builders(contacts, stepped: dict) -> list:
+    """Builders for :func:`~grainpolar.report.case.write_case_report`'s ``figure_builders``."""
+    if not stepped:
+        return []
+
+    def fig_load_settlement_curve(data):
+        return fig_load_settlement(stepped, data.force, data.length)
+
+    def fig_contact_state_map(data):
+        return fig_contact_states(contacts, stepped, data.packing)
+
+    return [fig_load_settlement_curve, fig_contact_state_map]
+
+
+def steps_section(name: str, res) -> Section:
+    """The report section of a stepped method: stages, peak, limit, why it stopped."""
+    from ..cases.outputs import stepping_summary
+
+    info = stepping_summary(res)
+    table = {k: info.get(k) for k in ("steps", "peak_load", "settlement_at_peak", "peak_step", "final_load",
+                                      "final_settlement", "iterations", "cuts", "sliding", "open", "rolling",
+                                      "work", "stored_energy", "dissipated_energy", "seconds")}
+    stages = ", ".join(f"{k}: {s}" for k, s in enumerate(info["stages"]))
+    text = f"Stages: {stages}.  "
+    if info["stopped"]:
+        text += f"The run stopped before the end of its last stage: {info['stopped']}."
+    else:
+        text += "Every stage ran to its end."
+    return Section(f"Load steps ({method_label(name)})", text, table)

@@ -1,0 +1,293 @@
+"""Nonlinear cases in case files: [contact], [[stage]] (loads, supports, footing), their runner and outputs."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import warnings
+
+import numpy as np
+import pytest
+
+from grainpolar.case import load_case, run_case
+from grainpolar.cli import main
+from grainpolar.errors import CaseError
+from grainpolar.generate import hexagonal_lattice
+from grainpolar.io import write_packing
+from grainpolar.stepping import GravityLoad, RigidFooting
+
+from casefiles import write  # noqa: E402
+
+HEAD = """\
+[packing]
+file = "hex.csv"
+
+[springs]
+kn = 1000.0
+ks = 400.0
+gt = 100.0
+
+[[support]]
+side = "bottom"
+ux = 0.0
+uy = 0.0
+"""
+
+WALLS = """
+[[support]]
+side = "left"
+ux = 0.0
+
+[[support]]
+side = "right"
+ux = 0.0
+"""
+
+STRIP = """
+[[load]]
+kind = "pressure"
+side = "top"
+from = 1.0
+to = 4.0
+value = 5.0
+"""
+
+FOOTING = """
+[contact]
+friction = 0.3
+
+[solve]
+rtol = 1e-9
+
+[[stage]]
+name = "gravity"
+steps = 2
+law = "linear"
+[[stage.load]]
+kind = "gravity"
+density = 1.0
+g = 10.0
+
+[[stage]]
+name = "footing"
+steps = 4
+[stage.footing]
+settlement = 0.02
+from = 0.0
+to = 2.5
+"""
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    """A folder with a 6 x 5 hexagonal lattice of unit disks (30 particles)."""
+    d = tmp_path_factory.mktemp("stages")
+    write_packing(d / "hex.csv", hexagonal_lattice(6, 5, 0.5))
+    return d
+
+
+def error_of(folder, text) -> str:
+    with pytest.raises(CaseError) as info:
+        load_case(write(folder, text))
+    return str(info.value)
+
+
+# ------------------------------------------------------------------ schema
+def test_stages_parse_into_stepping_objects(folder):
+    case = load_case(write(folder, HEAD + WALLS + FOOTING + """
+[[stage]]
+name = "unload"
+steps = 3
+factor = 0.5
+max_cuts = 2
+release = 2
+[[stage.support]]
+side = "bottom"
+ux = 0.0
+uy = 0.0
+[stage.footing]
+settlement = -0.01
+side = "top"
+from = 0.0
+to = 2.5
+rough = false
+"""))
+    assert case.nonlinear and case.stepping_rtol == 1e-9
+    law = case.contact_law()
+    assert law.friction == 0.3 and law.tension and np.isinf(law.rolling)
+    st = case.stages()
+    assert [s.name for s in st] == ["gravity", "footing", "unload"]
+    assert [s.steps for s in st] == [2, 4, 3] and st[0].law == "linear" and st[1].law is None
+    assert st[0].loads == (GravityLoad(1.0, 10.0, axis=1),) and st[0].footing is None
+    assert len(st[0].supports) == 3 and len(st[2].supports) == 1  # the case's supports unless a stage names its own
+    f = st[1].footing
+    assert isinstance(f, RigidFooting) and f.settlement == 0.02 and f.rough and (f.start, f.stop) == (0.0, 2.5)
+    assert st[2].footing.rough is False and st[2].factor == 0.5 and st[2].max_cuts == 2 and st[2].release == 2
+    assert f.rows(case.packing()).size == 3  # the top row's disks under [0, 2.5]
+
+
+def test_loads_without_stages_make_one_stage_of_solve_steps(folder):
+    case = load_case(write(folder, HEAD + STRIP + "\n[contact]\ntension = false\n\n[solve]\nsteps = 7\n"))
+    assert case.nonlinear and case.stepping_rtol == 1e-8 and case.contact_law().tension is False
+    (stage,) = case.stages()
+    assert stage.steps == 7 and len(stage.loads) == 1 and len(stage.supports) == 1
+    assert not load_case(write(folder, HEAD + STRIP)).nonlinear  # today's cases are unchanged
+
+
+@pytest.mark.parametrize("extra, expected", [
+    ("[[stage]]\nsteps = 2\nfactr = 1.0\n",
+     "unknown key 'factr' in stage[0]; did you mean 'factor'?"),
+    ("[[stage]]\n[[stage]]\n[stage.footing]\nsettlement = \"a\"\n",
+     "stage[1].footing.settlement: expected a number, found the string 'a'"),
+    ("[[stage]]\n[stage.footing]\nside = \"top\"\n",
+     "stage[0].footing.settlement: missing required key; expected the footing's settlement"),
+    ("[[stage]]\n[stage.footing]\nsettlement = 0.1\nside = \"tpo\"\n",
+     "stage[0].footing.side: unknown side 'tpo'; expected one of left, right, bottom, top, back, front; did you mean 'top'?"),
+    ("[[stage]]\nsteps = 0\n", "stage[0].steps: expected a value >= 1, found the integer 0"),
+    ("[[stage]]\nlaw = \"linar\"\n", "stage[0].law: expected one of 'contact' or 'linear', found the string 'linar'; "
+                                     "did you mean 'linear'?"),
+    ("[[stage]]\n[[stage.load]]\nkind = \"gravty\"\ndensity = 1.0\n",
+     "stage[0].load[0].kind: expected 'pressure', 'force' or 'gravity', found the string 'gravty'; did you mean 'gravity'?"),
+    ("[[stage]]\n[[stage.load]]\nkind = \"gravity\"\ndensity = -1.0\n",
+     "stage[0].load[0].density: expected a value >= 0.0, found the number -1.0"),
+    ("[[stage]]\n[[stage.support]]\nside = \"bottom\"\nuz2 = 0.0\n",
+     "unknown key 'uz2' in stage[0].support[0] (not a DOF"),
+    ("[[load]]\nkind = \"gravity\"\ndensity = 1.0\n",
+     "load[0].kind: a 'gravity' load goes in a stage ([[stage.load]]); a [[load]] is 'pressure' or 'force'"),
+    ("[contact]\nfrictoin = 0.5\n", "unknown key 'frictoin' in [contact]; did you mean 'friction'?"),
+    ("[contact]\nfriction = -0.5\n", "contact.friction: expected a value >= 0.0, found the number -0.5"),
+    ("[contact]\ntension = 1\n", "contact.tension: expected true or false, found the integer 1"),
+    ("[contact]\n[solve]\nnewton = \"quasi\"\n", "solve.newton: expected one of 'full' or 'modified'"),
+    ("[contact]\n[solve]\nmethods = [\"dem\", \"mfem\"]\n",
+     "solve.methods[1]: 'mfem': mfem with contact laws is not available yet (issue 14)"),
+    ("[[stage]]\n" + STRIP, "load: a case with [[stage]] tables takes its loads inside the stages ([[stage.load]])"),
+    ("[output]\nevery = 0\n", "output.every: expected a value >= 1, found the integer 0"),
+])
+def test_error_messages_name_the_key(folder, extra, expected):
+    msg = error_of(folder, HEAD + extra)
+    assert expected in msg and "\n" not in msg
+
+
+@pytest.mark.parametrize("extra, expected", [
+    ("[[stage]]\n[[stage.load]]\nkind = \"gravity\"\ndensity = 1.0\naxis = \"z\"\n",
+     "stage[0].load[0].axis: axis 'z' needs a 3D packing; the packing is 2D"),
+    ("[[stage]]\n[stage.footing]\nsettlement = 0.1\nfrom = 50.0\nto = 60.0\n",
+     "stage[0].footing: interval [50.0, 60.0] (from, to) along x is outside side 'top'"),
+    ("[[stage]]\n[stage.footing]\nsettlement = 0.1\nparticles = [99]\n",
+     "stage[0].footing.particles: particle row 99 does not exist"),
+    ("[[stage]]\n[[stage.support]]\nside = \"back\"\nux = 0.0\n",
+     "stage[0].support[0].side: side 'back' needs a 3D packing"),
+    ("[contact]\ntwisting = 0.1\n", "contact.twisting: only for 3D packings"),
+])
+def test_checks_against_the_packing_name_the_key(folder, extra, expected):
+    case = load_case(write(folder, HEAD + extra))
+    with pytest.raises(CaseError) as info:
+        case.validate()
+    assert expected in str(info.value)
+
+
+# ------------------------------------------------------------------ runner
+def test_linear_law_stepped_case_equals_the_linear_run(folder):
+    linear = run_case(load_case(write(folder, HEAD + STRIP, "linear.toml")))
+    stepped = run_case(load_case(write(folder, HEAD + STRIP + "\n[contact]\n\n[solve]\nsteps = 3\nrtol = 1e-13\n",
+                                       "stepped.toml")))
+    a, b = linear.results["dem"], stepped.results["dem"]
+    assert b.steps.stopped is None and len(b.steps.table) == 3
+    for name in ("movements", "forces", "stresses", "out_of_balance"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert np.abs(x - y).max() <= 1e-9 * np.abs(x).max(), name
+    assert b.energy == pytest.approx(a.energy, rel=1e-9)
+    sa, sb = linear.settlements["dem"], stepped.settlements["dem"]
+    assert (sb.rule, sb.row) == (sa.rule, sa.row) and sb.value == pytest.approx(sa.value, rel=1e-9)
+    # the last row of the steps: the full load, its work stored
+    last = b.steps.table.rows[-1]
+    assert last["load_factor"] == 1.0 and last["work"] == pytest.approx(a.energy, rel=1e-8)
+
+
+def test_other_methods_refuse_a_nonlinear_case(folder):
+    case = load_case(write(folder, HEAD + STRIP + "\n[contact]\nfriction = 0.5\n"))
+    with pytest.raises(CaseError, match=r"mfem with contact laws is not available yet \(issue 14\)"):
+        run_case(case, methods=["mfem"])
+
+
+@pytest.fixture(scope="module")
+def footing_run(folder):
+    """grainpolar run on the hexagonal lattice: gravity (linear) then a rough footing with friction 0.3."""
+    case = write(folder, HEAD + WALLS + FOOTING + '\n[output]\ndir = "out"\nsteps = [1, 3]\nevery = 5\n', "footing.toml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        code = main(["run", str(case), "--no-report", "--force", "-q"])
+    assert code == 0
+    return folder / "out"
+
+
+def test_cli_writes_the_steps_csv_with_the_issue_columns(footing_run):
+    with open(footing_run / "dem_steps.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    for col in ("step", "stage", "load_factor", "settlement", "load", "iterations", "residual", "sliding", "open",
+                "rolling", "work", "stored_energy", "dissipated_energy"):
+        assert col in rows[0], col
+    assert [int(r["step"]) for r in rows] == list(range(1, len(rows) + 1))
+    foot = [r for r in rows if r["stage"] == "1"]
+    assert len(foot) == 4 and float(foot[-1]["settlement"]) == pytest.approx(0.02)
+    assert all(float(r["load"]) > 0 for r in foot) and max(int(r["sliding"]) for r in rows) > 0
+    for r in rows:  # the energy balance, row by row
+        w, e, dis = float(r["work"]), float(r["stored_energy"]), float(r["dissipated_energy"])
+        assert w == pytest.approx(e + dis, rel=1e-6)
+    s = json.loads((footing_run / "summary.json").read_text())
+    info = s["results"]["dem"]["stepping"]
+    assert info["stopped"] is None and info["steps"] == len(rows) and info["curve"] == "footing"
+    assert info["peak_load"] == pytest.approx(max(float(r["load"]) for r in foot))
+    assert info["settlement_at_peak"] == pytest.approx(0.02) and info["stages"] == ["gravity", "footing"]
+    assert s["results"]["dem"]["settlement_rule"] == "footing" and s["contact"]["friction"] == 0.3
+
+
+def test_cli_writes_the_final_contacts_with_their_states(footing_run):
+    with open(footing_run / "dem_contacts.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == ["id_i", "id_j", "fx", "fy", "m", "fn", "fs", "open", "sliding", "rolling", "twisting",
+                             "state"]
+    steps = list(csv.DictReader(open(footing_run / "dem_steps.csv")))
+    assert sum(r["state"] == "slip" for r in rows) == int(steps[-1]["sliding"]) > 0
+    assert {r["state"] for r in rows} <= {"stick", "slip", "open", "rolling"}
+    for r in rows:  # Coulomb: |f_s| <= mu max(-f_n, 0), on the cone when sliding
+        cap = 0.3 * max(-float(r["fn"]), 0.0)
+        assert float(r["fs"]) <= cap * (1 + 1e-9) + 1e-12
+        if r["state"] == "slip":
+            assert float(r["fs"]) == pytest.approx(cap, rel=1e-9, abs=1e-12)
+
+
+def test_particle_fields_of_chosen_steps_as_a_vtu_series(footing_run):
+    import meshio
+
+    pvd = (footing_run / "paraview" / "steps_dem.pvd").read_text()
+    # 2 gravity steps, 4 sub-steps releasing what the friction cones remove, 4 footing steps
+    assert len(list(csv.DictReader(open(footing_run / "dem_steps.csv")))) == 10
+    assert [int(t) for t in re.findall(r'timestep="(\d+)"', pvd)] == [1, 3, 5, 10]
+    m = meshio.read(footing_run / "paraview" / "steps" / "dem_step_00010.vtu")  # the last step: the final state
+    U = np.loadtxt(footing_run / "dem_particles.csv", delimiter=",", skiprows=1)[:, 4:6]
+    np.testing.assert_allclose(m.point_data["displacement"][:, :2], U, rtol=0, atol=1e-15)
+
+
+def test_bad_stage_key_is_a_user_error_with_one_line(folder, capsys):
+    case = write(folder, HEAD + "[[stage]]\nsteps = 2\n[stage.footing]\nsettlement = 0.1\nrogh = true\n", "bad.toml")
+    assert main(["run", str(case), "--no-report"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "unknown key 'rogh' in [stage[0].footing]; did you mean 'rough'?" in err and "bad.toml" in err
+
+
+def test_step_figures(folder):
+    from grainpolar.report.steps import fig_contact_states, fig_load_settlement
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = run_case(load_case(write(folder, HEAD + WALLS + FOOTING, "fig.toml")))
+    dem = res.results["dem"]
+    (curve,) = fig_load_settlement({"dem": dem})
+    T = dem.steps.table
+    on = T["stage"] == 1
+    np.testing.assert_array_equal(curve.data["dem"]["load"][1:], T["load"][on])  # the footing stage only, from 0
+    (states,) = fig_contact_states(res.contacts, {"dem": dem}, res.packing)
+    assert states.data["slip"] == T.rows[-1]["sliding"] and sum(states.data.values()) == res.contacts.n
