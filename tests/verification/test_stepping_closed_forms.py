@@ -235,14 +235,13 @@ def test_disk_on_two_supports_closed_forms_agree_with_the_reduced_stiffness():
 @pytest.mark.parametrize("dim", [2, 3])
 def test_particle_on_supports_slides_then_opens_at_the_predicted_loads(dim):
     """Weight W, then H growing: the back contact slides at H_s, opens at H_o and carries nothing after;
-    the particle then rests on the front contact(s) alone, elastic (its movement K_front^-1 (H, -W, 0));
-    in 2D the front contact slides at H/W = tan(beta + atan mu), a limit under load control.
+    the particle then rests on the front contact(s) alone, elastic (its movement K_front^-1 (H, -W, 0)).
     """
     mu, W, R = 0.5, 10.0, 1.0
     beta = 35.0 if dim == 2 else 40.0
     p, con, sup, n = _on_supports(dim, beta, R)
     h_slide, h_open, _, Kf = _back_contact_loads(n, R, mu)
-    h_max, n_steps = (2.0, 40) if dim == 2 else (0.8, 16)  # 3D: short of the front contacts' sliding
+    h_max, n_steps = (1.6, 32) if dim == 2 else (0.8, 16)  # short of the front contacts' sliding
     res = solve_steps(p, con, ContactLaw(gp.Springs(KN, KS, GT), friction=mu, tension=False),
                       _push(p, sup, W, h_max * W, n_steps), rtol=1e-10, min_contacts=1, keep_movements=True)
     T = res.table
@@ -263,13 +262,26 @@ def test_particle_on_supports_slides_then_opens_at_the_predicted_loads(dim):
         np.testing.assert_allclose(q, np.linalg.solve(Kf, [hk * W, -W, 0.0]), rtol=1e-8, atol=1e-12)
         if dim == 3:
             assert np.abs(U[[2, 3, 4]]).max() <= 1e-9 * np.abs(U).max()
-    if dim == 2:
-        h_limit = math.tan(math.radians(beta) + math.atan(mu))
-        assert res.limit is not None and res.limit["stage"] == 1
-        assert res.limit["load_factor"] * h_max == pytest.approx(h_limit, abs=step / 2**4 * 1.01)
-        assert T["sliding"][-1] == 0 and T["open"][-1] == 1
-    else:
-        assert res.stopped is None and len(T) == 1 + n_steps
+    assert res.stopped is None and len(T) == 1 + n_steps
+    _energy_balance(T)
+
+
+def test_disk_on_one_support_slides_off_at_tan_beta_plus_phi():
+    """After the back contact opened the disk rests on the front one alone: it slides where the load
+    (H, -W) leaves the friction cone, H/W = tan(beta + atan mu); under load control that is a limit."""
+    mu, W, beta = 0.5, 10.0, 35.0
+    p, con, sup, _ = _on_supports(2, beta)
+    h_limit = math.tan(math.radians(beta) + math.atan(mu))  # 1.84677
+    top = np.array([p.n - 1])
+    step, cuts = 0.02, 4
+    stages = _push(p, sup, W, 1.6 * W, 8) + [Stage(20, loads=[PointLoad(top, {"fx": 20 * step * W})], supports=sup,
+                                                   max_cuts=cuts)]
+    res = solve_steps(p, con, ContactLaw(gp.Springs(KN, KS, GT), friction=mu, tension=False), stages, rtol=1e-10,
+                      min_contacts=1)
+    T = res.table
+    assert T["open"][8] == 1 and T["sliding"][8:].max() == 0  # open before stage 2, the front contact sticks
+    assert res.limit is not None and res.limit["stage"] == 2, res.stopped
+    assert 1.6 + res.limit["load_factor"] * 20 * step == pytest.approx(h_limit, abs=step / 2**cuts * 1.01)
     _energy_balance(T)
 
 
