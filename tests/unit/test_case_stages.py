@@ -291,3 +291,22 @@ def test_step_figures(folder):
     np.testing.assert_array_equal(curve.data["dem"]["load"][1:], T["load"][on])  # the footing stage only, from 0
     (states,) = fig_contact_states(res.contacts, {"dem": dem}, res.packing)
     assert states.data["slip"] == T.rows[-1]["sliding"] and sum(states.data.values()) == res.contacts.n
+
+
+def test_report_redraw_reads_the_step_figures_back_from_the_folder(footing_run, folder):
+    """grainpolar report OUTDIR: the step figures come from dem_steps.csv/dem_contacts.csv/summary.json."""
+    from grainpolar.report.data import ReportData
+    from grainpolar.report.steps import fig_contact_states, fig_load_settlement, folder_step_report
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = run_case(load_case(folder / "footing.toml"))
+    data = ReportData.from_case_result(res, tensor=np.zeros((6, 6)))
+    builders, sections = folder_step_report(footing_run, data)
+    assert len(builders) == 2 and [s.title for s in sections] == ["Load steps (DEM)"]
+    (curve,), (states,) = (b(data) for b in builders)
+    (direct,) = fig_load_settlement(res.results)
+    (direct_states,) = fig_contact_states(res.contacts, res.results, res.packing)
+    np.testing.assert_array_equal(curve.data["dem"]["load"], direct.data["dem"]["load"])
+    assert states.data == direct_states.data and states.data["slip"] > 0
+    assert folder_step_report(folder, data) == ([], [])  # no summary.json there: a linear folder draws nothing more

@@ -48,7 +48,8 @@ def stepping_summary(res) -> dict:
     """``results.<method>.stepping`` of ``summary.json`` for a stepped result.
 
     Keys: ``stopped`` (None when every stage ran to its end), ``limit`` (the
-    load-control limit point or None), ``steps``, ``stages``, ``peak_load``,
+    load-control limit point or None), ``steps``, ``stages`` (names),
+    ``footing_stages`` (indices of the stages pushing a footing), ``peak_load``,
     ``settlement_at_peak``, ``peak_step`` (at the largest footing reaction
     over the footing stages, or without a footing the largest applied load),
     ``curve`` (``"footing"`` or ``"loads"``), ``final_load``, ``final_settlement``, ``iterations``
@@ -58,7 +59,7 @@ def stepping_summary(res) -> dict:
     sr = res.steps
     T = sr.table
     out = {"stopped": sr.stopped, "limit": None, "steps": len(T), "stages": list(res.stage_names),
-           "seconds": float(sr.seconds)}
+           "footing_stages": [int(k) for k in res.footing_stages], "seconds": float(sr.seconds)}
     if sr.limit is not None:
         out["limit"] = {k: (_num(v) if isinstance(v, (float, np.floating)) else v) for k, v in sr.limit.items()}
     on = res.curve_rows()
@@ -209,5 +210,5 @@ def _write_report(tmp: Path, case_result, stepped: dict, step, n_steps: int) -> 
         step(min(2 + index, n_steps - 1))
 
     write_case_report(tmp, data, progress=sub, figure_builders=step_figure_builders(case_result.contacts, stepped),
-                      sections=[steps_section(name, res) for name, res in stepped.items()])
+                      sections=[steps_section(name, stepping_summary(res)) for name, res in stepped.items()])
 

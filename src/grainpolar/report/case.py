@@ -327,13 +327,18 @@ def render_folder(out_dir, *, progress=None, paraview: bool = False) -> dict:
     total = len(FIGURES) + 1 + int(paraview)
     t0 = time.perf_counter()
     final = out_dir / "figures"
+    from .steps import folder_step_report
+
+    step_builders, step_sections = folder_step_report(out_dir, data)  # a nonlinear run's step figures
+    total += len(step_builders)
     with staged_folder(final, force=True) as tmp:
-        drawn = draw_figures(tmp, data, progress=progress, total=total)
+        drawn = draw_figures(tmp, data, progress=progress, total=total, builders=step_builders + list(FIGURES))
     figures = [([final / p.name for p in paths], cap) for paths, cap in drawn]
     seconds["figures"] = time.perf_counter() - t0
-    _step(progress, "report", len(FIGURES), total)
+    _step(progress, "report", len(FIGURES) + len(step_builders), total)
     t0 = time.perf_counter()
-    md, html = write_document(out_dir, data, figures, paraview=(out_dir / "paraview").is_dir() or paraview)
+    md, html = write_document(out_dir, data, figures, paraview=(out_dir / "paraview").is_dir() or paraview,
+                              sections=step_sections)
     seconds["report"] = time.perf_counter() - t0
     pv = []
     if paraview:

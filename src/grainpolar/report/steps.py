@@ -10,12 +10,17 @@ report's section with the run's limit, peak and stop reason.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from pathlib import Path
+
 import numpy as np
 
+from ..stepping.table import StepTable
 from .document import Section
 from .figures import Figure, _plt, method_label
 
-__all__ = ["step_figure_builders", "steps_section", "fig_load_settlement", "fig_contact_states", "STATE_COLOURS"]
+__all__ = ["step_figure_builders", "steps_section", "fig_load_settlement", "fig_contact_states", "STATE_COLOURS",
+           "folder_step_report", "StepRecord"]
 
 #: Colour of each contact state (codes of :data:`grainpolar.cases.steps.CONTACT_STATES`).
 STATE_COLOURS = ("0.65", "tab:red", "tab:blue", "tab:green")
@@ -118,11 +123,9 @@ def step_figure_builders(contacts, stepped: dict) -> list:
     return [fig_load_settlement_curve, fig_contact_state_map]
 
 
-def steps_section(name: str, res) -> Section:
-    """The report section of a stepped method: stages, peak, limit, why it stopped."""
-    from ..cases.outputs import stepping_summary
-
-    info = stepping_summary(res)
+def steps_section(name: str, info: dict) -> Section:
+    """The report section of a stepped method from its ``summary.json`` entry
+    (:func:`grainpolar.cases.outputs.stepping_summary`): stages, peak, limit, why it stopped."""
     table = {k: info.get(k) for k in ("steps", "peak_load", "settlement_at_peak", "peak_step", "final_load",
                                       "final_settlement", "iterations", "cuts", "sliding", "open", "rolling",
                                       "work", "stored_energy", "dissipated_energy", "seconds")}
@@ -133,3 +136,74 @@ def steps_section(name: str, res) -> Section:
     else:
         text += "Every stage ran to its end."
     return Section(f"Load steps ({method_label(name)})", text, table)
+
+
+@dataclass
+class _Steps:
+    table: StepTable
+    stopped: str | None
+
+
+@dataclass
+class StepRecord:
+    """A stepped method as read back from an output folder (what the step figures draw).
+
+    Built by :func:`folder_step_report` from ``<method>_steps.csv``,
+    ``<method>_contacts.csv`` and ``summary.json``; it has the attributes
+    of :class:`~grainpolar.cases.steps.SteppedResult` the figures read.
+    """
+
+    steps: _Steps
+    state_codes: np.ndarray
+    removed: np.ndarray
+    stage_names: list
+    footing_stages: list
+
+    def curve_rows(self) -> np.ndarray:
+        stage = self.steps.table["stage"]
+        return np.isin(stage, self.footing_stages) if self.footing_stages else np.ones(stage.size, dtype=bool)
+
+
+def _read_table(path) -> StepTable:
+    import csv
+
+    from ..stepping.table import _INT
+
+    table = StepTable()
+    with open(path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            table.rows.append({k: int(v) if k in _INT else float(v) for k, v in row.items()})
+    return table
+
+
+def folder_step_report(out_dir, data) -> tuple[list, list]:
+    """The step figures' builders and sections of a finished output folder, for ``grainpolar report``.
+
+    Methods with ``<method>_steps.csv``, ``<method>_contacts.csv`` and a
+    ``stepping`` entry in ``summary.json`` are drawn; a linear folder gives
+    ``([], [])``.
+    """
+    import csv
+    import json
+
+    from ..cases.steps import CONTACT_STATES
+
+    out_dir = Path(out_dir)
+    try:
+        summary = json.loads((out_dir / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return [], []
+    stepped, sections = {}, []
+    for name, m in data.results.items():
+        info = (summary.get("results", {}).get(name) or {}).get("stepping")
+        steps_csv, contacts_csv = out_dir / f"{name}_steps.csv", out_dir / f"{name}_contacts.csv"
+        if info is None or not steps_csv.is_file() or not contacts_csv.is_file():
+            continue
+        with open(contacts_csv, newline="") as fh:
+            states = [row["state"] for row in csv.DictReader(fh)]
+        codes = np.array([CONTACT_STATES.index(st) for st in states], dtype=np.int8)
+        stepped[name] = StepRecord(_Steps(_read_table(steps_csv), info.get("stopped")), codes,
+                                   np.asarray(m.removed, dtype=bool), list(info.get("stages", [])),
+                                   list(info.get("footing_stages", [])))
+        sections.append(steps_section(name, info))
+    return step_figure_builders(data.contacts, stepped), sections
