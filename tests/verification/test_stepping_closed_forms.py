@@ -277,7 +277,7 @@ def test_disk_on_one_support_slides_off_at_tan_beta_plus_phi():
     stages = _push(p, sup, W, 1.6 * W, 8) + [Stage(20, loads=[PointLoad(top, {"fx": 20 * step * W})], supports=sup,
                                                    max_cuts=cuts)]
     res = solve_steps(p, con, ContactLaw(gp.Springs(KN, KS, GT), friction=mu, tension=False), stages, rtol=1e-10,
-                      min_contacts=1)
+                      min_contacts=1, max_iter=12)
     T = res.table
     assert T["open"][8] == 1 and T["sliding"][8:].max() == 0  # open before stage 2, the front contact sticks
     assert res.limit is not None and res.limit["stage"] == 2, res.stopped
@@ -298,7 +298,7 @@ def test_no_tension_without_friction_has_no_equilibrium_past_the_opening(dim):
     # particle rests on the front contacts alone, and step over the limit
     assert h_open_front - h_elastic > h_max / n_steps
     res = solve_steps(p, con, ContactLaw(gp.Springs(KN, KS, GT), tension=False), _push(p, sup, W, h_max * W,
-                      n_steps, cuts), rtol=1e-10, min_contacts=1)
+                      n_steps, cuts), rtol=1e-10, min_contacts=1, max_iter=12)
     assert res.limit is not None and res.limit["stage"] == 1
     assert res.limit["load_factor"] * h_max == pytest.approx(h_elastic, abs=h_max / n_steps / 2**cuts * 1.01)
     assert res.table["open"].max() == 0
