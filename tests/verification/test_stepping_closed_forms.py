@@ -121,6 +121,15 @@ def test_hexagonal_lattice_slides_at_the_predicted_stress_ratio(mu, major):
     np.testing.assert_allclose(measured, closed, rtol=1e-8)
     assert closed > onset > 1.5
     _energy_balance(T)
+    # 2 % short of the onset strain ratio: nothing slides, the stress ratio is within 2 % below the onset's
+    near = 0.98 * rho
+    e_near = (-near * eps, -eps) if major == "x" else (-eps, -near * eps)
+    res = solve_steps(p, c, ContactLaw(gp.Springs(KN, KS, GT), friction=mu), stages[:1] + [
+        Stage(4, supports=_affine(p, boundary, *e_near))], rtol=1e-10)
+    assert res.table["sliding"].max() == 0
+    s = particle_stresses(p, c, res.forces)[c.counts(p.n) == 6]
+    measured = s[:, 0] / s[:, 3] if major == "x" else s[:, 3] / s[:, 0]
+    assert np.all((measured < onset) & (measured > 0.98 * onset))
 
 
 def test_hexagonal_lattice_friction_dissipation():
