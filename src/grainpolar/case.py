@@ -38,6 +38,12 @@ always carry z), ``contacts`` (an explicit ``i,j`` contact list), ``box``
 ``[springs]`` the 3D constants ``kt gn gs``; ``[solve] solver`` and
 ``rtol``; ``[mfem]`` ``elements order mesh kinematics supports``.
 
+A ``[contact]`` table (``friction tension rolling twisting``) or ``[[stage]]``
+tables (``name steps factor max_cuts law release``, ``[[stage.load]]`` with
+``kind = "gravity"`` too, ``[[stage.support]]``, ``[stage.footing]``) make a
+*nonlinear* case, which ``"dem"`` solves step by step
+(:mod:`grainpolar.cases.steps`); see the user guide.
+
 :func:`load_case` parses and validates the file (types, value ranges, key
 names, list lengths) and resolves its paths; it reads nothing else.  The
 checks that need the packing (side and DOF names against its dimension,

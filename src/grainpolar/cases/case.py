@@ -379,6 +379,12 @@ class Case:
             ``stage[k].load[j]``, ``stage[k].footing``.
         """
         packing = self.packing() if packing is None else packing
+        key = ("stages", id(packing))
+        if key not in self._cache:
+            self._cache[key] = self._stages(packing)
+        return self._cache[key]
+
+    def _stages(self, packing: Packing) -> list:
         if not self.spec.stage:
             return [Stage(self.spec.solve.steps, loads=self.loads(packing), supports=self.supports(packing),
                           name="loads")]
