@@ -303,10 +303,33 @@ def test_report_redraw_reads_the_step_figures_back_from_the_folder(footing_run, 
         res = run_case(load_case(folder / "footing.toml"))
     data = ReportData.from_case_result(res, tensor=np.zeros((6, 6)))
     builders, sections = folder_step_report(footing_run, data)
-    assert len(builders) == 2 and [s.title for s in sections] == ["Load steps (DEM)"]
-    (curve,), (states,) = (b(data) for b in builders)
+    assert len(builders) == 3 and [s.title for s in sections] == ["Load steps (DEM)"]
+    (curve,), (states,), mechanism = (b(data) for b in builders)
+    assert mechanism == []  # the folder keeps no movements of the peak step and the one before
     (direct,) = fig_load_settlement(res.results)
     (direct_states,) = fig_contact_states(res.contacts, res.results, res.packing)
     np.testing.assert_array_equal(curve.data["dem"]["load"], direct.data["dem"]["load"])
     assert states.data == direct_states.data and states.data["slip"] > 0
     assert folder_step_report(folder, data) == ([], [])  # no summary.json there: a linear folder draws nothing more
+
+
+def test_failure_mechanism_is_the_increment_of_the_peak_step(folder):
+    from grainpolar.report.data import ReportData
+    from grainpolar.report.steps import fig_mechanism
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = run_case(load_case(write(folder, HEAD + WALLS + FOOTING + "\n[output]\nevery = 1\n", "mech.toml")))
+    dem = res.results["dem"]
+    T = dem.steps.table
+    foot = np.flatnonzero(T["stage"] == 1)
+    peak = int(T["step"][foot[np.argmax(T["load"][foot])]])
+    assert sorted(dem.kept_steps) == list(range(1, len(T) + 1))
+    data = ReportData.from_case_result(res, tensor=np.zeros((6, 6)))
+    (fig,) = fig_mechanism(data, res.results)
+    assert fig.name == "mechanism_dem" and fig.data["step"] == peak and f"step {peak}," in fig.caption
+    X, Y, U, V = fig.data["arrows"]["DEM"]
+    dU = dem.kept_steps[peak] - dem.kept_steps[peak - 1]
+    np.testing.assert_array_equal(np.column_stack([U, V]), dU[:, :2])
+    dem.kept_steps.pop(peak - 1)
+    assert dem.peak_increment() is None and fig_mechanism(data, res.results) == []

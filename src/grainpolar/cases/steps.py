@@ -69,6 +69,20 @@ class SteppedResult(DemResult):
         code[self.open] = 2
         return code
 
+    def peak_increment(self):
+        """``(step, dU)``: the movement increment ``(N, ndof)`` of the step at the peak of the load-settlement
+        curve (the failure mechanism), or None when the movements of that step and of the one before it were
+        not kept (``[output] every = 1``, or ``steps`` naming both)."""
+        on = self.curve_rows()
+        if not on.any():
+            return None
+        T = self.steps.table
+        step = int(T["step"][on][int(np.argmax(T["load"][on]))])
+        if step not in self.kept_steps or (step > 1 and step - 1 not in self.kept_steps):
+            return None
+        before = self.kept_steps[step - 1] if step > 1 else np.zeros_like(self.kept_steps[step])
+        return step, self.kept_steps[step] - before
+
     def curve_rows(self) -> np.ndarray:
         """Rows of the step table on the load-settlement curve, shape (k,) of bool: the footing stages' when
         some stage pushes a footing (the other stages' ``load`` is their applied load), else every row."""

@@ -20,7 +20,7 @@ from .document import Section
 from .figures import Figure, _plt, method_label
 
 __all__ = ["step_figure_builders", "steps_section", "fig_load_settlement", "fig_contact_states", "STATE_COLOURS",
-           "folder_step_report", "StepRecord"]
+           "folder_step_report", "StepRecord", "fig_mechanism"]
 
 #: Colour of each contact state (codes of :data:`grainpolar.cases.steps.CONTACT_STATES`).
 STATE_COLOURS = ("0.65", "tab:red", "tab:blue", "tab:green")
@@ -109,6 +109,34 @@ def fig_contact_states(contacts, stepped: dict, packing) -> list[Figure]:
     return out
 
 
+def fig_mechanism(data, stepped: dict) -> list[Figure]:
+    """The incremental displacements of the step at the peak (the failure mechanism), as arrows.
+
+    Drawn for the stepped methods whose movements at the peak step and the
+    step before it were kept (:meth:`~grainpolar.cases.steps.SteppedResult.peak_increment`).
+    """
+    import copy
+    from dataclasses import replace
+
+    from .figures import fig_displacements
+
+    out = []
+    for name, res in stepped.items():
+        inc = getattr(res, "peak_increment", lambda: None)()
+        if inc is None or name not in data.results:
+            continue
+        step, dU = inc
+        view = copy.copy(data)
+        view.results = {name: replace(data.results[name], movements=np.asarray(dU, dtype=float))}
+        for f in fig_displacements(view):
+            f.name = f"mechanism_{name}"
+            f.caption = (f"Failure mechanism: the movement increment of step {step}, the peak of the "
+                         f"load-settlement curve. " + f.caption)
+            f.data["step"] = step
+            out.append(f)
+    return out
+
+
 def step_figure_builders(contacts, stepped: dict) -> list:
     """Builders for :func:`~grainpolar.report.case.write_case_report`'s ``figure_builders``."""
     if not stepped:
@@ -120,7 +148,10 @@ def step_figure_builders(contacts, stepped: dict) -> list:
     def fig_contact_state_map(data):
         return fig_contact_states(contacts, stepped, data.packing)
 
-    return [fig_load_settlement_curve, fig_contact_state_map]
+    def fig_failure_mechanism(data):
+        return fig_mechanism(data, stepped)
+
+    return [fig_load_settlement_curve, fig_contact_state_map, fig_failure_mechanism]
 
 
 def steps_section(name: str, info: dict) -> Section:
