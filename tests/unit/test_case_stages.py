@@ -163,6 +163,9 @@ def test_loads_without_stages_make_one_stage_of_solve_steps(folder):
      "solve.methods[1]: 'mfem': mfem with contact laws is not available yet (issue 14)"),
     ("[[stage]]\n" + STRIP, "load: a case with [[stage]] tables takes its loads inside the stages ([[stage.load]])"),
     ("[output]\nevery = 0\n", "output.every: expected a value >= 1, found the integer 0"),
+    ("[solve]\nmax_iter = 5\n", "solve.max_iter: only for a nonlinear case (one with [contact] or [[stage]] tables)"),
+    ("[output]\nevery = 2\n", "output.every: only for a nonlinear case"),
+    ("[solve]\nsteps = 4\n[[stage]]\n", "solve.steps: a case with [[stage]] tables takes the steps of each stage"),
 ])
 def test_error_messages_name_the_key(folder, extra, expected):
     msg = error_of(folder, HEAD + extra)
