@@ -173,10 +173,11 @@ def test_3d_cone_is_circular():
 
 
 # ---------------------------------------------------------------- tangent
-def states_for_fd(dim, kind, seed=3):
+def states_for_fd(dim, kind, seed=3, law=None):
     """A law, a converged state and an increment that leaves every contact in one regime."""
-    p, c = random_contacts(dim, seed=seed)
-    law = ContactLaw(springs(dim), friction=0.3, tension=False, rolling=0.05, twisting=0.05).bind(p, c)
+    if law is None:
+        p, c = random_contacts(dim, seed=seed)
+        law = ContactLaw(springs(dim), friction=0.3, tension=False, rolling=0.05, twisting=0.05).bind(p, c)
     rng = np.random.default_rng(seed)
     C, m = law.stiffness.shape
     pre = np.zeros((C, m))
@@ -259,3 +260,43 @@ def test_energy_bookkeeping_of_a_random_path(dim):
         seen |= [new.sliding.any(), new.rolling.any(), new.open.any(), (~new.open).any()]
         st = new
     assert seen.all()
+
+
+# ---------------------------------------------------------------- the frozen-cap potential
+def _circular(dim):
+    return Springs(KN, KS, GT) if dim == 2 else Springs(KN, KS, GT, gn=20.0)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("kind", ["stick", "slip", "rolling", "open"])
+def test_frozen_potential_gradient_and_hessian_are_its_derivatives(dim, kind):
+    """Forces = d(energy)/dD and Hessian = d(forces)/dD by central differences; with the caps of the
+    current normal force the forces are those of the Coulomb return mapping."""
+    from grainpolar.laws import caps, frozen_potential
+
+    p, c = random_contacts(dim, seed=3)
+    law = ContactLaw(_circular(dim), friction=0.3, tension=False, rolling=0.05, twisting=0.05).bind(p, c)
+    _, st0, d = states_for_fd(dim, kind, law=law)
+    total = st0.total + d
+    new, _ = update_local(law, st0, d)
+    g = caps(law, new.forces[:, 0], ~new.open)
+    E, F, H, flags = frozen_potential(law, st0, total, g)
+    np.testing.assert_allclose(F, new.forces, rtol=1e-12, atol=1e-12 * np.abs(new.forces).max())
+    for name in ("open", "sliding", "rolling"):
+        assert np.array_equal(flags[name], getattr(new, name))
+    C, m = d.shape
+    h = 1e-7
+    dE = np.zeros((C, m))
+    dF = np.zeros((C, m, m))
+    for b in range(m):  # loop over the local DOF, not over contacts
+        e = np.zeros(m)
+        e[b] = h
+        Ep, Fp, _, _ = frozen_potential(law, st0, total + e, g)
+        Em, Fm, _, _ = frozen_potential(law, st0, total - e, g)
+        dE[:, b] = (Ep - Em) / (2 * h)
+        dF[:, :, b] = (Fp - Fm) / (2 * h)
+    assert np.abs(dE - F).max() <= 1e-6 * np.abs(F).max()
+    assert np.abs(dF - H).max() <= 1e-6 * np.abs(H).max()
+    np.testing.assert_allclose(H, np.swapaxes(H, 1, 2), atol=1e-12 * np.abs(H).max())
+    # convex: the Hessian has no negative eigenvalue
+    assert np.linalg.eigvalsh(H).min() >= -1e-9 * np.abs(H).max()

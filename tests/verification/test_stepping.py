@@ -59,7 +59,8 @@ def test_linear_law_equals_the_linear_dem_at_every_step(which, request):
     assert len(res.history) == 5 and res.stopped is None
     for U, E in zip(res.history, expected):
         assert np.abs(U - E).max() <= 1e-10 * np.abs(E).max()
-    assert np.all(res.table["iterations"] == 1)
+    # one solve, and at most one more where the solver's own tolerance (1e-12) leaves the residual above rtol
+    assert np.all(res.table["iterations"] <= 2)
     np.testing.assert_allclose(res.table["work"], res.table["stored_energy"], rtol=1e-9)
 
 
@@ -242,3 +243,88 @@ def test_stage_law_and_release_are_checked():
         Stage(1, law="elastic")
     with pytest.raises(gp.errors.ParameterError, match="stage release: expected an integer >= 1"):
         Stage(1, law="linear", release=0)
+
+
+def _hex_lattice(nx, ny, r=0.5, seed=0):
+    """Rows of touching disks (every disk of a row above rests on two below), radii 1e-4 apart."""
+    rows = []
+    for j in range(ny):
+        m = nx - (j % 2)
+        rows.append(np.c_[r * (1 + j % 2) + 2 * r * np.arange(m), np.full(m, r + j * r * np.sqrt(3))])
+    x = np.vstack(rows)
+    radii = np.full(len(x), r) * (1 - 1e-4 * np.random.default_rng(seed).random(len(x)))
+    return Packing(x, radii)
+
+
+def _footing_stages(width, settlement):
+    sup = _supports(2)
+    return [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=sup, law="linear", release=1),
+            Stage(6, supports=sup, footing=RigidFooting(settlement, side="top", start=0, stop=width / 4))]
+
+
+def test_merit_iteration_takes_a_footing_where_newton_chatters():
+    """No-tension, friction and rolling on a lattice: prestress, switch-on and footing all reach equilibrium.
+
+    Newton on the out-of-balance norm (the scheme before the merit function) stalls on this path at
+    load factor 0.71 of the footing stage (flags chattering); the merit iteration converges every step.
+    """
+    p = _hex_lattice(8, 8)
+    c = gp.detect_contacts(p, 0.01)
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1)
+    res = solve_steps(p, c, law, _footing_stages(8.0, 0.032), rtol=1e-8)
+    T = res.table
+    assert res.stopped is None and res.detached.size == 0
+    assert T["stage"][-1] == 1 and T["load_factor"][-1] == pytest.approx(1.0)
+    assert T["residual"].max() <= 1e-8
+    assert T["sliding"][-1] > 0 and T["open"][-1] > 0 and T["rolling"][-1] > 0
+    assert np.all(np.diff(T["settlement"][T["stage"] == 1]) > 0)
+    np.testing.assert_allclose(T["work"], T["stored_energy"] + T["dissipated_energy"], rtol=1e-8)
+    # the equilibrium is that of the contact law: the out-of-balance of the returned forces is tiny
+    from grainpolar.dem import out_of_balance
+
+    f = gp.stepping.gravity_vector(p, GravityLoad(1.0, 10.0)).reshape(p.n, 3)
+    net = out_of_balance(p, c, res.forces, f)
+    foot = RigidFooting(0.032, side="top", start=0, stop=2.0).rows(p)
+    held = np.zeros(p.n, dtype=bool)
+    held[foot] = True
+    for s in _supports(2):
+        from grainpolar.boundary import constraints
+
+        held[constraints(p, [s], 0.05)[0] // 3] = True
+    assert np.abs(net[~held]).max() <= 1e-6 * np.abs(f).max()
+
+
+def test_a_disk_that_slides_off_is_detached_and_the_run_goes_on():
+    """A disk resting at 45 degrees on one disk of a lattice's top row, mu = 0.5 < tan 45: it has no equilibrium.
+
+    It is detached with a MechanismWarning naming its row; the rest of the path converges.
+    """
+    base = _hex_lattice(12, 12)
+    y = base.centres[:, 1]
+    row = np.flatnonzero(y > y.max() - 1e-9)  # the top row, by x
+    keep = np.setdiff1d(np.arange(base.n), row[5:6])  # a gap right of row[4]: the new disk touches row[4] only
+    x = base.centres[row[4]] + np.array([np.sin(np.pi / 4), np.cos(np.pi / 4)]) * 1.0
+    p = Packing(np.vstack([base.centres[keep], x]), np.r_[base.radii[keep], 0.5 * (1 - 1e-9)])
+    c = gp.detect_contacts(p, 0.01)
+    extra = p.n - 1
+    assert ((c.i == extra) | (c.j == extra)).sum() == 1
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1)
+    stages = [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=_supports(2), law="linear", release=1),
+              Stage(1, supports=_supports(2))]
+    with pytest.warns(gp.stepping.MechanismWarning, match=f"rows {extra}"):
+        res = solve_steps(p, c, law, stages, rtol=1e-8, min_contacts=1)
+    assert res.stopped is None and res.detached.tolist() == [extra]
+    assert res.table["detached"][-1] == 1
+    np.testing.assert_allclose(res.table["work"], res.table["stored_energy"] + res.table["dissipated_energy"],
+                               rtol=1e-8)
+    with pytest.raises(gp.errors.ParameterError, match="mechanisms must be 'detach' or 'stop'"):
+        solve_steps(p, c, law, stages, mechanisms="ignore")
+    stopped = solve_steps(p, c, law, stages, rtol=1e-8, min_contacts=1, mechanisms="stop")
+    assert stopped.stopped is not None and f"rows {extra}" in stopped.stopped and stopped.detached.size == 0
+
+
+def test_merit_iteration_needs_circular_cones():
+    p, c = pair(3)
+    law = ContactLaw(gp.Springs(KN, KS, GT, kt=300.0), friction=0.5)
+    with pytest.raises(gp.errors.ParameterError, match="needs circular cones .* ks = 400.0 and kt = 300.0"):
+        solve_steps(p, c, law, [Stage(1, supports=[_fixed(3, [0])])], min_contacts=1)

@@ -8,6 +8,7 @@ the forces and the consistent tangent.
 """
 
 from .law import BoundLaw, ContactLaw, components
+from .potential import caps, frozen_potential
 from .state import ContactState, initial_state
 from .update import dissipation, stored_energy, update, update_local
 
@@ -21,4 +22,6 @@ __all__ = [
     "update_local",
     "stored_energy",
     "dissipation",
+    "caps",
+    "frozen_potential",
 ]

@@ -182,6 +182,22 @@ class BoundLaw:
     def n(self) -> int:
         return self.stiffness.shape[0]
 
+    def isotropic_cones(self) -> str | None:
+        """None when every yielding cone's components share one stiffness, else what differs.
+
+        The circular 3D cones need ``k_s = k_t`` (friction) and ``g_s = g_t``
+        (rolling) for the potential of :mod:`grainpolar.laws.potential`.
+        """
+        if self.dim == 2:
+            return None
+        k = self.stiffness
+        for limit, a, b, names in ((self.friction, 1, 2, ("ks", "kt")), (self.roll_cap, 4, 5, ("gs", "gt"))):
+            finite = limit is not None and not (np.ndim(limit) == 0 and np.isinf(limit))
+            if finite and not np.allclose(k[:, a], k[:, b], rtol=1e-12, atol=0.0):
+                c = int(np.flatnonzero(~np.isclose(k[:, a], k[:, b], rtol=1e-12, atol=0.0))[0])
+                return f"{names[0]} = {float(k[c, a])!r} and {names[1]} = {float(k[c, b])!r} at contact {c}"
+        return None
+
     def to_local(self, generalized: np.ndarray) -> np.ndarray:
         """Global ``(C, m)`` relative movements or forces in the contact frame."""
         return np.einsum("cab,cb->ca", self.frame, generalized)

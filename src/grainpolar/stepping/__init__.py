@@ -8,7 +8,7 @@ under load control and an energy account per step (:class:`StepTable`,
 :func:`write_steps_csv`).
 """
 
-from .solve import SteppingResult, solve_steps
+from .solve import MechanismWarning, SteppingResult, solve_steps
 from .stages import GravityLoad, RigidFooting, Stage, gravity_vector
 from .system import TangentSolver, assemble_tangent
 from .table import COLUMNS, StepTable, write_steps_csv
@@ -20,6 +20,7 @@ __all__ = [
     "gravity_vector",
     "solve_steps",
     "SteppingResult",
+    "MechanismWarning",
     "StepTable",
     "COLUMNS",
     "write_steps_csv",

@@ -25,7 +25,7 @@ from __future__ import annotations
 import logging
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -34,14 +34,26 @@ from ..contacts import Contacts
 from ..dem import RattlerWarning, out_of_balance
 from ..diagnose import contact_clusters
 from ..errors import ParameterError, SingularSystemError
-from ..kinematics import dofs_per_particle, relative_movements
-from ..laws import BoundLaw, ContactLaw, ContactState, components, dissipation, initial_state, stored_energy, update_local
+from ..kinematics import dofs_per_particle
+from ..laws import (
+    BoundLaw,
+    ContactLaw,
+    ContactState,
+    dissipation,
+    initial_state,
+    stored_energy,
+    update_local,
+)
 from ..packing import Packing
+from .iteration import Converged, Runaway, StepFailed, StepSystem
 from .stages import GravityLoad, Stage, gravity_vector
-from .system import TangentSolver
 from .table import StepTable
 
-__all__ = ["SteppingResult", "solve_steps"]
+__all__ = ["SteppingResult", "MechanismWarning", "solve_steps"]
+
+
+class MechanismWarning(UserWarning):
+    """Particles that had no static equilibrium were detached from the model."""
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +77,9 @@ class SteppingResult:
         The contacts ``state`` refers to (those of the kept particles, rows of the full packing).
     removed : ndarray of bool, shape (N,)
         Particles left out (no contacts, or in clusters that no stage supports).
+    detached : ndarray of int
+        Rows of the particles taken out during the run (``mechanisms="detach"``),
+        in the order they were.
     limit : dict or None
         Under load control, where the path stopped at a limit point:
         ``stage``, ``load_factor``, ``load``, ``step``, ``reason``.
@@ -82,153 +97,11 @@ class SteppingResult:
     law: BoundLaw
     contacts: Contacts
     removed: np.ndarray
+    detached: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     limit: dict | None = None
     stopped: str | None = None
     history: list = field(default_factory=list)
     seconds: float = 0.0
-
-
-@dataclass
-class _Converged:
-    U: np.ndarray
-    state: ContactState
-    F: np.ndarray  # global (C, m)
-    P: np.ndarray  # B^T F at every DOF, (n*ndof,)
-    iterations: int
-    residual: float
-
-
-class _StepFailed(Exception):
-    pass
-
-
-def _floor(law: BoundLaw, state: ContactState, Kl: np.ndarray, floor: float) -> np.ndarray:
-    """Tangent for the solve: ``floor * k`` on the diagonal of components that carry no stiffness.
-
-    Open contacts (all components), sliding ones (tangential), rolling and
-    twisting ones (their rotations) keep a tiny stiffness so that a particle
-    held only by such contacts does not make the tangent singular; the forces
-    are untouched, so Newton still converges to the exact equilibrium.
-    """
-    if floor <= 0:
-        return Kl
-    parts = components(law.dim)
-    K = Kl.copy()
-    k = law.stiffness
-    for flag, idx in ((state.open, range(k.shape[1])), (state.sliding, parts["tangential"]),
-                      (state.rolling, parts["rolling"]), (state.twisting, parts["twisting"])):
-        if flag.any():
-            for a in idx:
-                K[flag, a, a] += floor * k[flag, a]
-    return K
-
-
-class _System:
-    """The kept particles, their contacts, the bound law and the tangent solver."""
-
-    def __init__(self, packing, contacts, law, keep_rows, solver, rtol, max_iter, newton, floor):
-        self.full = packing
-        self.keep_rows = keep_rows
-        self.new_index = np.full(packing.n, -1)
-        self.new_index[keep_rows] = np.arange(keep_rows.size)
-        drop_c = (self.new_index[contacts.i] < 0) | (self.new_index[contacts.j] < 0)
-        self.contacts_full = contacts.subset(~drop_c) if drop_c.any() else contacts
-        self.packing = packing.subset(keep_rows) if keep_rows.size < packing.n else packing
-        self.contacts = self.contacts_full.renumber(self.new_index) if keep_rows.size < packing.n else contacts
-        self.law = law.bind(self.packing, self.contacts)
-        self.linear_law = ContactLaw(law.springs).bind(self.packing, self.contacts)
-        self.active = self.law  # the law of the stage being solved
-        self.ndof = dofs_per_particle(packing.dim)
-        self.kept_dofs = (keep_rows[:, None] * self.ndof + np.arange(self.ndof)).ravel()
-        self.solver = TangentSolver(self.contacts, self.packing.n, self.packing.centres, solver)
-        self.rtol, self.max_iter, self.newton, self.floor = rtol, max_iter, newton, floor
-        self.line_search = True
-        self.cap_factor = 2.0
-
-    def evaluate(self, state_n: ContactState, U: np.ndarray):
-        """State, forces, tangent and ``B^T F`` at movements U from the converged state."""
-        D = relative_movements(self.contacts, U.reshape(-1, self.ndof))
-        new, Kl = update_local(self.active, state_n, self.active.to_local(D) - state_n.total)
-        F = self.active.to_global(new.forces)
-        zero = np.zeros(U.size)
-        P = -out_of_balance(self.packing, self.contacts, F, zero).ravel()
-        return new, F, Kl, P
-
-    @staticmethod
-    def _relative(r, P, f_ext, free):
-        res = float(np.linalg.norm(r[free]))
-        scale = max(float(np.linalg.norm(f_ext)), float(np.linalg.norm(P)))
-        return res / scale if scale > 0 else 0.0
-
-    def _factor(self, new, Kl, cm, r, du_c=None):
-        symmetric = not (new.sliding.any() or new.rolling.any() or new.twisting.any())
-        Kg = self.active.tangent_to_global(_floor(self.active, new, Kl, self.floor))
-        return self.solver.factor(Kg, symmetric, cm, r, du_c)
-
-    def _cap(self, du0, du_c):
-        """Largest movement a Newton update may make: ``cap_factor`` x the step's elastic predictor.
-
-        A particle whose contacts all open or slide gets only the floor stiffness, so
-        its Newton update is out of all proportion (weight / (1e-9 k)); it is scaled
-        down, with the whole update, to this bound (never below the prescribed increment).
-        """
-        ref = max(float(np.abs(du0).max()), float(np.abs(du_c).max()))
-        return self.cap_factor * ref if ref > 0 else np.inf
-
-    @staticmethod
-    def _limit(du, cap):
-        big = float(np.abs(du).max())
-        return du * (cap / big) if big > cap else du
-
-    def step(self, start: _Converged, f_ext: np.ndarray, cm: np.ndarray, uc: np.ndarray) -> _Converged:
-        """Newton iterations from ``start`` to equilibrium with ``f_ext`` and ``U[cm] = uc[cm]``."""
-        free = ~cm
-        U = start.U.copy()
-        # predictor: the tangent of the converged state, the load increment and the prescribed increment
-        new, F, Kl, P = self.evaluate(start.state, U)
-        du_c = np.where(cm, uc - U, 0.0)
-        try:
-            rhs = self._factor(new, Kl, cm, f_ext - P, du_c)
-            du0 = self.solver.solve(rhs)
-        except SingularSystemError as exc:
-            raise _StepFailed(str(exc)) from exc
-        cap = self._cap(du0, du_c)
-        U = U + self._limit(du0, cap)
-        U[cm] = uc[cm]
-        first = None
-        du = None
-        last = np.inf
-        for it in range(1, self.max_iter + 1):
-            new, F, Kl, P = self.evaluate(start.state, U)
-            r = f_ext - P
-            rel = self._relative(r, P, f_ext, free)
-            if du is not None and self.line_search and not rel < last:
-                # backtracking on the out-of-balance norm: the active sets of the cones may chatter
-                alpha = 1.0
-                while not rel < last and alpha > 1.0 / 64:
-                    alpha *= 0.5
-                    U = U - alpha * du
-                    new, F, Kl, P = self.evaluate(start.state, U)
-                    r = f_ext - P
-                    rel = self._relative(r, P, f_ext, free)
-            if not np.isfinite(rel):
-                raise _StepFailed("the out-of-balance force is not finite")
-            if rel <= self.rtol:
-                return _Converged(U, new, F, P, it, rel)
-            first = rel if first is None else first
-            if it == self.max_iter or (it > 3 and rel > 1e3 * first):
-                raise _StepFailed(f"Newton did not converge (relative out-of-balance {rel:.2e} after {it} iterations)")
-            last = rel
-            try:
-                if self.newton == "full":
-                    rhs = self._factor(new, Kl, cm, r)
-                else:
-                    rhs = self.solver.rhs(r)
-                du = self._limit(self.solver.solve(rhs), cap)
-            except SingularSystemError as exc:
-                raise _StepFailed(str(exc)) from exc
-            U = U + du
-        raise _StepFailed("Newton did not converge")  # pragma: no cover
 
 
 def _removed(packing, contacts, stages, side_tolerance, min_contacts):
@@ -291,6 +164,8 @@ def solve_steps(
     max_iter: int = 30,
     newton: str = "full",
     tangent_floor: float = 1e-9,
+    iteration: str = "merit",
+    mechanisms: str = "detach",
     keep_movements: bool = False,
     min_contacts: int | None = None,
     progress=None,
@@ -314,11 +189,29 @@ def solve_steps(
     max_iter : int
         Newton iterations a step may take before it is cut.
     newton : {"full", "modified"}
-        ``full``: the consistent tangent at every iteration; ``modified``: the
-        tangent of the converged state, factored once a step.
+        With ``iteration="newton"``: ``full``, the consistent tangent at every
+        iteration; ``modified``, the tangent of the converged state, factored
+        once a step.
     tangent_floor : float
         Relative stiffness added in the solve (not to the forces) to the
         components that carry none (open, sliding, rolling contacts).
+    iteration : {"merit", "newton"}
+        The scheme of a step (:mod:`grainpolar.stepping.iteration`): ``merit``
+        (default), Newton on the consistent tangent globalized by the convex
+        potential of the laws with their limits frozen; ``newton``, Newton with
+        a line search on the out-of-balance norm (``newton`` says which).
+    mechanisms : {"detach", "stop"}
+        What to do when particles of a step keep moving (more than half their
+        radius: no static equilibrium holds them on the fixed contact network,
+        e.g. a particle whose support below opened: in a dynamic DEM it would
+        fall and find new contacts).  ``detach`` (default): warn
+        (:class:`MechanismWarning`), fix those particles where they are, let
+        their contacts carry nothing from then on, and redo the step (listed
+        in ``SteppingResult.detached``, counted in the ``detached`` column),
+        as long as the detached particles stay within 1 % of the solved ones
+        (more is the packing failing, not a particle falling out: the step is
+        cut, and at the smallest size it is a limit point); ``stop``: treat
+        every runaway as a failed step.
     keep_movements : bool
         Keep the movements of every step in ``history``.
     min_contacts : int, optional
@@ -338,6 +231,12 @@ def solve_steps(
     if newton not in ("full", "modified"):
         msg = f"newton must be 'full' or 'modified', got {newton!r}"
         raise ParameterError(msg)
+    if iteration not in ("merit", "newton"):
+        msg = f"iteration must be 'merit' or 'newton', got {iteration!r}"
+        raise ParameterError(msg)
+    if mechanisms not in ("detach", "stop"):
+        msg = f"mechanisms must be 'detach' or 'stop', got {mechanisms!r}"
+        raise ParameterError(msg)
     if not rtol > 0:
         msg = f"rtol must be > 0, got {rtol}"
         raise ParameterError(msg)
@@ -353,12 +252,13 @@ def solve_steps(
         min_contacts = 1 if law.linear else packing.dim + 1
     drop = _removed(packing, contacts, stages, side_tolerance, int(min_contacts))
     keep_rows = np.flatnonzero(~drop)
-    sysm = _System(packing, contacts, law, keep_rows, solver, rtol, max_iter, newton, tangent_floor)
+    scheme = "merit" if iteration == "merit" else ("newton" if newton == "full" else "modified")
+    sysm = StepSystem(packing, contacts, law, keep_rows, solver, rtol, max_iter, scheme, tangent_floor)
     kd = sysm.kept_dofs
     n = kd.size
     C = sysm.contacts.n
     state = initial_state(C, packing.dim)
-    cur = _Converged(np.zeros(n), state, np.zeros((C, ndof)), np.zeros(n), 0, 0.0)
+    cur = Converged(np.zeros(n), state, np.zeros((C, ndof)), np.zeros(n), 0, 0.0)
     table = StepTable()
     history = []
     f_base = np.zeros(n)
@@ -367,11 +267,13 @@ def solve_steps(
     footing_settlement = 0.0
     limit = None
     stopped = None
+    detached = []
+    unbalanced = False
     step_no = 0
 
     def ramp(s_idx, n_steps, max_cuts, f_at, uc_at, cm, stage, record):
         """Steps t = 1/n_steps .. 1 (halved on failure); False when the run stopped."""
-        nonlocal cur, f_prev, step_no, limit, stopped
+        nonlocal cur, f_prev, step_no, limit, stopped, unbalanced
         t, dt_nom = 0.0, 1.0 / n_steps
         dt = dt_nom
         dt_min = dt_nom / 2**max_cuts
@@ -382,9 +284,22 @@ def solve_steps(
             f_ext = f_at(t_new)
             uc = uc_at(t_new)
             t0 = time.perf_counter()
+            fixed = np.repeat(sysm.detached, ndof)
             try:
-                new = sysm.step(cur, f_ext, cm, uc)
-            except _StepFailed as exc:
+                new = sysm.step(cur, f_ext, cm | fixed, np.where(fixed, cur.U, uc))
+            except Runaway as exc:
+                # a few particles falling out is local; many at once is the packing failing (a limit point)
+                local = len(detached) + exc.rows.size <= int(0.01 * kd.size / ndof)
+                if mechanisms == "detach" and local:
+                    _detach(exc, s_idx, record(t, None, None)[0])
+                    continue
+                failed = exc
+            except StepFailed as exc:
+                failed = exc
+            else:
+                failed = None
+            if failed is not None:
+                exc = failed
                 if dt / 2 < dt_min * (1 - 1e-9):
                     lf, ld, dc = record(t, None, None)
                     reason = f"stage {s_idx}, load factor {lf:.6g}: {exc} after {cuts} cut(s)"
@@ -399,9 +314,15 @@ def solve_steps(
                 cuts += 1
                 continue
             # energies: work of the loads on free DOFs and of the reactions on prescribed ones
-            A_old = np.where(cm, cur.P, f_prev)
-            A_new = np.where(cm, new.P, f_ext)
+            held = cm | fixed
+            A_old = np.where(held, cur.P, f_prev)
+            A_new = np.where(held, new.P, f_ext)
             energy["work"] += 0.5 * float((A_old + A_new) @ (new.U - cur.U))
+            if unbalanced:
+                # the first step after a detachment starts out of balance by the forces of the cut contacts: the
+                # trapezoidal rule's share of that imbalance is what a dynamic DEM would lose as the fall's kinetic energy
+                energy["opening"] += 0.5 * float(np.where(held, 0.0, f_prev - cur.P) @ (new.U - cur.U))
+                unbalanced = False
             diss = dissipation(sysm.active, cur.state, new.state)
             for k in ("friction", "rolling", "twisting", "opening"):
                 energy[k] += float(diss[k].sum())
@@ -412,7 +333,7 @@ def solve_steps(
                 step=step_no, stage=s_idx, load_factor=lf, settlement=settlement, load=load,
                 iterations=new.iterations, residual=new.residual, sliding=int(new.state.sliding.sum()),
                 open=int(new.state.open.sum()), rolling=int(new.state.rolling.sum()),
-                twisting=int(new.state.twisting.sum()), cuts=cuts, work=energy["work"], stored_energy=stored,
+                twisting=int(new.state.twisting.sum()), cuts=cuts, detached=len(detached), work=energy["work"], stored_energy=stored,
                 dissipated_energy=energy["friction"] + energy["rolling"] + energy["twisting"] + energy["opening"],
                 friction_dissipation=energy["friction"], rolling_dissipation=energy["rolling"],
                 twisting_dissipation=energy["twisting"], opening_loss=energy["opening"],
@@ -431,6 +352,30 @@ def solve_steps(
             cuts = 0
         return True
 
+
+    def _detach(exc, s_idx, lf):
+        """Take the particles of a runaway out of the model; their contacts' stored energy is lost."""
+        nonlocal cur, unbalanced
+        unbalanced = True
+        before = stored_energy(sysm.active, cur.state)
+        was = sysm.detached.copy()
+        cut = sysm.detach(exc.kept)
+        exc.rows = sysm.keep_rows[np.flatnonzero(sysm.detached & ~was)]
+        energy["opening"] += float(before[cut].sum())
+        forces = cur.state.forces.copy()
+        forces[cut] = 0.0
+        state = replace(cur.state, forces=forces)
+        F, P = sysm._internal(forces)
+        cur = Converged(cur.U, state, F, P, cur.iterations, cur.residual)
+        detached.extend(int(r) for r in exc.rows)
+        warnings.warn(
+            f"stage {s_idx}, load factor {lf:.6g}: {exc}; detached {exc.rows.size} particle(s) (rows "
+            f"{', '.join(str(int(r)) for r in exc.rows[:8])}{' ...' if exc.rows.size > 8 else ''}): they stay "
+            f"where they are and their {int(cut.sum())} contact(s) carry nothing from now on",
+            MechanismWarning,
+            stacklevel=4,
+        )
+        log.info("detached particles %s", exc.rows.tolist())
 
     def _release(s_idx, stage, f_end, cm, uc, record):
         """Switch the contact law on from the linear state and release the forces it removes."""
@@ -451,7 +396,7 @@ def solve_steps(
             lost -= float(diss[k].sum())
         energy["opening"] += lost
         f_rel = np.where(cm, 0.0, P - f_end)
-        cur = _Converged(cur.U, mapped, F, P, 0, 0.0)
+        cur = Converged(cur.U, mapped, F, P, 0, 0.0)
         f_prev = f_end + f_rel
         log.info("stage %d: contact law switched on, %d open, %d sliding, %d rolling; out-of-balance %.2e released in "
                  "%d sub-steps", s_idx, int(mapped.open.sum()), int(mapped.sliding.sum()), int(mapped.rolling.sum()),
@@ -519,7 +464,7 @@ def solve_steps(
     forces[keep_c] = cur.F
     return SteppingResult(
         table=table, movements=_expand(cur.U, kd, packing.n, ndof), forces=forces, state=cur.state, law=sysm.law,
-        contacts=sysm.contacts_full, removed=drop, limit=limit, stopped=stopped, history=history,
+        contacts=sysm.contacts_full, removed=drop, detached=np.array(detached, dtype=np.int64), limit=limit, stopped=stopped, history=history,
         seconds=time.perf_counter() - t_start,
     )
 

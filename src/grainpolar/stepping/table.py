@@ -26,6 +26,7 @@ COLUMNS = (
     ("rolling", "contacts rolling on their limit"),
     ("twisting", "contacts twisting on their limit (3D)"),
     ("cuts", "times the step was halved before it converged"),
+    ("detached", "particles detached so far (no static equilibrium on their contacts), cumulative"),
     ("work", "work of the loads and prescribed movements, cumulative [force*length]"),
     ("stored_energy", "elastic energy in the contacts [force*length]"),
     ("dissipated_energy", "friction + rolling + twisting + opening, cumulative [force*length]"),
@@ -36,7 +37,7 @@ COLUMNS = (
     ("seconds", "wall time of the step [s]"),
 )
 
-_INT = {"step", "stage", "iterations", "sliding", "open", "rolling", "twisting", "cuts"}
+_INT = {"step", "stage", "iterations", "sliding", "open", "rolling", "twisting", "cuts", "detached"}
 
 
 @dataclass

@@ -1,0 +1,356 @@
+"""One load step brought to static equilibrium: the iterations and their system.
+
+Two schemes (``iteration`` of :func:`grainpolar.stepping.solve_steps`):
+
+``"merit"`` (default)
+    Newton iterations with the consistent (non-symmetric) tangent of the
+    return mapping, globalized by a line search on a merit function that
+    suits the contact laws: the incremental potential of
+    :func:`grainpolar.laws.frozen_potential` with the cones' limits (``mu p``,
+    ``eta r* p``) frozen at the normal forces of the current iterate, minus
+    the work of the loads.  That potential is convex and continuously
+    differentiable and its gradient at the iterate is the true out-of-balance
+    force, so a Newton direction that descends it is cut back (Armijo) until
+    it does, and where the Newton direction does not descend (or is cut below
+    1/16), the direction of the frozen potential's own symmetric Hessian,
+    always a descent direction, is taken instead.  Quadratic once the stick,
+    slip and open flags settle; no chatter while they change.
+
+``"newton"``
+    Newton iterations with the consistent tangent and a backtracking line
+    search on the out-of-balance norm.  It chatters on packings where many
+    contacts sit on their limits, e.g. when a prestressed packing switches
+    the law on (``benchmarks/stepping_iterations.py``).
+
+Every update is capped at ``move_limit`` x the mean radius (rotations times
+the radius): a step whose particles keep moving, iteration after iteration,
+by more than half their radius has no static equilibrium near the start (a
+mechanism) and fails with the rows of the particles that run away.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..contacts import Contacts
+from ..dem import out_of_balance
+from ..errors import ParameterError, SingularSystemError
+from ..kinematics import dofs_per_particle, relative_movements
+from ..laws import (
+    BoundLaw,
+    ContactLaw,
+    ContactState,
+    caps,
+    components,
+    frozen_potential,
+    update_local,
+)
+from ..packing import Packing
+from .system import TangentSolver
+
+__all__ = ["Converged", "StepFailed", "Runaway", "StepSystem", "ITERATIONS"]
+
+#: the iteration schemes of a step
+ITERATIONS = ("merit", "newton", "modified")
+
+
+@dataclass
+class Converged:
+    """A step in equilibrium."""
+
+    U: np.ndarray  # movements of the kept DOFs, (n,)
+    state: ContactState
+    F: np.ndarray  # contact forces, global (C, m)
+    P: np.ndarray  # B^T F at every DOF, (n,)
+    iterations: int  # linear solves
+    residual: float
+    fallbacks: int = 0  # iterations that took the frozen Hessian's direction (scheme "merit")
+
+
+class StepFailed(Exception):
+    """A step that did not reach equilibrium (the caller cuts it or stops)."""
+
+
+class Runaway(StepFailed):
+    """A step in which particles kept moving: ``rows`` (of the whole packing) have no static equilibrium."""
+
+    def __init__(self, msg: str, rows: np.ndarray, kept: np.ndarray):
+        super().__init__(msg)
+        self.rows = rows
+        self.kept = kept
+
+
+def _floor(law: BoundLaw, state: ContactState, Kl: np.ndarray, floor: float) -> np.ndarray:
+    """Consistent tangent with ``floor * k`` on the components that carry no stiffness.
+
+    Open contacts (all components), sliding ones (tangential), rolling and
+    twisting ones (their rotations) keep a tiny stiffness so that a particle
+    held only by such contacts does not make the tangent singular; the forces
+    are untouched, so the iteration still converges to the exact equilibrium.
+    """
+    if floor <= 0:
+        return Kl
+    parts = components(law.dim)
+    K = Kl.copy()
+    k = law.stiffness
+    for flag, idx in ((state.open, range(k.shape[1])), (state.sliding, parts["tangential"]),
+                      (state.rolling, parts["rolling"]), (state.twisting, parts["twisting"])):
+        if flag.any():
+            for a in idx:
+                K[flag, a, a] += floor * k[flag, a]
+    return K
+
+
+class StepSystem:
+    """The kept particles, their contacts, the bound law, the tangent solver and the step iterations.
+
+    Parameters
+    ----------
+    packing : Packing
+        The whole packing.
+    contacts : Contacts
+    law : ContactLaw
+    keep_rows : ndarray of int
+        Rows of the particles that are solved (the others are left out).
+    solver : str
+        Back end of the symmetric solves (:mod:`grainpolar.solvers`).
+    rtol : float
+    max_iter : int
+        Linear solves a step may take.
+    iteration : {"merit", "newton", "modified"}
+    floor : float
+        Relative stiffness added in the solves to components that carry none.
+    move_limit : float
+        Largest movement of one update, as a fraction of the mean radius.
+    """
+
+    def __init__(self, packing: Packing, contacts: Contacts, law: ContactLaw, keep_rows, solver, rtol, max_iter,
+                 iteration, floor, move_limit=0.25):
+        self.full = packing
+        self.keep_rows = keep_rows
+        self.new_index = np.full(packing.n, -1)
+        self.new_index[keep_rows] = np.arange(keep_rows.size)
+        drop_c = (self.new_index[contacts.i] < 0) | (self.new_index[contacts.j] < 0)
+        self.contacts_full = contacts.subset(~drop_c) if drop_c.any() else contacts
+        self.packing = packing.subset(keep_rows) if keep_rows.size < packing.n else packing
+        self.contacts = self.contacts_full.renumber(self.new_index) if keep_rows.size < packing.n else contacts
+        self.law = law.bind(self.packing, self.contacts)
+        differs = self.law.isotropic_cones() if iteration == "merit" else None
+        if differs:
+            msg = (f"iteration 'merit' needs circular cones (ks = kt with friction, gs = gt with rolling), got {differs}; "
+                   "use iteration='newton' for elliptical ones")
+            raise ParameterError(msg)
+        self.linear_law = ContactLaw(law.springs).bind(self.packing, self.contacts)
+        self.active = self.law  # the law of the stage being solved
+        self.ndof = dofs_per_particle(packing.dim)
+        self.kept_dofs = (keep_rows[:, None] * self.ndof + np.arange(self.ndof)).ravel()
+        self.solver = TangentSolver(self.contacts, self.packing.n, self.packing.centres, solver)
+        self.rtol, self.max_iter, self.iteration, self.floor = rtol, max_iter, iteration, floor
+        radii = self.packing.radii
+        self.radii = radii
+        self.move = move_limit * float(radii.mean()) if radii.size else np.inf
+        self.line_search = True
+        self.detached = np.zeros(self.packing.n, dtype=bool)
+        self.zero = np.zeros(self.packing.n * self.ndof)
+
+    # --- evaluations -------------------------------------------------------------------------------------------
+    def _local(self, U):
+        return self.active.to_local(relative_movements(self.contacts, U.reshape(-1, self.ndof)))
+
+    def _internal(self, F_local):
+        F = self.active.to_global(F_local)
+        return F, -out_of_balance(self.packing, self.contacts, F, self.zero).ravel()
+
+    def evaluate(self, state_n: ContactState, U: np.ndarray):
+        """State, forces, consistent tangent and ``B^T F`` at movements U from the converged state."""
+        new, Kl = update_local(self.active, state_n, self._local(U) - state_n.total)
+        F, P = self._internal(new.forces)
+        return new, F, Kl, P
+
+    @staticmethod
+    def relative(r, P, f_ext, free):
+        """Out-of-balance force at the free DOFs over the load scale (the larger of |f_ext| and |B^T F|)."""
+        res = float(np.linalg.norm(r[free]))
+        scale = max(float(np.linalg.norm(f_ext)), float(np.linalg.norm(P)))
+        return res / scale if scale > 0 else 0.0
+
+    def _movement(self, du):
+        """Per-particle size of an update: max of |u| and |w| r [length], shape (N,)."""
+        d = self.packing.dim
+        x = du.reshape(-1, self.ndof)
+        u = np.sqrt(np.einsum("pa,pa->p", x[:, :d], x[:, :d]))
+        w = np.sqrt(np.einsum("pa,pa->p", x[:, d:], x[:, d:])) * self.radii
+        return np.maximum(u, w)
+
+    def _limit(self, du):
+        """The update scaled down so that no particle moves more than ``move``."""
+        if not du.size:
+            return du
+        size = self._movement(du)
+        if not size.max() > self.move:
+            return du
+        return du * (self.move / float(size.max()))
+
+    def _runaway(self, U, start_U):
+        """Raise StepFailed naming the particles that moved more than half their radius in this step."""
+        far = self._movement(U - start_U) > 0.5 * self.radii
+        if far.any():
+            rows = self.keep_rows[np.flatnonzero(far)]
+            listed = ", ".join(str(int(r)) for r in rows[:8]) + (" ..." if rows.size > 8 else "")
+            msg = (f"{rows.size} particle(s) moved more than half their radius in one step (rows {listed}): no "
+                   "static equilibrium holds them on their contacts (a mechanism)")
+            raise Runaway(msg, rows, np.flatnonzero(far))
+
+    def detach(self, kept: np.ndarray) -> np.ndarray:
+        """Take particles (kept indices) out of the model: their contacts carry nothing from now on.
+
+        Particles left with no contact that carries anything go with them.
+
+        Returns
+        -------
+        ndarray of bool, shape (C,)
+            The contacts taken out (the caller fixes the particles' DOFs, ``detached``).
+        """
+        gone = self.detached.copy()
+        gone[kept] = True
+        while True:  # a particle left with no contact would have free DOFs with no stiffness: it goes too
+            cut = gone[self.contacts.i] | gone[self.contacts.j]
+            live = np.bincount(self.contacts.i[~cut], minlength=self.packing.n) + np.bincount(
+                self.contacts.j[~cut], minlength=self.packing.n)
+            lone = ~gone & (live == 0)
+            if not lone.any():
+                break
+            gone |= lone
+        for name in ("law", "linear_law"):
+            law = getattr(self, name)
+            k = law.stiffness.copy()
+            k[cut] = 0.0
+            new = replace(law, stiffness=k)
+            if self.active is law:
+                self.active = new
+            setattr(self, name, new)
+        self.detached |= gone
+        return cut
+
+    def step(self, start: Converged, f_ext: np.ndarray, cm: np.ndarray, uc: np.ndarray) -> Converged:
+        """Equilibrium with ``f_ext`` and ``U[cm] = uc[cm]``, from the converged ``start``."""
+        try:
+            if self.iteration == "merit":
+                return self._step_merit(start, f_ext, cm, uc)
+            return self._step_newton(start, f_ext, cm, uc)
+        except SingularSystemError as exc:
+            raise StepFailed(str(exc)) from exc
+
+    # --- scheme "merit" ---------------------------------------------------------------------------------------
+    def _frozen(self, state_n, U, g, f_ext, free):
+        E, Fl, H, flags = frozen_potential(self.active, state_n, self._local(U), g, self.floor)
+        _, P = self._internal(Fl)
+        pi = float(E.sum()) - float(f_ext[free] @ U[free])
+        return pi, P, H, flags
+
+    def _search(self, state_n, U, du, r, g, f_ext, free, pi, min_alpha):
+        """Backtracking (Armijo) on the frozen potential along du; None when alpha falls below min_alpha."""
+        slope = float(r @ du)
+        if not slope > 0:
+            return None
+        alpha = 1.0
+        while alpha >= min_alpha:
+            trial = U + alpha * du
+            pi_t = self._frozen(state_n, trial, g, f_ext, free)[0]
+            if pi_t <= pi - 1e-4 * alpha * slope + 1e-12 * abs(pi):
+                return trial
+            alpha *= 0.5
+        return None
+
+    def _step_merit(self, start, f_ext, cm, uc):
+        """Newton on the consistent tangent, with the frozen potential at each iterate as merit function.
+
+        The frozen-cap potential with the caps of the current iterate has the
+        iterate's true forces as gradient, so the Newton direction is tried on
+        it first; where it is no descent direction, or the line search cuts it
+        below 1/16, the frozen Hessian's direction (always a descent direction)
+        is taken instead.
+        """
+        free = ~cm
+        U = start.U.copy()
+        U[cm] = uc[cm]
+        solves = fallbacks = 0
+        while True:
+            new, F, Kl, P = self.evaluate(start.state, U)
+            r = np.where(free, f_ext - P, 0.0)
+            rel = self.relative(r, P, f_ext, free)
+            if not np.isfinite(rel):
+                raise StepFailed("the out-of-balance force is not finite")
+            if rel <= self.rtol:
+                return Converged(U, new, F, P, solves, rel, fallbacks)
+            if solves >= self.max_iter:
+                self._runaway(U, start.U)
+                msg = f"the iterations did not converge (relative out-of-balance {rel:.2e} after {solves} solves)"
+                raise StepFailed(msg)
+            g = caps(self.active, new.forces[:, 0], ~new.open)
+            pi, Pt, H, flags = self._frozen(start.state, U, g, f_ext, free)
+            rhs = self._factor(new, Kl, cm, r)
+            du = self._limit(self.solver.solve(rhs))
+            solves += 1
+            trial = self._search(start.state, U, du, r, g, f_ext, free, pi, 1.0 / 16)
+            if trial is None:
+                fallbacks += 1
+                rhs = self.solver.factor(self.active.tangent_to_global(H), True, cm, r)
+                du = self._limit(self.solver.solve(rhs))
+                solves += 1
+                trial = self._search(start.state, U, du, r, g, f_ext, free, pi, 1e-8)
+                if trial is None:
+                    trial = U + du * 1e-8
+            U = trial
+
+    # --- schemes "newton" and "modified" -------------------------------------------------------------------------
+    def _factor(self, new, Kl, cm, r, du_c=None):
+        symmetric = not (new.sliding.any() or new.rolling.any() or new.twisting.any())
+        Kg = self.active.tangent_to_global(_floor(self.active, new, Kl, self.floor))
+        return self.solver.factor(Kg, symmetric, cm, r, du_c)
+
+    def _step_newton(self, start, f_ext, cm, uc):
+        """Newton iterations with the consistent tangent from ``start``."""
+        free = ~cm
+        U = start.U.copy()
+        # predictor: the tangent of the converged state, the load increment and the prescribed increment
+        new, F, Kl, P = self.evaluate(start.state, U)
+        du_c = np.where(cm, uc - U, 0.0)
+        rhs = self._factor(new, Kl, cm, f_ext - P, du_c)
+        du0 = self.solver.solve(rhs)
+        U = U + self._limit(du0)
+        U[cm] = uc[cm]
+        first = None
+        du = None
+        last = np.inf
+        for it in range(1, self.max_iter + 1):
+            new, F, Kl, P = self.evaluate(start.state, U)
+            r = f_ext - P
+            rel = self.relative(r, P, f_ext, free)
+            if du is not None and self.line_search and not rel < last:
+                # backtracking on the out-of-balance norm: the active sets of the cones may chatter
+                alpha = 1.0
+                while not rel < last and alpha > 1.0 / 64:
+                    alpha *= 0.5
+                    U = U - alpha * du
+                    new, F, Kl, P = self.evaluate(start.state, U)
+                    r = f_ext - P
+                    rel = self.relative(r, P, f_ext, free)
+            if not np.isfinite(rel):
+                raise StepFailed("the out-of-balance force is not finite")
+            if rel <= self.rtol:
+                return Converged(U, new, F, P, it, rel)
+            first = rel if first is None else first
+            if it == self.max_iter or (it > 3 and rel > 1e3 * first):
+                self._runaway(U, start.U)
+                raise StepFailed(f"Newton did not converge (relative out-of-balance {rel:.2e} after {it} iterations)")
+            last = rel
+            if self.iteration == "newton":
+                rhs = self._factor(new, Kl, cm, r)
+            else:
+                rhs = self.solver.rhs(r)
+            du = self._limit(self.solver.solve(rhs))
+            U = U + du
+        raise StepFailed("Newton did not converge")  # pragma: no cover
