@@ -6,6 +6,7 @@ Subcommands::
     grainpolar report OUTDIR [--paraview]
     grainpolar tensor PACKING --kn KN --ks KS --gt GT [--kt --gn --gs] [--tol 0.01] [--box ...] [--json]
     grainpolar pack KIND --out FILE [--n ...] [--box ...] [--radius R | --rmin A --rmax B] [--seed S]
+                    [--width W --trials K (deposited-disks)]
     grainpolar info PACKING [--tol 0.01] [--json]
     grainpolar example NAME [--out DIR] [--force] [--print-case]
 
@@ -209,6 +210,7 @@ _PACK_KINDS = {
     "fcc": ("fcc_lattice", "fcc"),
     "random-disks": ("random_disks",),
     "random-spheres": ("random_spheres",),
+    "deposited-disks": ("deposited_disks",),
 }
 
 
@@ -225,9 +227,11 @@ def _generator(kind: str):
 def _call_generator(fn, args, progress=None):
     """Call a generator with the options its signature accepts (and ``progress`` where it takes one)."""
     params = inspect.signature(fn).parameters
-    lattice = not args.kind.startswith("random")
-    if not lattice and (args.n is None or args.box is None):
+    lattice = not args.kind.startswith(("random", "deposited"))
+    if args.kind.startswith("random") and (args.n is None or args.box is None):
         raise ParameterError(f"pack {args.kind}: needs --n (the particle count) and --box")
+    if args.kind.startswith("deposited") and (args.n is None or args.width is None):
+        raise ParameterError(f"pack {args.kind}: needs --n (the particle count) and --width")
     if lattice and args.n is None:
         raise ParameterError(f"pack {args.kind}: needs --n (counts per axis)")
     given = {}
@@ -249,7 +253,7 @@ def _call_generator(fn, args, progress=None):
             given["n"] = args.n[0]
     if args.box is not None:
         given["box"] = _box(args.box)
-    for key in ("radius", "rmin", "rmax", "seed", "init", "vacancies"):
+    for key in ("radius", "rmin", "rmax", "seed", "init", "vacancies", "width", "trials"):
         v = getattr(args, key)
         if v is not None:
             given[key] = v
@@ -273,7 +277,7 @@ def _call_generator(fn, args, progress=None):
     if "shape" in kwargs and ("n" in kwargs or "nx" in kwargs):
         kwargs.pop("shape")
     used = {"n", "nx", "ny", "nz", "shape"}
-    ignored = [f"--{k}" for k in ("box", "radius", "rmin", "rmax", "seed", "init", "vacancies")
+    ignored = [f"--{k}" for k in ("box", "radius", "rmin", "rmax", "seed", "init", "vacancies", "width", "trials")
                if k in given and k not in kwargs]
     if "radii" in given and "radii" not in kwargs:
         ignored.append("--radius/--rmin/--rmax")
@@ -455,6 +459,10 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--vacancies", type=float, metavar="F",
                    help="with --init hex: smallest fraction of the lattice sites left empty, in [0, 0.5) "
                         "(default 0.03); e.g. --init hex --vacancies 0.03 --rmin 0.995 --rmax 1.005")
+    k.add_argument("--width", type=float, metavar="W",
+                   help="deposited-disks: width of the box (walls at x = 0 and W, floor at y = 0)")
+    k.add_argument("--trials", type=int, metavar="K",
+                   help="deposited-disks: drop points tried per disk, the lowest rest kept (default 1; more: denser)")
     k.add_argument("--format", help="file format (default: from the suffix)")
     k.set_defaults(func=cmd_pack)
 

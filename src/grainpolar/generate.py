@@ -84,6 +84,7 @@ __all__ = [
     "random_disks",
     "random_spheres",
     "hexagonal_sites",
+    "deposited_disks",
 ]
 
 
@@ -1215,3 +1216,309 @@ def random_spheres(n: int, box, radii=RadiusDistribution("uniform", 0.4, 0.6), *
     if np.size(box) != 6:
         raise ParameterError(f"box: expected (x0, y0, z0, x1, y1, z1) for spheres, got {np.size(box)} values")
     return random_packing(n, box, radii, **kwargs)
+
+
+# ======================================================================
+# Sequential deposition under gravity
+# ======================================================================
+# Support codes of a resting disk besides the disk rows 0..N-1.
+_FLOOR, _LEFT_WALL, _RIGHT_WALL = -1, -2, -3
+_ANGLE_TOL = 1e-12  # [rad] events this close to the current position happen now
+_MAX_MOVES = 10_000  # roll/fall moves of one drop: a drop always descends, this only guards a bug
+
+
+class _Deposit:
+    """The disks deposited so far, in a grid of square cells, and one drop's path.
+
+    The cells have side ``c = 2 r_max`` (no pair of disks touches across more
+    than one cell); ``cells[row, col, :]`` holds the rows of the disks whose
+    centre is in the cell (-1: free slot) and ``top[col]`` the highest row
+    holding a disk, so a drop looks only at the cells next to its path.
+
+    Parameters
+    ----------
+    n : int
+        Number of disks to deposit (sizes the arrays).
+    width : float
+        Box width W; walls at x = 0 and x = W [length].
+    rmax : float
+        Largest radius [length].
+    mean_area : float
+        Mean disk area [length^2], to size the cells' slots (they grow if needed).
+    height : float
+        Expected deposit height, to size the grid (it grows if needed) [length].
+    """
+
+    def __init__(self, n: int, width: float, rmax: float, mean_area: float, height: float):
+        self.width = width
+        self.rmax = rmax
+        self.c = 2.0 * rmax
+        self.ncols = max(1, math.ceil(width / self.c))
+        cap = math.ceil(2.0 * self.c**2 / mean_area) + 1  # twice the mean count of a full cell
+        rows = math.ceil(1.5 * height / self.c) + 4
+        self.cells = np.full((rows, self.ncols, cap), -1, dtype=np.int64)
+        self.count = np.zeros((rows, self.ncols), dtype=np.int64)
+        self.top = np.full(self.ncols, -1, dtype=np.int64)
+        self.x = np.empty(n)
+        self.y = np.empty(n)
+        self.r = np.empty(n)
+        self.n = 0
+
+    # -------------------------------------------------------------- grid
+    def _col(self, x: float) -> int:
+        return min(max(int(x // self.c), 0), self.ncols - 1)
+
+    def _row(self, y: float) -> int:
+        return max(int(y // self.c), 0)
+
+    def _gather(self, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+        """Rows of the disks in cells ``[r0, r1] x [c0, c1]`` (inclusive)."""
+        block = self.cells[r0 : r1 + 1, c0 : c1 + 1].ravel()
+        return block[block >= 0]
+
+    def add(self, x: float, y: float, r: float) -> None:
+        """Store a resting disk."""
+        k = self.n
+        self.x[k], self.y[k], self.r[k] = x, y, r
+        row, col = self._row(y), self._col(x)
+        if row >= self.cells.shape[0]:
+            extra = max(row + 1, 2 * self.cells.shape[0]) - self.cells.shape[0]
+            self.cells = np.concatenate([self.cells, np.full((extra,) + self.cells.shape[1:], -1, np.int64)])
+            self.count = np.concatenate([self.count, np.zeros((extra, self.ncols), np.int64)])
+        slot = self.count[row, col]
+        if slot == self.cells.shape[2]:  # a crowded cell: double every cell's slots
+            more = np.full(self.cells.shape[:2] + (self.cells.shape[2],), -1, np.int64)
+            self.cells = np.concatenate([self.cells, more], axis=2)
+        self.cells[row, col, slot] = k
+        self.count[row, col] = slot + 1
+        self.top[col] = max(self.top[col], row)
+        self.n = k + 1
+
+    # -------------------------------------------------------------- moves
+    def fall(self, x: float, y_from: float, r: float, skip: int) -> tuple[int, float]:
+        """Fall vertically from height ``y_from``: the first disk (or the floor) hit.
+
+        Returns
+        -------
+        k : int
+            Row of the disk hit, or ``_FLOOR``.
+        y : float
+            Centre height at the hit [length].
+        """
+        reach = r + self.rmax
+        c0, c1 = self._col(x - reach), self._col(x + reach)
+        hi = int(self.top[c0 : c1 + 1].max())
+        if math.isfinite(y_from):
+            hi = min(hi, self._row(y_from))
+        best, best_y = _FLOOR, r
+        while hi >= 0:
+            lo = max(hi - 2, 0)
+            idx = self._gather(lo, hi, c0, c1)
+            if idx.size:
+                dx = x - self.x[idx]
+                h2 = (r + self.r[idx]) ** 2 - dx * dx
+                yc = self.y[idx] + np.sqrt(np.maximum(h2, 0.0))
+                ok = (h2 > 0.0) & (yc <= y_from + _ANGLE_TOL * reach) & (idx != skip)
+                if ok.any():
+                    yc = np.where(ok, yc, -np.inf)
+                    m = int(np.argmax(yc))
+                    if yc[m] > best_y:
+                        best, best_y = int(idx[m]), float(yc[m])
+            # disks below row lo have centres below lo c: they cannot be hit higher than lo c + reach
+            if best_y >= lo * self.c + reach:
+                break
+            hi = lo - 1
+        return best, best_y
+
+    def roll(self, p: int, x: float, y: float, r: float, s: int, skip: int):
+        """Roll on disk ``p`` (towards ``s`` = +1: +x, -1: -x) from ``(x, y)`` to the first event.
+
+        The centre moves on the circle of radius ``R = r + r_p`` about disk
+        ``p``'s centre, its elevation ``psi`` above ``p``'s horizontal
+        decreasing to 0 (the equator, where the disk leaves ``p`` and falls).
+
+        Returns
+        -------
+        event : int
+            A disk row hit, ``_FLOOR``, ``_LEFT_WALL``/``_RIGHT_WALL``, or None (equator reached).
+        x, y : float
+            The centre at the event [length].
+        """
+        xp, yp = self.x[p], self.y[p]
+        R = r + self.r[p]
+        psi0 = math.atan2(y - yp, s * (x - xp))
+        psi0 = min(max(psi0, 0.0), 0.5 * math.pi)
+        event, psi = None, 0.0
+        qf = (r - yp) / R  # the floor at sin(psi) = qf
+        if qf >= 0.0:
+            event, psi = _FLOOR, math.asin(min(qf, 1.0))
+        qw = ((self.width - r - xp) if s > 0 else (xp - r)) / R  # the wall at cos(psi) = qw
+        if qw < 1.0:
+            pw = math.acos(max(qw, -1.0))
+            if pw > psi:
+                event, psi = (_RIGHT_WALL if s > 0 else _LEFT_WALL), pw
+        reach = r + self.rmax
+        xa, xb = (x - reach, xp + R + reach) if s > 0 else (xp - R - reach, x + reach)
+        idx = self._gather(self._row(yp - reach), self._row(y + reach), self._col(xa), self._col(xb))
+        idx = idx[(idx != p) & (idx != skip)]
+        if idx.size:
+            a = s * (self.x[idx] - xp)
+            b = self.y[idx] - yp
+            d = np.hypot(a, b)
+            m = (R * R + d * d - (r + self.r[idx]) ** 2) / (2.0 * R * d)  # cos(psi - alpha) at contact
+            ok = np.abs(m) <= 1.0
+            if ok.any():
+                # the disk enters k's reach at psi = alpha + beta as psi decreases
+                entry = np.arctan2(b, a) + np.arccos(np.clip(m, -1.0, 1.0))
+                ok &= (entry >= 0.0) & (entry <= psi0 + _ANGLE_TOL)
+                if ok.any():
+                    entry = np.where(ok, entry, -np.inf)
+                    k = int(np.argmax(entry))
+                    if entry[k] > psi:
+                        event, psi = int(idx[k]), min(float(entry[k]), psi0)
+        psi = min(psi, psi0)
+        return event, xp + s * R * math.cos(psi), yp + R * math.sin(psi)
+
+    def drop(self, x: float, r: float):
+        """Drop a disk of radius ``r`` at ``x`` and follow it to rest.
+
+        Returns
+        -------
+        (x, y, a, b)
+            The resting centre [length] and its two supports (disk rows,
+            ``_FLOOR`` twice on the floor, or a disk and a wall).
+        """
+        y, p, skip, s = math.inf, None, -1, 1
+        for _ in range(_MAX_MOVES):
+            if p is None:  # falling
+                p, y = self.fall(x, y, r, skip)
+                if p == _FLOOR:
+                    return x, y, _FLOOR, _FLOOR
+                s, skip = (1 if x >= self.x[p] else -1), -1
+                continue
+            event, x, y = self.roll(p, x, y, r, s, skip)
+            if event is None:  # the equator of p: fall from there
+                p, skip = None, p
+            elif event < 0:  # the floor or a wall stops it: touch it exactly
+                if event == _FLOOR:
+                    y = r
+                else:
+                    x = r if event == _LEFT_WALL else self.width - r
+                return x, y, p, event
+            elif s * (self.x[event] - x) > 0.0:  # a contact on the far side: at rest
+                return x, y, p, event
+            else:  # both supports behind: roll on on the new one
+                p, skip = event, p
+        msg = f"deposition: a drop at x = {x} did not come to rest in {_MAX_MOVES} moves"
+        raise RuntimeError(msg)
+
+
+# Peak memory of deposited_disks per disk [bytes], measured with tracemalloc (1e5 disks), rounded up.
+_DEPOSIT_BYTES = 200
+
+
+def deposited_disks(
+    n: int,
+    width: float,
+    radii=RadiusDistribution("uniform", 0.4, 0.6),
+    seed=None,
+    progress=None,
+    *,
+    trials: int = 1,
+) -> Packing:
+    """Disks deposited one by one under gravity in a box open at the top.
+
+    Sequential deposition after Visscher & Bolsterli (1972): the box has
+    vertical walls at ``x = 0`` and ``x = width`` and a floor at ``y = 0``.
+    Each disk, its radius drawn from ``radii``, is dropped at a random
+    ``x`` (uniform in ``[r, width - r]``), falls vertically onto the
+    deposit and rolls down its surface (on one disk at a time, falling
+    again where it passes a disk's equator) to the first stable rest: on
+    the floor; against a wall and on a disk; or on two disks, its centre
+    horizontally between them.  A disk never moves once at rest.  With
+    ``trials = k > 1`` each disk is followed from ``k`` random drop points
+    and rests at the lowest of the ``k`` rests found (a denser packing).
+
+    The rests are exact tangencies: every disk touches its supports at
+    gaps of round-off (``|gap| < 1e-13 (r_i + r_j)``) and overlaps no other
+    disk.  Each disk is held by its contacts with the disks deposited before
+    it (and the walls and floor) by compressive contact forces alone:
+    gravity lies in the cone of their contact normals.  One support is
+    below the centre and behind the disk's last roll; the other is below the
+    centre on the far side, or (about 5 % of polydisperse disks, under 1 %
+    of equal disks) a disk on the far side whose contact is *above* the
+    centre, under whose flank the disk came to rest wedged (frictionless, that
+    wedge is stable).
+
+    Parameters
+    ----------
+    n : int
+        Number of disks N.
+    width : float
+        Box width W [length]; must exceed the largest diameter.
+    radii : RadiusDistribution or float or array_like of shape (N,)
+        Radii [length]: a distribution to sample, one radius for all, or
+        the N radii themselves (deposited in that order).
+    seed : int or numpy.random.Generator or None
+        Seed of :func:`numpy.random.default_rng`; the same seed gives
+        identical arrays.
+    progress : callable, optional
+        ``progress(label, index, total)``: every N/100 disks (``index``
+        of ``total = N`` deposited).  The result does not depend on it.
+    trials : int
+        Drop points tried per disk, k >= 1 (k = 1: plain Visscher-Bolsterli).
+        The cost grows as k.
+
+    Returns
+    -------
+    Packing
+        Centres ``(N, 2)`` and radii ``(N,)`` in deposition order (row
+        ``i`` rests only on rows ``< i``), ids ``0..N-1``, box
+        ``(0, 0, W, H)`` with ``H`` the top of the highest disk.
+
+    Raises
+    ------
+    ParameterError
+        Bad arguments, e.g. ``"width: expected more than the largest
+        diameter 2 r_max = 1.2, got 1.0"``.
+
+    Notes
+    -----
+    Measured for radii uniform in [0.4, 0.6] (2000 disks, width 40, seeds
+    0-9): solid fraction ``packing.solid_fraction`` (box up to the highest
+    disk, so it includes the rough top) XXX for k = 1, XXX for k = 4,
+    XXX for k = 16.  Coordination at contact tolerance 0.01: XXX.
+
+    Cost: a Python loop over the disks with O(1) numpy work each (a grid
+    of cells ``2 r_max`` wide gives the few disks next to a disk's path):
+    about XXX s for 2e4 disks (k = 1) on one core.
+
+    Examples
+    --------
+    >>> p = deposited_disks(2000, 40.0, seed=1)  # doctest: +SKIP
+    """
+    n = _positive_int(n, "n")
+    width = _positive_float(width, "width")
+    trials = _positive_int(trials, "trials")
+    _check_memory(n, _DEPOSIT_BYTES, "deposited_disks: n")
+    rng = _resolve_seed(seed)
+    r = _sample_radii(radii, n, rng)
+    rmax = radii.rmax if isinstance(radii, RadiusDistribution) else float(r.max())
+    if not width > 2.0 * rmax:
+        msg = f"width: expected more than the largest diameter 2 r_max = {2.0 * rmax:g}, got {width:g}"
+        raise ParameterError(msg)
+    mean_area = math.pi * float(np.mean(r * r))
+    deposit = _Deposit(n, width, rmax, mean_area, n * mean_area / (0.8 * width))
+    every = max(1, n // 100)
+    for i in range(n):
+        ri = float(r[i])
+        best = None
+        for x in rng.uniform(ri, width - ri, trials):
+            rest = deposit.drop(float(x), ri)
+            if best is None or rest[1] < best[1]:
+                best = rest
+        deposit.add(best[0], best[1], ri)
+        if progress is not None and (i + 1) % every == 0:
+            progress(f"deposition: {i + 1} disks", i + 1, n)
+    top = float(np.max(deposit.y + r))
+    return Packing(np.column_stack([deposit.x, deposit.y]), r, np.array([0.0, 0.0, width, top]))
