@@ -57,6 +57,15 @@ Neighbour lists are Verlet lists from :class:`scipy.spatial.cKDTree`,
 rebuilt only when particles have moved more than half a skin distance; the
 energy and its gradient are vectorised over pairs (and split over threads).
 Everything is reproducible: the same ``seed`` gives identical arrays.
+
+Deposited packings
+------------------
+:func:`deposited_disks` drops disks one by one into a box with walls and a
+floor; each rolls down the deposit to its first stable rest (sequential
+deposition, Visscher & Bolsterli 1972).  Unlike the jammed packings, every
+disk rests on the disks below it (or a wall or the floor) under gravity, so
+a packing made this way has a static equilibrium under its own weight with
+no tension and a fixed contact network.
 """
 
 from __future__ import annotations
@@ -1259,9 +1268,11 @@ class _Deposit:
         self.cells = np.full((rows, self.ncols, cap), -1, dtype=np.int64)
         self.count = np.zeros((rows, self.ncols), dtype=np.int64)
         self.top = np.full(self.ncols, -1, dtype=np.int64)
-        self.x = np.empty(n)
-        self.y = np.empty(n)
-        self.r = np.empty(n)
+        self.xyr = np.empty((3, n))  # x, y, r of the disks at rest, by row
+        self.x, self.y, self.r = self.xyr  # views
+        self.xs: list[float] = []  # the same as Python floats, for scalar use
+        self.ys: list[float] = []
+        self.rs: list[float] = []
         self.n = 0
 
     # -------------------------------------------------------------- grid
@@ -1279,7 +1290,10 @@ class _Deposit:
     def add(self, x: float, y: float, r: float) -> None:
         """Store a resting disk."""
         k = self.n
-        self.x[k], self.y[k], self.r[k] = x, y, r
+        self.xyr[:, k] = x, y, r
+        self.xs.append(x)
+        self.ys.append(y)
+        self.rs.append(r)
         row, col = self._row(y), self._col(x)
         if row >= self.cells.shape[0]:
             extra = max(row + 1, 2 * self.cells.shape[0]) - self.cells.shape[0]
@@ -1315,15 +1329,13 @@ class _Deposit:
             lo = max(hi - 2, 0)
             idx = self._gather(lo, hi, c0, c1)
             if idx.size:
-                dx = x - self.x[idx]
-                h2 = (r + self.r[idx]) ** 2 - dx * dx
-                yc = self.y[idx] + np.sqrt(np.maximum(h2, 0.0))
-                ok = (h2 > 0.0) & (yc <= y_from + _ANGLE_TOL * reach) & (idx != skip)
-                if ok.any():
-                    yc = np.where(ok, yc, -np.inf)
-                    m = int(np.argmax(yc))
-                    if yc[m] > best_y:
-                        best, best_y = int(idx[m]), float(yc[m])
+                xk, yk, rk = self.xyr[:, idx]
+                h2 = (r + rk) ** 2 - (x - xk) ** 2
+                yc = yk + np.sqrt(np.maximum(h2, 0.0))
+                yc[(h2 <= 0.0) | (yc > y_from + _ANGLE_TOL * reach) | (idx == skip)] = -np.inf
+                m = int(np.argmax(yc))
+                if yc[m] > best_y:
+                    best, best_y = int(idx[m]), float(yc[m])
             # disks below row lo have centres below lo c: they cannot be hit higher than lo c + reach
             if best_y >= lo * self.c + reach:
                 break
@@ -1344,8 +1356,8 @@ class _Deposit:
         x, y : float
             The centre at the event [length].
         """
-        xp, yp = self.x[p], self.y[p]
-        R = r + self.r[p]
+        xp, yp = self.xs[p], self.ys[p]
+        R = r + self.rs[p]
         psi0 = math.atan2(y - yp, s * (x - xp))
         psi0 = min(max(psi0, 0.0), 0.5 * math.pi)
         event, psi = None, 0.0
@@ -1360,22 +1372,19 @@ class _Deposit:
         reach = r + self.rmax
         xa, xb = (x - reach, xp + R + reach) if s > 0 else (xp - R - reach, x + reach)
         idx = self._gather(self._row(yp - reach), self._row(y + reach), self._col(xa), self._col(xb))
-        idx = idx[(idx != p) & (idx != skip)]
-        if idx.size:
-            a = s * (self.x[idx] - xp)
-            b = self.y[idx] - yp
-            d = np.hypot(a, b)
-            m = (R * R + d * d - (r + self.r[idx]) ** 2) / (2.0 * R * d)  # cos(psi - alpha) at contact
-            ok = np.abs(m) <= 1.0
-            if ok.any():
-                # the disk enters k's reach at psi = alpha + beta as psi decreases
-                entry = np.arctan2(b, a) + np.arccos(np.clip(m, -1.0, 1.0))
-                ok &= (entry >= 0.0) & (entry <= psi0 + _ANGLE_TOL)
-                if ok.any():
-                    entry = np.where(ok, entry, -np.inf)
-                    k = int(np.argmax(entry))
-                    if entry[k] > psi:
-                        event, psi = int(idx[k]), min(float(entry[k]), psi0)
+        xk, yk, rk = self.xyr[:, idx]
+        a = s * (xk - xp)
+        b = yk - yp
+        d2 = np.maximum(a * a + b * b, 1e-300)  # the pivot itself (d = 0) is skipped below
+        m = (R * R + d2 - (r + rk) ** 2) / (2.0 * R * np.sqrt(d2))  # cos(psi - alpha) at contact
+        hit = np.flatnonzero((np.abs(m) <= 1.0) & (idx != p) & (idx != skip))
+        if hit.size:
+            # the disk enters k's reach at psi = alpha + beta as psi decreases
+            entry = np.arctan2(b[hit], a[hit]) + np.arccos(m[hit])
+            entry[(entry < 0.0) | (entry > psi0 + _ANGLE_TOL)] = -np.inf
+            k = int(np.argmax(entry))
+            if entry[k] > psi:
+                event, psi = int(idx[hit[k]]), min(float(entry[k]), psi0)
         psi = min(psi, psi0)
         return event, xp + s * R * math.cos(psi), yp + R * math.sin(psi)
 
@@ -1394,7 +1403,7 @@ class _Deposit:
                 p, y = self.fall(x, y, r, skip)
                 if p == _FLOOR:
                     return x, y, _FLOOR, _FLOOR
-                s, skip = (1 if x >= self.x[p] else -1), -1
+                s, skip = (1 if x >= self.xs[p] else -1), -1
                 continue
             event, x, y = self.roll(p, x, y, r, s, skip)
             if event is None:  # the equator of p: fall from there
@@ -1405,7 +1414,7 @@ class _Deposit:
                 else:
                     x = r if event == _LEFT_WALL else self.width - r
                 return x, y, p, event
-            elif s * (self.x[event] - x) > 0.0:  # a contact on the far side: at rest
+            elif s * (self.xs[event] - x) > 0.0:  # a contact on the far side: at rest
                 return x, y, p, event
             else:  # both supports behind: roll on on the new one
                 p, skip = event, p
@@ -1413,8 +1422,8 @@ class _Deposit:
         raise RuntimeError(msg)
 
 
-# Peak memory of deposited_disks per disk [bytes], measured with tracemalloc (1e5 disks), rounded up.
-_DEPOSIT_BYTES = 200
+# Peak memory of deposited_disks per disk [bytes], measured with tracemalloc (2e4 disks: 205), rounded up.
+_DEPOSIT_BYTES = 256
 
 
 def deposited_disks(
@@ -1484,14 +1493,30 @@ def deposited_disks(
 
     Notes
     -----
-    Measured for radii uniform in [0.4, 0.6] (2000 disks, width 40, seeds
-    0-9): solid fraction ``packing.solid_fraction`` (box up to the highest
-    disk, so it includes the rough top) XXX for k = 1, XXX for k = 4,
-    XXX for k = 16.  Coordination at contact tolerance 0.01: XXX.
+    Measured for radii uniform in [0.4, 0.6], 2000 disks in width 40 (about
+    52 high), seeds 0-9 (k = 16: seeds 0-2):
+
+    ====== ====================== ====================== =====================
+    k      ``solid_fraction``     bulk (y in [5, H-10])  coordination at 0.01
+    ====== ====================== ====================== =====================
+    1      0.759-0.777            0.799-0.806            3.93-3.94
+    4      0.794-0.800            0.806-0.811            3.93-3.94
+    16     0.802-0.803            0.812-0.815            3.94-3.96
+    ====== ====================== ====================== =====================
+
+    ``solid_fraction`` uses the box up to the highest disk, so it counts the
+    rough top (the wider the box, the rougher: 2e4 disks, k = 1, give 0.80,
+    0.79 and 0.73 in widths 40, 100 and 400, in the bulk 0.80-0.81 for all).
+    Equal disks: 0.79 (bulk 0.81) for 2e4 in width 100.  Coordination at
+    contact tolerance 0.01 is 3.98-4.00 for 2e4 disks; at 1e-9 (the exact
+    tangencies) 3.94-3.97, just under 4, the two supports of every disk
+    counted from both sides (a disk on the floor has one disk support or
+    none).
 
     Cost: a Python loop over the disks with O(1) numpy work each (a grid
     of cells ``2 r_max`` wide gives the few disks next to a disk's path):
-    about XXX s for 2e4 disks (k = 1) on one core.
+    about 0.3 s of CPU for 2e3 disks and 3.5-4.5 s for 2e4 disks (k = 1;
+    k times that for ``trials = k``), about 200 bytes a disk.
 
     Examples
     --------

@@ -131,3 +131,20 @@ def test_bad_parameters(kwargs, words):
     with pytest.raises(ParameterError) as err:
         deposited_disks(**kwargs)
     assert words in str(err.value) and "\n" not in str(err.value)
+
+
+def test_cli_pack_deposited_disks(tmp_path, capsys):
+    from grainpolar import cli
+    from grainpolar.io import read_packing
+
+    out = tmp_path / "dep.csv"
+    argv = ["pack", "deposited-disks", "--n", "150", "--width", "8", "--seed", "4", "--trials", "2", "--out", str(out)]
+    assert cli.main(argv) == 0
+    p = read_packing(out)
+    q = deposited_disks(150, 8.0, seed=4, trials=2)
+    assert np.allclose(p.centres, q.centres, rtol=0, atol=1e-12) and np.allclose(p.radii, q.radii, rtol=0, atol=1e-12)
+    capsys.readouterr()
+    assert cli.main(["pack", "deposited-disks", "--n", "10", "--out", str(out)]) == 2
+    assert "pack deposited-disks: needs --n (the particle count) and --width" in capsys.readouterr().err
+    assert cli.main(["pack", "deposited-disks", "--n", "10", "--width", "5", "--box", "0", "0", "1", "1", "--out", str(out)]) == 2
+    assert "option(s) --box do not apply" in capsys.readouterr().err
