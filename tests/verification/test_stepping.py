@@ -291,7 +291,8 @@ def test_merit_iteration_takes_a_footing_where_newton_chatters():
         from grainpolar.boundary import constraints
 
         held[constraints(p, [s], 0.05)[0] // 3] = True
-    assert np.abs(net[~held]).max() <= 1e-6 * np.abs(f).max()
+    internal = out_of_balance(p, c, res.forces, np.zeros_like(f))  # B^T F, the scale of rtol
+    assert np.linalg.norm(net[~held]) <= 1.01e-8 * max(np.linalg.norm(f), np.linalg.norm(internal))
 
 
 def test_a_disk_that_slides_off_is_detached_and_the_run_goes_on():

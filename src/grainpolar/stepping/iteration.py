@@ -244,25 +244,25 @@ class StepSystem:
             raise StepFailed(str(exc)) from exc
 
     # --- scheme "merit" ---------------------------------------------------------------------------------------
-    def _frozen(self, state_n, U, g, f_ext, free):
-        E, Fl, H, flags = frozen_potential(self.active, state_n, self._local(U), g, self.floor)
+    def _frozen(self, state_n, U, g, f_ext, free, floor=0.0):
+        E, Fl, H, flags = frozen_potential(self.active, state_n, self._local(U), g, floor)
         _, P = self._internal(Fl)
         pi = float(E.sum()) - float(f_ext[free] @ U[free])
         return pi, P, H, flags
 
     def _search(self, state_n, U, du, r, g, f_ext, free, pi, min_alpha):
-        """Backtracking (Armijo) on the frozen potential along du; None when alpha falls below min_alpha."""
+        """Backtracking (Armijo) on the frozen potential along du: (trial, alpha), or (None, 0) below min_alpha."""
         slope = float(r @ du)
         if not slope > 0:
-            return None
+            return None, 0.0
         alpha = 1.0
         while alpha >= min_alpha:
             trial = U + alpha * du
             pi_t = self._frozen(state_n, trial, g, f_ext, free)[0]
             if pi_t <= pi - 1e-4 * alpha * slope + 1e-12 * abs(pi):
-                return trial
+                return trial, alpha
             alpha *= 0.5
-        return None
+        return None, 0.0
 
     def _step_merit(self, start, f_ext, cm, uc):
         """Newton on the consistent tangent, with the frozen potential at each iterate as merit function.
@@ -271,12 +271,16 @@ class StepSystem:
         iterate's true forces as gradient, so the Newton direction is tried on
         it first; where it is no descent direction, or the line search cuts it
         below 1/16, the frozen Hessian's direction (always a descent direction)
-        is taken instead.
+        is taken instead.  The stiffness added to the components that carry
+        none (the floor) adapts as in Levenberg-Marquardt: x1000 (up to 1e-2 of
+        the springs) after an update that had to be capped or cut, /10 (down to
+        ``floor``) after a full one; it changes the path, never the equilibrium.
         """
         free = ~cm
         U = start.U.copy()
         U[cm] = uc[cm]
         solves = fallbacks = 0
+        reg = self.floor
         while True:
             new, F, Kl, P = self.evaluate(start.state, U)
             r = np.where(free, f_ext - P, 0.0)
@@ -290,25 +294,31 @@ class StepSystem:
                 msg = f"the iterations did not converge (relative out-of-balance {rel:.2e} after {solves} solves)"
                 raise StepFailed(msg)
             g = caps(self.active, new.forces[:, 0], ~new.open)
-            pi, Pt, H, flags = self._frozen(start.state, U, g, f_ext, free)
-            rhs = self._factor(new, Kl, cm, r)
-            du = self._limit(self.solver.solve(rhs))
+            pi, Pt, H, flags = self._frozen(start.state, U, g, f_ext, free, reg)
+            rhs = self._factor(new, Kl, cm, r, floor=reg)
+            raw = self.solver.solve(rhs)
+            du = self._limit(raw)
+            capped = du is not raw
             solves += 1
-            trial = self._search(start.state, U, du, r, g, f_ext, free, pi, 1.0 / 16)
+            trial, alpha = self._search(start.state, U, du, r, g, f_ext, free, pi, 1.0 / 16)
             if trial is None:
                 fallbacks += 1
                 rhs = self.solver.factor(self.active.tangent_to_global(H), True, cm, r)
-                du = self._limit(self.solver.solve(rhs))
+                raw = self.solver.solve(rhs)
+                du = self._limit(raw)
+                capped = capped or du is not raw
                 solves += 1
-                trial = self._search(start.state, U, du, r, g, f_ext, free, pi, 1e-8)
+                trial, alpha = self._search(start.state, U, du, r, g, f_ext, free, pi, 1e-8)
                 if trial is None:
                     trial = U + du * 1e-8
+            # measured on lattice footings (benchmarks/stepping_iterations.py): x1000 up to 1e-2 beats x10 and x100
+            reg = min(1e3 * reg, 1e-2) if (capped or alpha < 1.0) else max(self.floor, 0.1 * reg)
             U = trial
 
     # --- schemes "newton" and "modified" -------------------------------------------------------------------------
-    def _factor(self, new, Kl, cm, r, du_c=None):
+    def _factor(self, new, Kl, cm, r, du_c=None, floor=None):
         symmetric = not (new.sliding.any() or new.rolling.any() or new.twisting.any())
-        Kg = self.active.tangent_to_global(_floor(self.active, new, Kl, self.floor))
+        Kg = self.active.tangent_to_global(_floor(self.active, new, Kl, self.floor if floor is None else floor))
         return self.solver.factor(Kg, symmetric, cm, r, du_c)
 
     def _step_newton(self, start, f_ext, cm, uc):
