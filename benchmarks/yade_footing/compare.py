@@ -1,0 +1,155 @@
+"""Our side of the frictional footing comparison with YADE (issue 13, "External check"), and the comparison.
+
+    python benchmarks/yade_footing/compare.py [--case mu0.5 roll0.1] [--steps N] [--max-iter K]
+
+For each case it runs :func:`grainpolar.stepping.solve_steps` on the problem of
+``problem.py`` (stage 1: ``Stage(law="linear")`` gravity, the law switched on
+and released; stage 2: the rough rigid footing, ``N`` steps, by default as many
+as YADE's increments), writes our curve to ``ours_curve_CASE.csv`` and compares
+it with ``yade_curve_CASE.csv`` (made by ``footing_yade.py``): the largest
+difference of the loads at YADE's settlements (ours interpolated linearly),
+relative to YADE's peak, over the range both reached; the difference after
+YADE's first increment; the peak loads and where they are (and whether ours got
+past its peak); the times to the settlement our side reached (YADE's from its
+per-increment times, its gravity stage included).  It prints one JSON object and writes it to
+``compare_result.json``.  When our side stops early (a step that does not
+converge), the JSON says so with the solver's message and compares what was reached.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+import problem as P  # noqa: E402
+
+
+def read_curve(path: Path) -> dict[str, np.ndarray]:
+    """A curve CSV with a header row -> column name -> array."""
+    data = np.genfromtxt(path, delimiter=",", names=True)
+    return {name: np.atleast_1d(data[name]) for name in data.dtype.names}
+
+
+def compare_curves(s_ours, f_ours, s_yade, f_yade) -> dict:
+    """Largest load difference over YADE's peak, at YADE's settlements within the range both reached.
+
+    Parameters
+    ----------
+    s_ours, f_ours : ndarray, shape (m,)
+        Our settlements (increasing) [length] and loads [force/length of footing].
+    s_yade, f_yade : ndarray, shape (k,)
+
+    Returns
+    -------
+    dict
+        ``max_diff_over_peak``, ``at_settlement``, ``compared_points``, ``compared_up_to``.
+    """
+    peak = float(np.max(np.abs(f_yade)))
+    top = min(float(s_ours.max()), float(s_yade.max()))
+    sel = s_yade <= top * (1 + 1e-9)
+    if sel.sum() == 0 or peak == 0:
+        return {"max_diff_over_peak": None, "at_settlement": None, "compared_points": 0, "compared_up_to": top}
+    diff = np.abs(np.interp(s_yade[sel], s_ours, f_ours) - f_yade[sel]) / peak
+    k = int(np.argmax(diff))
+    return {"max_diff_over_peak": float(diff[k]), "at_settlement": float(s_yade[sel][k]),
+            "compared_points": int(sel.sum()), "compared_up_to": top}
+
+
+def run_ours(case: str, steps: int, max_iter: int, rtol: float) -> dict:
+    """solve_steps on the problem; returns the footing stage's curve, the time and how it ended."""
+    from grainpolar.stepping import solve_steps
+
+    p = P.packing()
+    c = P.contacts(p)
+    rows = []
+    t0 = time.perf_counter()
+    error = None
+    res = None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            res = solve_steps(p, c, P.law(case), P.stages(steps), rtol=rtol, max_iter=max_iter,
+                              progress=lambda r: rows.append(r))
+        except Exception as exc:  # our side may fail today: report the message, do not hide it
+            error = f"{type(exc).__name__}: {exc}"
+    seconds = time.perf_counter() - t0
+    foot = [r for r in rows if r["stage"] == 1]
+    s = np.array([0.0] + [r["settlement"] for r in foot])
+    f = np.array([0.0] + [r["load"] for r in foot])
+    out = {
+        "seconds": round(seconds, 2),
+        "steps_converged": len(rows),
+        "footing_steps_converged": len(foot),
+        "stopped": res.stopped if res is not None else error,
+        "iterations_per_footing_step": (float(np.mean([r["iterations"] for r in foot])) if foot else None),
+        "removed_as_problem_py": (bool(np.array_equal(res.removed, P.removed(p, c))) if res is not None else None),
+        "curve": (s, f),
+        "rows": foot,
+    }
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--case", nargs="+", default=sorted(P.CASES), choices=sorted(P.CASES))
+    ap.add_argument("--steps", type=int, default=None, help="footing steps (default: YADE's increments)")
+    ap.add_argument("--max-iter", type=int, default=30)
+    ap.add_argument("--rtol", type=float, default=1e-8)
+    args = ap.parse_args(argv)
+    p_csv, p_gen = P.packing(), P.generate()
+    same = bool(p_csv.n == p_gen.n and np.array_equal(p_csv.centres, p_gen.centres) and np.array_equal(p_csv.radii, p_gen.radii))
+    result = {"generator_gives_packing_csv": same, "problem": {"disks": P.N, "L": P.L, "settlement": P.SETTLEMENT, "kn": P.KN, "ks": P.KS, "gt": P.GT,
+                          "mu": P.MU, "unstable_out": list(P.UNSTABLE)}}
+    for case in args.case:
+        ycsv = HERE / f"yade_curve_{case}.csv"
+        yjson = HERE / f"yade_run_{case}.json"
+        yade = read_curve(ycsv) if ycsv.exists() else None
+        yinfo = json.loads(yjson.read_text()) if yjson.exists() else {}
+        steps = args.steps or (len(yade["settlement"]) - 1 if yade is not None else 50)
+        ours = run_ours(case, steps, args.max_iter, args.rtol)
+        s, f = ours.pop("curve")
+        foot = ours.pop("rows")
+        np.savetxt(HERE / f"ours_curve_{case}.csv",
+                   np.column_stack([s, f, [0] + [r["iterations"] for r in foot], [0] + [r["sliding"] for r in foot],
+                                    [0] + [r["open"] for r in foot], [0] + [r["rolling"] for r in foot]]),
+                   delimiter=",", header="settlement,load,iterations,sliding,open,rolling", comments="",
+                   fmt=["%.10e", "%.10e", "%d", "%d", "%d", "%d"])
+        k_o = int(np.argmax(f))
+        entry = {"ours": ours, "ours_peak_load": float(f[k_o]), "ours_peak_settlement": float(s[k_o]),
+                 "ours_passed_peak": bool(k_o < len(f) - 1 and f[-1] < f[k_o]), "ours_reached_settlement": float(s[-1])}
+        if yade is not None:
+            k = int(np.argmax(yade["load"]))
+            entry["yade_peak_load"] = float(yade["load"][k])
+            entry["yade_peak_settlement"] = float(yade["settlement"][k])
+            entry["yade_seconds_total"] = yinfo.get("seconds_total")
+            entry["yade_time_steps"] = yinfo.get("time_steps")
+            entry["comparison"] = compare_curves(s, f, yade["settlement"], yade["load"]) if len(s) > 1 else None
+            if len(s) > 1 and len(yade["settlement"]) > 1:
+                s1, f1 = float(yade["settlement"][1]), float(yade["load"][1])
+                if s1 <= s[-1]:
+                    entry["first_increment_diff_over_peak"] = float((np.interp(s1, s, f) - f1) / entry["yade_peak_load"])
+            if "seconds" in yade and yinfo.get("seconds_gravity") is not None and len(s) > 1:
+                # YADE's time to the settlement our side reached (its gravity stage included), against ours
+                reach = yade["settlement"] <= s[-1] * (1 + 1e-9)
+                t_y = float(yinfo["seconds_gravity"] + yade["seconds"][reach].sum())
+                entry["yade_seconds_to_same_settlement"] = round(t_y, 2)
+                entry["yade_over_ours_time"] = round(t_y / max(ours["seconds"], 1e-9), 2)
+        else:
+            entry["yade"] = f"no {ycsv.name}: run footing_yade.py {case} first"
+        result[case] = entry
+    text = json.dumps(result, indent=1)
+    (HERE / "compare_result.json").write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
