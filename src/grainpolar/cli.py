@@ -6,7 +6,7 @@ Subcommands::
     grainpolar report OUTDIR [--paraview]
     grainpolar tensor PACKING --kn KN --ks KS --gt GT [--kt --gn --gs] [--tol 0.01] [--box ...] [--json]
     grainpolar pack KIND --out FILE [--n ...] [--box ...] [--radius R | --rmin A --rmax B] [--seed S]
-                    [--width W --trials K (deposited-disks)]
+                    [--width W [--depth D] --trials K (deposited-disks/-spheres)]
     grainpolar info PACKING [--tol 0.01] [--json]
     grainpolar example NAME [--out DIR] [--force] [--print-case]
 
@@ -211,6 +211,7 @@ _PACK_KINDS = {
     "random-disks": ("random_disks",),
     "random-spheres": ("random_spheres",),
     "deposited-disks": ("deposited_disks",),
+    "deposited-spheres": ("deposited_spheres",),
 }
 
 
@@ -253,7 +254,7 @@ def _call_generator(fn, args, progress=None):
             given["n"] = args.n[0]
     if args.box is not None:
         given["box"] = _box(args.box)
-    for key in ("radius", "rmin", "rmax", "seed", "init", "vacancies", "width", "trials"):
+    for key in ("radius", "rmin", "rmax", "seed", "init", "vacancies", "width", "depth", "trials"):
         v = getattr(args, key)
         if v is not None:
             given[key] = v
@@ -277,7 +278,7 @@ def _call_generator(fn, args, progress=None):
     if "shape" in kwargs and ("n" in kwargs or "nx" in kwargs):
         kwargs.pop("shape")
     used = {"n", "nx", "ny", "nz", "shape"}
-    ignored = [f"--{k}" for k in ("box", "radius", "rmin", "rmax", "seed", "init", "vacancies", "width", "trials")
+    ignored = [f"--{k}" for k in ("box", "radius", "rmin", "rmax", "seed", "init", "vacancies", "width", "depth", "trials")
                if k in given and k not in kwargs]
     if "radii" in given and "radii" not in kwargs:
         ignored.append("--radius/--rmin/--rmax")
@@ -460,9 +461,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --init hex: smallest fraction of the lattice sites left empty, in [0, 0.5) "
                         "(default 0.03); e.g. --init hex --vacancies 0.03 --rmin 0.995 --rmax 1.005")
     k.add_argument("--width", type=float, metavar="W",
-                   help="deposited-disks: width of the box (walls at x = 0 and W, floor at y = 0)")
+                   help="deposited-disks/-spheres: width of the box (walls at x = 0 and W, floor at y = 0)")
+    k.add_argument("--depth", type=float, metavar="D",
+                   help="deposited-spheres: box size along z (walls at z = 0 and D; default: --width)")
     k.add_argument("--trials", type=int, metavar="K",
-                   help="deposited-disks: drop points tried per disk, the lowest rest kept (default 1; more: denser)")
+                   help="deposited-disks/-spheres: drop points tried per particle, the lowest rest kept "
+                        "(default 1; more: denser)")
     k.add_argument("--format", help="file format (default: from the suffix)")
     k.set_defaults(func=cmd_pack)
 

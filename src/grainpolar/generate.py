@@ -60,9 +60,9 @@ Everything is reproducible: the same ``seed`` gives identical arrays.
 
 Deposited packings
 ------------------
-:func:`deposited_disks` drops disks one by one into a box with walls and a
-floor; each rolls down the deposit to its first stable rest (sequential
-deposition, Visscher & Bolsterli 1972).  Unlike the jammed packings, every
+:func:`deposited_disks` (and :func:`deposited_spheres`) drops disks (spheres)
+one by one into a box with walls and a floor; each rolls down the deposit to
+its first stable rest (sequential deposition, Visscher & Bolsterli 1972).  Unlike the jammed packings, every
 disk rests on the disks below it (or a wall or the floor) under gravity, so
 a packing made this way has a static equilibrium under its own weight with
 no tension and a fixed contact network.
@@ -74,6 +74,7 @@ import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from itertools import combinations
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -94,6 +95,7 @@ __all__ = [
     "random_spheres",
     "hexagonal_sites",
     "deposited_disks",
+    "deposited_spheres",
 ]
 
 
@@ -1547,3 +1549,459 @@ def deposited_disks(
             progress(f"deposition: {i + 1} disks", i + 1, n)
     top = float(np.max(deposit.y + r))
     return Packing(np.column_stack([deposit.x, deposit.y]), r, np.array([0.0, 0.0, width, top]))
+
+
+_UP = np.array([0.0, 1.0, 0.0])
+_GRAVITY = -_UP
+
+
+def _descent(normals) -> tuple[tuple, tuple]:
+    """The motion of a resting-or-rolling sphere under gravity on its active contacts.
+
+    Solves the complementarity problem of the contacts (unit normals ``n_i``
+    pointing into the sphere, at most a few): the acceleration
+    ``v = g + sum_S lam_i n_i`` with ``n_i . v = 0`` and ``lam_i >= 0`` on the
+    contacts ``S`` that stay closed, and ``n_j . v > 0`` (clearly) on the
+    others, trying the subsets ``S`` from the smallest.  Plain floats: the
+    systems are 3 x 3 at most.
+
+    Parameters
+    ----------
+    normals : sequence of 3-tuples
+        The active contacts' unit normals.
+
+    Returns
+    -------
+    S : tuple of int
+        Indices of the contacts that stay closed.
+    v : tuple of 3 floats
+        The acceleration per unit gravity; ``(0, 0, 0)`` at rest.
+    """
+    k = len(normals)
+    for size in range(min(k, 3) + 1):
+        for S in combinations(range(k), size):
+            v = _project(normals, S)
+            if v is None:
+                continue
+            if any(sum(a * b for a, b in zip(normals[j], v)) < 1e-9 for j in range(k) if j not in S):
+                continue  # a contact that would not clearly separate stays in S
+            if v[0] * v[0] + v[1] * v[1] + v[2] * v[2] < 1e-20:
+                return S, (0.0, 0.0, 0.0)
+            return S, v
+    return tuple(range(k)), (0.0, 0.0, 0.0)  # no descent found: held
+
+
+def _project(normals, S):
+    """``v = g + sum_S lam_i n_i`` with ``n_i . v = 0`` on S, or None if singular or some ``lam_i < 0``."""
+    gx, gy, gz = 0.0, -1.0, 0.0
+    if not S:
+        return gx, gy, gz
+    ns = [normals[i] for i in S]
+    m = len(ns)
+    G = [[sum(a * b for a, b in zip(ns[i], ns[j])) for j in range(m)] for i in range(m)]
+    rhs = [ns[i][1] for i in range(m)]  # -n_i . g
+    if m == 1:
+        lam = [rhs[0] / G[0][0]]
+    elif m == 2:
+        det = G[0][0] * G[1][1] - G[0][1] * G[1][0]
+        if abs(det) < 1e-14:
+            return None
+        lam = [(rhs[0] * G[1][1] - G[0][1] * rhs[1]) / det, (G[0][0] * rhs[1] - G[1][0] * rhs[0]) / det]
+    else:
+        (a, b, c), (d, e, f), (g, h, i) = G
+        det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+        if abs(det) < 1e-14:
+            return None
+        r0, r1, r2 = rhs
+        lam = [
+            (r0 * (e * i - f * h) - b * (r1 * i - f * r2) + c * (r1 * h - e * r2)) / det,
+            (a * (r1 * i - f * r2) - r0 * (d * i - f * g) + c * (d * r2 - r1 * g)) / det,
+            (a * (e * r2 - r1 * h) - b * (d * r2 - r1 * g) + r0 * (d * h - e * g)) / det,
+        ]
+    if min(lam) < -1e-12:
+        return None
+    for l, n in zip(lam, ns):
+        gx += l * n[0]
+        gy += l * n[1]
+        gz += l * n[2]
+    return gx, gy, gz
+
+
+class _SphereDeposit:
+    """Spheres at rest in a grid of cubic cells of side ``2 r_max``; one drop's path.
+
+    The vertical axis is y.  A constraint is a sphere row ``>= 0`` (the centre
+    stays at distance ``r + r_k`` from it) or a plane: ``_FLOOR``, the walls
+    ``-2, -3`` (x = 0, x = Lx) and ``-4, -5`` (z = 0, z = Lz).
+    """
+
+    def __init__(self, n: int, lx: float, lz: float, rmax: float, mean_volume: float, height: float):
+        self.lx, self.lz, self.rmax = lx, lz, rmax
+        self.c = 2.0 * rmax
+        self.nx = max(1, math.ceil(lx / self.c))
+        self.nz = max(1, math.ceil(lz / self.c))
+        cap = math.ceil(2.0 * self.c**3 / mean_volume) + 1
+        rows = math.ceil(1.5 * height / self.c) + 4
+        self.cells = np.full((rows, self.nx, self.nz, cap), -1, dtype=np.int64)
+        self.count = np.zeros((rows, self.nx, self.nz), dtype=np.int64)
+        self.top = np.full((self.nx, self.nz), -1, dtype=np.int64)
+        self.xyz = np.empty((n, 3))
+        self.r = np.empty(n)
+        self.n = 0
+
+    def _cx(self, x):
+        return min(max(int(x // self.c), 0), self.nx - 1)
+
+    def _cz(self, z):
+        return min(max(int(z // self.c), 0), self.nz - 1)
+
+    def _cy(self, y):
+        return max(int(y // self.c), 0)
+
+    def _gather(self, lo, hi):
+        """Rows of the spheres in the cells covering the box ``lo``-``hi`` (3,)."""
+        r0, r1 = self._cy(lo[1]), min(self._cy(hi[1]), self.cells.shape[0] - 1)
+        if r1 < r0:
+            return np.empty(0, dtype=np.int64)
+        block = self.cells[r0 : r1 + 1, self._cx(lo[0]) : self._cx(hi[0]) + 1, self._cz(lo[2]) : self._cz(hi[2]) + 1]
+        block = block.ravel()
+        return block[block >= 0]
+
+    def add(self, c: np.ndarray, r: float) -> None:
+        k = self.n
+        self.xyz[k], self.r[k] = c, r
+        row, ix, iz = self._cy(c[1]), self._cx(c[0]), self._cz(c[2])
+        if row >= self.cells.shape[0]:
+            extra = max(row + 1, 2 * self.cells.shape[0]) - self.cells.shape[0]
+            self.cells = np.concatenate([self.cells, np.full((extra,) + self.cells.shape[1:], -1, np.int64)])
+            self.count = np.concatenate([self.count, np.zeros((extra,) + self.count.shape[1:], np.int64)])
+        slot = self.count[row, ix, iz]
+        if slot == self.cells.shape[3]:
+            self.cells = np.concatenate([self.cells, np.full(self.cells.shape, -1, np.int64)], axis=3)
+        self.cells[row, ix, iz, slot] = k
+        self.count[row, ix, iz] = slot + 1
+        self.top[ix, iz] = max(self.top[ix, iz], row)
+        self.n = k + 1
+
+    # ---------------------------------------------------------- constraints
+    def _plane(self, w: int, r: float):
+        """Plane constraint ``w``: (unit normal into the allowed side, offset h): n . c >= h."""
+        if w == _FLOOR:
+            return _UP, r
+        if w == -2:
+            return np.array([1.0, 0.0, 0.0]), r
+        if w == -3:
+            return np.array([-1.0, 0.0, 0.0]), r - self.lx
+        if w == -4:
+            return np.array([0.0, 0.0, 1.0]), r
+        return np.array([0.0, 0.0, -1.0]), r - self.lz
+
+    def normal(self, w: int, c: np.ndarray, r: float) -> np.ndarray:
+        """Unit normal of constraint ``w`` at centre ``c``, pointing into the sphere."""
+        if w >= 0:
+            d = c - self.xyz[w]
+            return d / np.linalg.norm(d)
+        return self._plane(w, r)[0]
+
+    # ---------------------------------------------------------- moves
+    def fall(self, c: np.ndarray, r: float, skip) -> tuple[int, float]:
+        """Fall vertically from ``c``: the first sphere (or the floor) hit and the centre height there."""
+        x, y, z = c
+        reach = r + self.rmax
+        ix0, ix1, iz0, iz1 = self._cx(x - reach), self._cx(x + reach), self._cz(z - reach), self._cz(z + reach)
+        hi = int(self.top[ix0 : ix1 + 1, iz0 : iz1 + 1].max())
+        if math.isfinite(y):
+            hi = min(hi, self._cy(y))
+        best, best_y = _FLOOR, r
+        while hi >= 0:
+            lo = max(hi - 2, 0)
+            block = self.cells[lo : hi + 1, ix0 : ix1 + 1, iz0 : iz1 + 1].ravel()
+            idx = block[block >= 0]
+            if idx.size:
+                p = self.xyz[idx]
+                h2 = (r + self.r[idx]) ** 2 - (x - p[:, 0]) ** 2 - (z - p[:, 2]) ** 2
+                yc = p[:, 1] + np.sqrt(np.maximum(h2, 0.0))
+                out = (h2 <= 0.0) | (yc > y + _ANGLE_TOL * reach)
+                for w in skip:
+                    out |= idx == w
+                yc[out] = -np.inf
+                m = int(np.argmax(yc))
+                if yc[m] > best_y:
+                    best, best_y = int(idx[m]), float(yc[m])
+            if best_y >= lo * self.c + reach:
+                break
+            hi = lo - 1
+        return best, best_y
+
+    def circle(self, S, c: np.ndarray, r: float):
+        """The path of the centre kept on the constraints ``S`` (one sphere, or two constraints).
+
+        Returns
+        -------
+        (C0, rho, e1, e2, theta0, theta_end, ends) or None
+            The path ``C0 + rho (cos t e1 + sin t e2)`` for ``t`` from ``theta0``
+            up to ``theta_end`` (height falls as ``t`` grows), and what happens
+            at ``theta_end``: the constraint left there, or None (the lowest
+            point, a rest).  None when the path is horizontal (held).
+        """
+        if len(S) == 1:
+            (a,) = S
+            C0 = self.xyz[a]
+            rho = r + self.r[a]
+            h = c - C0
+            h[1] = 0.0
+            nh = np.linalg.norm(h)
+            e1 = h / nh if nh > 1e-12 * rho else np.array([1.0, 0.0, 0.0])
+            e2 = _GRAVITY
+            s0 = min(max(float((c - C0) @ e2) / rho, -1.0), 1.0)
+            return C0, rho, e1, e2, math.asin(s0), 0.0, a
+        a, b = S
+        if a < 0 and b < 0:
+            return None  # two walls: a vertical edge, nothing to roll on
+        if a < 0:
+            a, b = b, a
+        ca, Ra = self.xyz[a], r + self.r[a]
+        if b >= 0:
+            cb, Rb = self.xyz[b], r + self.r[b]
+            D = float(np.linalg.norm(cb - ca))
+            u = (cb - ca) / D
+            t = (Ra * Ra - Rb * Rb + D * D) / (2.0 * D)
+            C0 = ca + t * u
+        else:
+            u, h = self._plane(b, r)
+            t = h - float(u @ ca)
+            C0 = ca + t * u
+        rho2 = Ra * Ra - t * t
+        if rho2 <= 0.0:
+            return None
+        rho = math.sqrt(rho2)
+        e1 = np.cross(_UP, u)
+        sigma = float(np.linalg.norm(e1))
+        if sigma < 1e-9:
+            return None  # a horizontal circle: gravity does no work along it
+        e1 /= sigma
+        e2 = np.cross(u, e1)
+        if e2[1] > 0.0:
+            e2 = -e2
+        w0 = (c - C0) / rho
+        if float(w0 @ e1) < 0.0:
+            e1 = -e1
+        s0 = min(max(float(w0 @ e2), -1.0), 1.0)
+        theta0 = math.asin(s0)
+        # contact i's force vanishes where sin t = rho u_y / (alpha_j sigma), j the other one
+        # (a plane j: alpha infinite, sin t = 0), alpha_j = (C0 - c_j) . u
+        end, ends = 0.5 * math.pi, None
+        for keep, other in ((a, b), (b, a)):
+            if other >= 0:
+                alpha = float((C0 - self.xyz[other]) @ u)
+                q = rho * u[1] / (alpha * sigma) if abs(alpha) > 1e-300 else math.copysign(math.inf, u[1])
+            else:
+                q = 0.0
+            if s0 + 1e-12 < q <= 1.0:
+                te = math.asin(q)
+                if te < end:  # q from `other` is where `keep`'s force vanishes: the sphere leaves it
+                    end, ends = te, keep
+        return C0, rho, e1, e2, theta0, max(end, theta0), ends
+
+    def roll(self, S, c: np.ndarray, r: float):
+        """Follow the path on ``S`` to the first event.
+
+        Returns
+        -------
+        (event, c, leaves)
+            ``event``: the obstacle hit (sphere row or plane), or None at the
+            path's end; ``c``: the centre there; ``leaves``: at the end, the
+            constraint left (None: at rest at the path's lowest point).
+        """
+        path = self.circle(S, c, r)
+        if path is None:
+            return None, c, "held"
+        C0, rho, e1, e2, t0, t1, ends = path
+        reach = r + self.rmax
+        lo = C0 - rho - reach
+        hi = C0 + rho + reach
+        hi[1] = c[1] + reach
+        idx = self._gather(lo, hi)
+        for w in S:
+            idx = idx[idx != w]
+        obst_a, obst_b, obst_m, who = [], [], [], []
+        if idx.size:
+            v = self.xyz[idx] - C0
+            obst_a.append(v @ e1)
+            obst_b.append(v @ e2)
+            obst_m.append((rho * rho + np.einsum("ij,ij->i", v, v) - (r + self.r[idx]) ** 2) / (2.0 * rho))
+            who.append(idx)
+        planes = [w for w in (_FLOOR, -2, -3, -4, -5) if w not in S]
+        for w in planes:
+            nw, h = self._plane(w, r)
+            obst_a.append(np.array([-(nw @ e1)]))
+            obst_b.append(np.array([-(nw @ e2)]))
+            obst_m.append(np.array([(nw @ C0 - h) / rho]))
+            who.append(np.array([w]))
+        a = np.concatenate(obst_a)
+        b = np.concatenate(obst_b)
+        m = np.concatenate(obst_m)
+        who = np.concatenate(who)
+        amp = np.hypot(a, b)
+        ok = (amp > 0.0) & (np.abs(m) <= amp)
+        event, t = None, t1
+        if ok.any():
+            a, b, m, amp, who = a[ok], b[ok], m[ok], amp[ok], who[ok]
+            entry = np.arctan2(b, a) - np.arccos(np.clip(m / amp, -1.0, 1.0))
+            travel = np.mod(entry - t0 + _ANGLE_TOL, 2.0 * np.pi) - _ANGLE_TOL
+            travel[travel > t1 - t0] = np.inf
+            k = int(np.argmin(travel))
+            if math.isfinite(travel[k]):
+                event, t = int(who[k]), t0 + max(float(travel[k]), 0.0)
+        cnew = C0 + rho * (math.cos(t) * e1 + math.sin(t) * e2)
+        return event, cnew, (ends if event is None else None)
+
+    def _snap(self, c: np.ndarray, S, r: float) -> np.ndarray:
+        """``c`` with the coordinates fixed by the planes in ``S`` set exactly (no round-off past a wall)."""
+        c = c.copy()
+        for w in S:
+            if w < 0:
+                nw, h = self._plane(w, r)
+                axis = int(np.argmax(np.abs(nw)))
+                c[axis] = h * nw[axis]
+        return c
+
+    def drop(self, x: float, z: float, r: float):
+        """Drop a sphere at ``(x, z)`` and follow it to rest: (centre (3,), supports tuple)."""
+        c = np.array([x, math.inf, z])
+        active: list[int] = []
+        skip: list[int] = []
+        for _ in range(_MAX_MOVES):
+            if not active:
+                k, y = self.fall(c, r, skip)
+                c = np.array([c[0], y, c[2]])
+                if k == _FLOOR:
+                    return c, (_FLOOR,)
+                active, skip = [k], []
+            normals = [tuple(self.normal(w, c, r)) for w in active]
+            S, v = _descent(normals)
+            S = [active[i] for i in S]
+            if not any(v):
+                if len(S) == 1 and S[0] >= 0:  # balanced on top of one sphere: nudge it off
+                    c = c + 1e-9 * r * np.array([1.0, 0.0, 0.0])
+                    continue
+                return self._snap(c, S, r), tuple(S)
+            if not S or all(w < 0 and w != _FLOOR for w in S):  # free, or sliding down walls
+                skip, active = list(active), []
+                continue
+            event, c, leaves = self.roll(S, c, r)
+            if event is None:
+                if leaves == "held" or leaves is None:
+                    return self._snap(c, S, r), tuple(S)
+                active = [w for w in S if w != leaves]
+                if not active or all(w < 0 for w in active):
+                    skip, active = list(S), []
+            else:
+                active = S + [event]
+        msg = f"deposition: a drop at x = {x}, z = {z} did not come to rest in {_MAX_MOVES} moves"
+        raise RuntimeError(msg)
+
+
+# Peak memory of deposited_spheres per sphere [bytes], measured with tracemalloc (3e3 spheres: 130), rounded up.
+_DEPOSIT_SPHERE_BYTES = 256
+
+
+def deposited_spheres(
+    n: int,
+    width: float,
+    radii=RadiusDistribution("uniform", 0.4, 0.6),
+    seed=None,
+    progress=None,
+    *,
+    depth: float | None = None,
+    trials: int = 1,
+) -> Packing:
+    """Spheres deposited one by one under gravity (along -y) in a box open at the top.
+
+    The 3D counterpart of :func:`deposited_disks`: walls at ``x = 0``,
+    ``x = width``, ``z = 0`` and ``z = depth``, a floor at ``y = 0``.  Each
+    sphere is dropped at a random ``(x, z)``, falls vertically onto the
+    deposit and moves down it by steepest descent on the spheres (and walls)
+    it touches: it rolls on one sphere along a meridian, on two along the
+    circle that keeps it touching both, leaves a contact where that
+    contact's force would turn to tension, and comes to rest where gravity
+    lies in the cone of its contact normals: generically on three spheres
+    (or walls) below it, its centre above the triangle of the contacts, or
+    on the floor.  The motion at each contact is found by the complementarity
+    conditions of the (at most three) active contacts.
+
+    Parameters
+    ----------
+    n : int
+        Number of spheres N.
+    width : float
+        Box size along x [length]; must exceed the largest diameter.
+    radii : RadiusDistribution or float or array_like of shape (N,)
+        Radii [length], as for :func:`deposited_disks`.
+    seed : int or numpy.random.Generator or None
+        Seed of :func:`numpy.random.default_rng`.
+    progress : callable, optional
+        ``progress(label, index, total)`` every N/100 spheres.
+    depth : float, optional
+        Box size along z (default: ``width``) [length].
+    trials : int
+        Drop points tried per sphere, k >= 1; the lowest rest is kept.
+
+    Returns
+    -------
+    Packing
+        Centres ``(N, 3)``, radii ``(N,)`` in deposition order, box
+        ``(0, 0, 0, width, H, depth)`` with ``H`` the top of the highest sphere.
+
+    Raises
+    ------
+    ParameterError
+        Bad arguments (``width``/``depth`` not above the largest diameter, ...).
+
+    Notes
+    -----
+    Measured for radii uniform in [0.4, 0.6], 2000 spheres in an 8 x 8 box
+    (about 12 high; seeds 0-2, k = 4: seeds 0-1): solid fraction (box up to
+    the highest sphere) 0.511-0.514 for k = 1 and 0.533-0.534 for k = 4, in
+    the bulk (y in [3, H - 5]) 0.533-0.536 and 0.549; coordination at
+    contact tolerance 0.01 5.48-5.50 (at 1e-9, the exact tangencies,
+    5.33-5.36).  The walls of so narrow a box lower the density: 8000 equal
+    spheres in a 20 x 20 box fill 0.584 of the box's interior (2 from the
+    walls, 3 above the floor and 5 below the top), Visscher & Bolsterli's
+    0.582.  Spheres rest on three spheres or walls but for about 1.5 % on
+    the floor and 0.5 % on two (the lowest point of a two-contact path).
+
+    Cost: about 1.4 ms of CPU a sphere (2000 spheres: 2.6-3.3 s; k times
+    that for ``trials = k``), about 130 bytes a sphere.
+
+    Examples
+    --------
+    >>> p = deposited_spheres(2000, 8.0, seed=1)  # doctest: +SKIP
+    """
+    n = _positive_int(n, "n")
+    width = _positive_float(width, "width")
+    depth = width if depth is None else _positive_float(depth, "depth")
+    trials = _positive_int(trials, "trials")
+    _check_memory(n, _DEPOSIT_SPHERE_BYTES, "deposited_spheres: n")
+    rng = _resolve_seed(seed)
+    r = _sample_radii(radii, n, rng)
+    rmax = radii.rmax if isinstance(radii, RadiusDistribution) else float(r.max())
+    for value, name in ((width, "width"), (depth, "depth")):
+        if not value > 2.0 * rmax:
+            msg = f"{name}: expected more than the largest diameter 2 r_max = {2.0 * rmax:g}, got {value:g}"
+            raise ParameterError(msg)
+    mean_volume = 4.0 / 3.0 * math.pi * float(np.mean(r**3))
+    deposit = _SphereDeposit(n, width, depth, rmax, mean_volume, n * mean_volume / (0.55 * width * depth))
+    every = max(1, n // 100)
+    for i in range(n):
+        ri = float(r[i])
+        best = None
+        for x, z in zip(rng.uniform(ri, width - ri, trials), rng.uniform(ri, depth - ri, trials)):
+            centre, _ = deposit.drop(float(x), float(z), ri)
+            if best is None or centre[1] < best[1]:
+                best = centre
+        deposit.add(best, ri)
+        if progress is not None and (i + 1) % every == 0:
+            progress(f"deposition: {i + 1} spheres", i + 1, n)
+    top = float(np.max(deposit.xyz[:, 1] + r))
+    return Packing(deposit.xyz, r, np.array([0.0, 0.0, 0.0, width, top, depth]))

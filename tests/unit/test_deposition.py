@@ -13,7 +13,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from grainpolar.errors import ParameterError
-from grainpolar.generate import RadiusDistribution, deposited_disks
+from grainpolar.generate import RadiusDistribution, deposited_disks, deposited_spheres
 
 TOUCH = 1e-9  # relative gap of a contact
 WIDTH = 40.0
@@ -148,3 +148,62 @@ def test_cli_pack_deposited_disks(tmp_path, capsys):
     assert "pack deposited-disks: needs --n (the particle count) and --width" in capsys.readouterr().err
     assert cli.main(["pack", "deposited-disks", "--n", "10", "--width", "5", "--box", "0", "0", "1", "1", "--out", str(out)]) == 2
     assert "option(s) --box do not apply" in capsys.readouterr().err
+    argv = ["pack", "deposited-spheres", "--n", "40", "--width", "4", "--depth", "3", "--seed", "1", "--out", str(out)]
+    assert cli.main(argv) == 0
+    p = read_packing(out)
+    assert p.dim == 3 and np.allclose(p.centres, deposited_spheres(40, 4.0, seed=1, depth=3.0).centres, rtol=0, atol=1e-12)
+
+
+# ================================================================== spheres
+SIDE = 5.0
+
+
+@pytest.fixture(scope="module")
+def sphere_deposit():
+    return deposited_spheres(300, SIDE, seed=0)
+
+
+def test_spheres_do_not_overlap_and_stay_in_the_box(sphere_deposit):
+    p = sphere_deposit
+    x, r = p.centres, p.radii
+    _, gap = _pairs(p)
+    assert gap.min() > -1e-12
+    for axis in (0, 2):
+        assert np.all(x[:, axis] - r > -1e-12) and np.all(x[:, axis] + r < SIDE + 1e-12)
+    assert np.all(x[:, 1] - r > -1e-12)
+    assert np.allclose(p.box, [0.0, 0.0, 0.0, SIDE, np.max(x[:, 1] + r), SIDE])
+
+
+def test_every_sphere_is_held_by_earlier_spheres_walls_or_floor(sphere_deposit):
+    """Gravity in the cone of the normals of its contacts with rows before it (and walls): nnls residual 0."""
+    from scipy.optimize import nnls
+
+    p = sphere_deposit
+    x, r = p.centres, p.radii
+    pairs, gap = _pairs(p)
+    pairs = np.sort(pairs[gap <= TOUCH], axis=1)
+    walls = [(0, 0.0, 1.0), (0, SIDE, -1.0), (2, 0.0, 1.0), (2, SIDE, -1.0)]
+    three = 0
+    for i in np.flatnonzero(x[:, 1] - r > TOUCH * r):
+        below = pairs[pairs[:, 1] == i, 0]
+        normals = [(x[i] - x[j]) / np.linalg.norm(x[i] - x[j]) for j in below]
+        for axis, at, sign in walls:
+            if abs(x[i, axis] - at) - r[i] <= TOUCH * r[i]:
+                normals.append(sign * np.eye(3)[axis])
+        assert len(normals) >= 2, i
+        _, residual = nnls(np.array(normals).T, np.array([0.0, 1.0, 0.0]))
+        assert residual < 1e-9, i
+        three += len(normals) >= 3
+    assert three > 0.9 * np.count_nonzero(x[:, 1] - r > TOUCH * r)  # most rest on three
+
+
+def test_spheres_solid_fraction_seed_and_errors(sphere_deposit):
+    # measured for seeds 0-4: 0.455-0.478 (300 spheres in 5 x 5 fill about 2.5 layers; box up to the top)
+    assert 0.44 < sphere_deposit.solid_fraction < 0.49
+    a = deposited_spheres(60, 4.0, 0.5, seed=7, depth=5.0)
+    b = deposited_spheres(60, 4.0, 0.5, seed=7, depth=5.0)
+    assert np.array_equal(a.centres, b.centres) and a.box[5] == 5.0
+    with pytest.raises(ParameterError, match=r"^depth: expected more than the largest diameter 2 r_max = 1.2, got 1$"):
+        deposited_spheres(10, 4.0, depth=1.0)
+    with pytest.raises(ParameterError, match=r"^trials: expected an integer >= 1, got 0$"):
+        deposited_spheres(10, 4.0, trials=0)
