@@ -1,13 +1,16 @@
 """Gravity-deposited disks (generate.deposited_disks): solid fraction, coordination and time.
 
-python benchmarks/deposition.py [--gravity N]
+python benchmarks/deposition.py [--spheres] [--gravity N]
 
 Prints one row per (N, width, trials): CPU seconds, the solid fraction with the box up to the
 highest disk, the bulk solid fraction (centres 5 above the floor to 10 below the top), the
 coordination 2C/N at contact tolerance 0.01 and at 1e-9, and the share of disks resting wedged
 (a support above the centre).  ``--gravity N`` then loads N deposited disks and N random_disks
 by their weight with the static stepping DEM (friction 0.5, with and without tension; walls and
-floor held) and prints how each run ends and the mechanism warnings it gave.
+floor held) and prints how each run ends and the mechanism warnings it gave.  ``--spheres``
+adds deposited_spheres: 2000 in an 8 x 8 box (k = 1, 4) and 8000 equal spheres in a 20 x 20 box,
+whose interior (2 from the walls, 3 above the floor, 5 below the top) should fill about 0.582
+(Visscher & Bolsterli 1972); about a minute.
 """
 
 from __future__ import annotations
@@ -19,7 +22,12 @@ import warnings
 import numpy as np
 
 import grainpolar as gp
-from grainpolar.generate import deposited_disks, random_disks
+from grainpolar.generate import (
+    RadiusDistribution,
+    deposited_disks,
+    deposited_spheres,
+    random_disks,
+)
 
 ROWS = [(2000, 40.0, 1), (2000, 40.0, 4), (2000, 40.0, 16), (20000, 40.0, 1), (20000, 100.0, 1), (20000, 400.0, 1)]
 
@@ -63,7 +71,7 @@ def gravity(n: int) -> None:
            Support({"ux": 0.0}, side="right")]
     for name, p in packings.items():
         c = gp.detect_contacts(p, 0.01)
-        for kw in (dict(friction=0.5), dict(friction=0.5, tension=False)):
+        for kw in ({"friction": 0.5}, {"friction": 0.5, "tension": False}):
             law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), **kw)
             t = time.perf_counter()
             with warnings.catch_warnings(record=True) as caught:
@@ -74,7 +82,24 @@ def gravity(n: int) -> None:
                   f"mechanism warnings: {len(mech)} {mech[:1]}", flush=True)
 
 
+def spheres() -> None:
+    print("spheres: N  box    trials cpu_s  phi_box phi_interior Z(0.01)")
+    for n, side, k, radii in ((2000, 8.0, 1, RadiusDistribution.uniform(0.4, 0.6)),
+                              (2000, 8.0, 4, RadiusDistribution.uniform(0.4, 0.6)),
+                              (8000, 20.0, 1, RadiusDistribution.mono(0.5))):
+        t = time.process_time()
+        p = deposited_spheres(n, side, radii, seed=3, trials=k)
+        cpu = time.process_time() - t
+        x, r, top = p.centres, p.radii, p.box[4]
+        inner = (x[:, 1] > 3) & (x[:, 1] < top - 5) & np.all((x[:, [0, 2]] > 2) & (x[:, [0, 2]] < side - 2), axis=1)
+        phi = 4.0 / 3.0 * np.pi * np.sum(r[inner] ** 3) / ((side - 4) ** 2 * (top - 8))
+        z = 2 * gp.detect_contacts(p, 0.01).n / n
+        print(f"{n:<6d} {side:3.0f}x{side:<3.0f} {k:6d} {cpu:6.2f} {p.solid_fraction:7.4f} {phi:12.4f} {z:7.3f}", flush=True)
+
+
 if __name__ == "__main__":
     table()
+    if "--spheres" in sys.argv:
+        spheres()
     if "--gravity" in sys.argv:
         gravity(int(sys.argv[sys.argv.index("--gravity") + 1]))

@@ -89,7 +89,7 @@ def test_every_disk_rests_on_earlier_disks_walls_or_floor(deposit):
 def test_solid_fraction_and_coordination(deposit):
     # measured for seeds 0-9: 0.76-0.78 (box up to the highest disk)
     assert 0.75 < deposit.solid_fraction < 0.79
-    pairs, gap = _pairs(deposit)
+    _, gap = _pairs(deposit)
     z = 2.0 * np.count_nonzero(gap <= TOUCH) / deposit.n
     assert 3.6 < z < 4.0  # two supports each, counted from both sides, less the floor's
 
