@@ -1627,6 +1627,10 @@ def _project(normals, S):
     return gx, gy, gz
 
 
+_PLANES = np.array([_FLOOR, -2, -3, -4, -5])  # floor, walls x = 0, x = Lx, z = 0, z = Lz
+_PLANE_NORMALS = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
+
+
 class _SphereDeposit:
     """Spheres at rest in a grid of cubic cells of side ``2 r_max``; one drop's path.
 
@@ -1824,24 +1828,19 @@ class _SphereDeposit:
         idx = self._gather(lo, hi)
         for w in S:
             idx = idx[idx != w]
-        obst_a, obst_b, obst_m, who = [], [], [], []
-        if idx.size:
-            v = self.xyz[idx] - C0
-            obst_a.append(v @ e1)
-            obst_b.append(v @ e2)
-            obst_m.append((rho * rho + np.einsum("ij,ij->i", v, v) - (r + self.r[idx]) ** 2) / (2.0 * rho))
-            who.append(idx)
-        planes = [w for w in (_FLOOR, -2, -3, -4, -5) if w not in S]
-        for w in planes:
-            nw, h = self._plane(w, r)
-            obst_a.append(np.array([-(nw @ e1)]))
-            obst_b.append(np.array([-(nw @ e2)]))
-            obst_m.append(np.array([(nw @ C0 - h) / rho]))
-            who.append(np.array([w]))
-        a = np.concatenate(obst_a)
-        b = np.concatenate(obst_b)
-        m = np.concatenate(obst_m)
-        who = np.concatenate(who)
+        # every obstacle as a zone a cos t + b sin t > m: spheres (within r + r_k) and planes (behind)
+        E = np.stack([e1, e2])
+        keep = [q for q, w in enumerate(_PLANES) if w not in S]
+        nw = _PLANE_NORMALS[keep]
+        h = np.array([r, r, r - self.lx, r, r - self.lz])[keep]
+        v = self.xyz[idx] - C0
+        ab = np.concatenate([v @ E.T, -(nw @ E.T)])
+        m = np.concatenate([
+            (rho * rho + np.einsum("ij,ij->i", v, v) - (r + self.r[idx]) ** 2) / (2.0 * rho),
+            (nw @ C0 - h) / rho,
+        ])
+        who = np.concatenate([idx, _PLANES[keep]])
+        a, b = ab[:, 0], ab[:, 1]
         amp = np.hypot(a, b)
         ok = (amp > 0.0) & (np.abs(m) <= amp)
         event, t = None, t1
