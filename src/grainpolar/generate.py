@@ -1969,6 +1969,9 @@ def deposited_spheres(
     walls, 3 above the floor and 5 below the top), Visscher & Bolsterli's
     0.582.  Spheres rest on three spheres or walls but for about 1.5 % on
     the floor and 0.5 % on two (the lowest point of a two-contact path).
+    About 10 % of the spheres (equal or not) touch an earlier sphere whose
+    centre is above theirs: wedged under a neighbour's flank, held by
+    compression alone as in 2D (see :func:`deposited_disks`).
 
     Cost: about 1.4 ms of CPU a sphere (2000 spheres: 2.6-3.3 s; k times
     that for ``trials = k``), about 130 bytes a sphere.
