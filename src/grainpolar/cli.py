@@ -378,12 +378,22 @@ def cmd_example(args) -> int:
 
     progress = _step_progress(bar)
 
+    extra = {}
+    for key in ("quick", "biaxial"):  # options of the nonlinear examples
+        value = getattr(args, key, None)
+        if value:
+            if key not in inspect.signature(module.run).parameters:
+                msg = f"example {args.name!r} has no --{key} option"
+                raise ParameterError(msg)
+            extra[key] = value
     try:
-        summary = module.run(out, force=args.force, progress=progress)
+        summary = module.run(out, force=args.force, progress=progress, **extra)
     finally:
         if bar is not None:
             bar.close()
-    if not args.quiet:
+    if not args.quiet and "lines" in summary:
+        print("\n".join(summary["lines"]))
+    elif not args.quiet:
         rows = [[r["method"], _fmt(r["settlement [in]"], ".4f"), _fmt(r["paper [in]"], ".3f"), str(r["DOFs"]),
                  _fmt(r["seconds"], ".3f")] for r in summary["table"]]
         print(_table(rows, ["method", "settlement [in]", "paper [in]", "dofs", "seconds"]))
@@ -485,6 +495,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", metavar="DIR", help="output folder (default: the example's name)")
     e.add_argument("--force", action="store_true", help="replace an existing non-empty output folder")
     e.add_argument("--print-case", action="store_true", help="print the example's case file and exit")
+    e.add_argument("--quick", action="store_true", help="biaxial, strip-footing: the small version (for tests)")
+    e.add_argument("--biaxial", metavar="DIR", help="strip-footing: read the friction angles from this biaxial output")
     e.set_defaults(func=cmd_example)
     return p
 

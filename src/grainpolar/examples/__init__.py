@@ -1,4 +1,5 @@
-"""Shipped examples: ``chang-ma`` (the paper's section 4) and ``footing-3d``.
+"""Shipped examples: ``chang-ma`` (the paper's section 4), ``footing-3d``, and the nonlinear
+``biaxial`` and ``strip-footing`` (contact laws, loading past the peak; they take ``quick=True``).
 
 Each example module provides ``CASE_TEXT`` (the shipped case file) and
 ``run(out_dir, force=False, progress=None, ...) -> dict`` writing all its
@@ -12,7 +13,7 @@ import importlib
 __all__ = ["EXAMPLES", "example_module", "case_text"]
 
 #: example name -> module
-EXAMPLES = {"chang-ma": "chang_ma", "footing-3d": "footing_3d"}
+EXAMPLES = {"chang-ma": "chang_ma", "footing-3d": "footing_3d", "biaxial": "biaxial", "strip-footing": "strip_footing"}
 
 
 def example_module(name: str):

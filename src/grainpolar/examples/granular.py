@@ -1,0 +1,148 @@
+"""Shared set-up of the nonlinear examples ``biaxial`` and ``strip-footing``.
+
+Both examples use the same packing statistics (disks deposited under gravity
+by :func:`grainpolar.generate.deposited_disks`, radii uniform in
+[0.4, 0.6]), the same springs and the same two contact laws (friction 0.5,
+no tension, with rolling resistance ``eta = 0.1`` and with free rolling
+``eta = 0``), so the friction angle measured by the biaxial test is that of
+the footing's packing.  Each law's run is a case file (``[contact]`` and
+``[[stage]]`` tables) solved by :func:`grainpolar.case.run_case` and written
+by :func:`grainpolar.cases.outputs.write_stepped_results` with its report,
+as ``grainpolar run`` does.
+
+Units: lengths in radii of order 0.5, forces per unit thickness (2D); the
+springs ``k_n = 1e5``, ``k_s = 4e4`` [force/length], ``g_t = 1e3``
+[force length/rad]; density 1 [mass/area], ``g = 10``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["RADII", "KN", "KS", "GT", "FRICTION", "LAWS", "DENSITY", "G", "CONTACT_TOLERANCE", "SIDE_TOLERANCE",
+           "deposited_sample", "width_for", "bulk_solid_fraction", "chosen_laws", "law_tables", "run_law_case", "json_ready"]
+
+RADII = (0.4, 0.6)
+KN, KS, GT = 1e5, 4e4, 1e3
+FRICTION = 0.5
+#: law label -> rolling coefficient eta (0: the rolling moment is always zero, free rolling)
+LAWS = {"rolling-0.1": 0.1, "rolling-0": 0.0}
+DENSITY, G = 1.0, 10.0
+CONTACT_TOLERANCE = 0.01
+SIDE_TOLERANCE = 0.05
+#: the solid fraction deposited_disks gives in the bulk (its docstring), used to size boxes
+_PHI_BULK = 0.8
+_MEAN_R2 = (RADII[0] ** 2 + RADII[0] * RADII[1] + RADII[1] ** 2) / 3.0  # E[r^2] for r uniform in RADII
+
+
+def width_for(n: int, aspect: float) -> float:
+    """Box width [length] for ``n`` deposited disks to stand ``aspect`` times as high as wide."""
+    return math.sqrt(n * math.pi * _MEAN_R2 / (_PHI_BULK * aspect))
+
+
+def deposited_sample(n: int, width: float, seed: int, held_sides=("left", "right", "bottom")):
+    """``n`` disks deposited in a box of ``width``, less those that the stepping would leave out.
+
+    A deposited disk rests on two below, so the top layer has two contacts.
+    With a nonlinear law :func:`grainpolar.stepping.solve_steps` leaves out a
+    particle with fewer than 3 contacts that no support holds (a disk on two
+    contacts is a mechanism as soon as one slides); this removes them here,
+    repeatedly, so that the shipped ``packing.csv`` is the packing solved.
+    Particles on ``held_sides`` (within ``SIDE_TOLERANCE`` diameters) stay.
+
+    Returns
+    -------
+    Packing
+        Box ``(0, 0, width, top)``, ``top`` the highest disk's top.
+    """
+    from ..contacts import detect_contacts
+    from ..generate import RadiusDistribution, deposited_disks
+    from ..packing import Packing
+
+    p = deposited_disks(n, width, radii=RadiusDistribution.uniform(*RADII), seed=seed)
+    x, r = p.centres, p.radii
+    gap = {"left": x[:, 0] - r, "right": width - x[:, 0] - r, "bottom": x[:, 1] - r}
+    held = np.zeros(p.n, dtype=bool)
+    for side in held_sides:
+        held |= gap[side] <= SIDE_TOLERANCE * 2 * r
+    c = detect_contacts(p, CONTACT_TOLERANCE)
+    drop = np.zeros(p.n, dtype=bool)
+    while True:
+        live = ~drop[c.i] & ~drop[c.j]
+        count = np.bincount(c.i[live], minlength=p.n) + np.bincount(c.j[live], minlength=p.n)
+        weak = ~drop & (count < 3) & (~held | (count == 0))
+        if not weak.any():
+            break
+        drop |= weak
+    keep = ~drop
+    top = float((x[keep, 1] + r[keep]).max())
+    return Packing(x[keep], r[keep], np.array([0.0, 0.0, width, top]))
+
+
+def bulk_solid_fraction(packing, margin: float = 2.0) -> float:
+    """Solid fraction of the band ``margin <= y <= top - 2 margin`` (disks counted by their centres)."""
+    x, r = packing.centres, packing.radii
+    top = packing.box[3]
+    lo, hi = margin, top - 2 * margin
+    sel = (x[:, 1] >= lo) & (x[:, 1] <= hi)
+    if hi <= lo or not sel.any():
+        return float(packing.solid_fraction)
+    return float(np.pi * np.sum(r[sel] ** 2) / (packing.box[2] * (hi - lo)))
+
+
+def chosen_laws(laws=None) -> dict:
+    """The laws to run: label -> eta, of ``laws`` (labels of :data:`LAWS`; default all)."""
+    from ..errors import ParameterError
+
+    if laws is None:
+        return dict(LAWS)
+    laws = list(laws)
+    bad = [lb for lb in laws if lb not in LAWS]
+    if bad or not laws:
+        msg = f"laws: expected labels from {list(LAWS)}, got {laws}"
+        raise ParameterError(msg)
+    return {lb: LAWS[lb] for lb in LAWS if lb in laws}
+
+
+def law_tables(eta: float) -> str:
+    """The ``[springs]`` and ``[contact]`` tables of a law."""
+    return (f"[springs]\nkn = {KN!r}\nks = {KS!r}\ngt = {GT!r}\n\n"
+            f"[contact]\nfriction = {FRICTION!r}\ntension = false\nrolling = {eta!r}\n")
+
+
+def run_law_case(case_path, out_dir, progress=None, report: bool = True):
+    """Solve a case file of one law and write its folder (results, figures, report) as ``grainpolar run``.
+
+    ``report = False`` writes the results only (``--no-report``: steps, contacts, summary).
+
+    Returns
+    -------
+    CaseResult
+    """
+    import warnings
+
+    from ..case import load_case, run_case
+    from ..cases.outputs import write_stepped_results
+
+    case = load_case(case_path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # mechanism and rattler warnings go to summary.json / the report
+        result = run_case(case, methods=["dem"], progress=progress)
+        write_stepped_results(result, out_dir, report=report)
+    return result
+
+
+def json_ready(obj):
+    """``obj`` with NaN and infinite floats as None and numpy scalars as Python ones (for ``summary.json``)."""
+    if isinstance(obj, dict):
+        return {k: json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
