@@ -6,7 +6,9 @@ For each case it runs :func:`grainpolar.stepping.solve_steps` on the problem of
 ``problem.py`` (stage 1: ``Stage(law="linear")`` gravity, the law switched on
 and released; stage 2: the rough rigid footing, ``N`` steps, by default as many
 as YADE's increments), writes our curve to ``ours_curve_CASE.csv`` and compares
-it with ``yade_curve_CASE.csv`` (made by ``footing_yade.py``): the largest
+it with ``yade_curve_CASE.csv`` and ``yade_curve_CASE_stiff10.csv`` (made by
+``footing_yade.py``; the second with every stiffness x 10 and the settlement / 10,
+so that YADE's large-displacement geometry changes 10 times less): the largest
 difference of the loads at YADE's settlements (ours interpolated linearly),
 relative to YADE's peak, over the range both reached; the difference after
 YADE's first increment; the peak loads and where they are (and whether ours got
@@ -38,8 +40,11 @@ def read_curve(path: Path) -> dict[str, np.ndarray]:
     return {name: np.atleast_1d(data[name]) for name in data.dtype.names}
 
 
+EARLY = 0.13  # settlement of the peak of YADE's base roll0.1 curve: the range before it
+
+
 def compare_curves(s_ours, f_ours, s_yade, f_yade) -> dict:
-    """Largest load difference over YADE's peak, at YADE's settlements within the range both reached.
+    """Largest load difference over YADE's largest load, at YADE's settlements within the range both reached.
 
     Parameters
     ----------
@@ -50,7 +55,8 @@ def compare_curves(s_ours, f_ours, s_yade, f_yade) -> dict:
     Returns
     -------
     dict
-        ``max_diff_over_peak``, ``at_settlement``, ``compared_points``, ``compared_up_to``.
+        ``max_diff_over_peak``, ``at_settlement``, the same up to ``EARLY``,
+        ``compared_points``, ``compared_up_to``.
     """
     peak = float(np.max(np.abs(f_yade)))
     top = min(float(s_ours.max()), float(s_yade.max()))
@@ -59,7 +65,9 @@ def compare_curves(s_ours, f_ours, s_yade, f_yade) -> dict:
         return {"max_diff_over_peak": None, "at_settlement": None, "compared_points": 0, "compared_up_to": top}
     diff = np.abs(np.interp(s_yade[sel], s_ours, f_ours) - f_yade[sel]) / peak
     k = int(np.argmax(diff))
+    early = s_yade[sel] <= EARLY
     return {"max_diff_over_peak": float(diff[k]), "at_settlement": float(s_yade[sel][k]),
+            f"max_diff_over_peak_up_to_{EARLY}": float(diff[early].max()) if early.any() else None,
             "compared_points": int(sel.sum()), "compared_up_to": top}
 
 
@@ -103,47 +111,63 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=None, help="footing steps (default: YADE's increments)")
     ap.add_argument("--max-iter", type=int, default=30)
     ap.add_argument("--rtol", type=float, default=1e-8)
+    ap.add_argument("--reuse", action="store_true",
+                    help="compare the ours_curve_CASE.csv and the 'ours' entries of compare_result.json already here "
+                         "instead of running solve_steps")
+    ap.add_argument("--yade", nargs="+", default=["", "_stiff10", "_stiff100"],
+                    help="suffixes of the YADE curves to compare with ('' : the base run; _stiff10: stiffness x 10, "
+                         "settlement / 10, YADE's nearly small-displacement curve)")
     args = ap.parse_args(argv)
     p_csv, p_gen = P.packing(), P.generate()
     same = bool(p_csv.n == p_gen.n and np.array_equal(p_csv.centres, p_gen.centres) and np.array_equal(p_csv.radii, p_gen.radii))
     result = {"generator_gives_packing_csv": same, "problem": {"disks": P.N, "L": P.L, "settlement": P.SETTLEMENT, "kn": P.KN, "ks": P.KS, "gt": P.GT,
                           "mu": P.MU, "unstable_out": list(P.UNSTABLE)}}
     for case in args.case:
-        ycsv = HERE / f"yade_curve_{case}.csv"
-        yjson = HERE / f"yade_run_{case}.json"
-        yade = read_curve(ycsv) if ycsv.exists() else None
-        yinfo = json.loads(yjson.read_text()) if yjson.exists() else {}
-        steps = args.steps or (len(yade["settlement"]) - 1 if yade is not None else 50)
-        ours = run_ours(case, steps, args.max_iter, args.rtol)
-        s, f = ours.pop("curve")
-        foot = ours.pop("rows")
-        np.savetxt(HERE / f"ours_curve_{case}.csv",
-                   np.column_stack([s, f, [0] + [r["iterations"] for r in foot], [0] + [r["sliding"] for r in foot],
-                                    [0] + [r["open"] for r in foot], [0] + [r["rolling"] for r in foot]]),
-                   delimiter=",", header="settlement,load,iterations,sliding,open,rolling", comments="",
-                   fmt=["%.10e", "%.10e", "%d", "%d", "%d", "%d"])
+        curves = {}
+        for tag in args.yade:
+            ycsv = HERE / f"yade_curve_{case}{tag}.csv"
+            if ycsv.exists():
+                yjson = HERE / f"yade_run_{case}{tag}.json"
+                curves[tag.lstrip("_") or "base"] = (read_curve(ycsv), json.loads(yjson.read_text()) if yjson.exists() else {})
+        first = next(iter(curves.values()), None)
+        steps = args.steps or (len(first[0]["settlement"]) - 1 if first is not None else 50)
+        if args.reuse:
+            ours = json.loads((HERE / "compare_result.json").read_text())[case]["ours"]
+            prev = read_curve(HERE / f"ours_curve_{case}.csv")
+            s, f = prev["settlement"], prev["load"]
+        else:
+            ours = run_ours(case, steps, args.max_iter, args.rtol)
+            s, f = ours.pop("curve")
+            foot = ours.pop("rows")
+        if not args.reuse:
+            np.savetxt(
+                HERE / f"ours_curve_{case}.csv",
+                np.column_stack([s, f, [0] + [r["iterations"] for r in foot], [0] + [r["sliding"] for r in foot],
+                                 [0] + [r["open"] for r in foot], [0] + [r["rolling"] for r in foot]]),
+                delimiter=",", header="settlement,load,iterations,sliding,open,rolling", comments="",
+                fmt=["%.10e", "%.10e", "%d", "%d", "%d", "%d"])
         k_o = int(np.argmax(f))
         entry = {"ours": ours, "ours_peak_load": float(f[k_o]), "ours_peak_settlement": float(s[k_o]),
                  "ours_passed_peak": bool(k_o < len(f) - 1 and f[-1] < f[k_o]), "ours_reached_settlement": float(s[-1])}
-        if yade is not None:
+        for name, (yade, yinfo) in curves.items():
             k = int(np.argmax(yade["load"]))
-            entry["yade_peak_load"] = float(yade["load"][k])
-            entry["yade_peak_settlement"] = float(yade["settlement"][k])
-            entry["yade_seconds_total"] = yinfo.get("seconds_total")
-            entry["yade_time_steps"] = yinfo.get("time_steps")
-            entry["comparison"] = compare_curves(s, f, yade["settlement"], yade["load"]) if len(s) > 1 else None
+            y = {"stiffness_scale": yinfo.get("stiffness_scale", 1.0), "peak_load": float(yade["load"][k]),
+                 "peak_settlement": float(yade["settlement"][k]), "seconds_total": yinfo.get("seconds_total"),
+                 "time_steps": yinfo.get("time_steps")}
+            y["comparison"] = compare_curves(s, f, yade["settlement"], yade["load"]) if len(s) > 1 else None
             if len(s) > 1 and len(yade["settlement"]) > 1:
                 s1, f1 = float(yade["settlement"][1]), float(yade["load"][1])
                 if s1 <= s[-1]:
-                    entry["first_increment_diff_over_peak"] = float((np.interp(s1, s, f) - f1) / entry["yade_peak_load"])
+                    y["first_increment_diff_over_peak"] = float((np.interp(s1, s, f) - f1) / y["peak_load"])
             if "seconds" in yade and yinfo.get("seconds_gravity") is not None and len(s) > 1:
                 # YADE's time to the settlement our side reached (its gravity stage included), against ours
                 reach = yade["settlement"] <= s[-1] * (1 + 1e-9)
                 t_y = float(yinfo["seconds_gravity"] + yade["seconds"][reach].sum())
-                entry["yade_seconds_to_same_settlement"] = round(t_y, 2)
-                entry["yade_over_ours_time"] = round(t_y / max(ours["seconds"], 1e-9), 2)
-        else:
-            entry["yade"] = f"no {ycsv.name}: run footing_yade.py {case} first"
+                y["seconds_to_same_settlement"] = round(t_y, 2)
+                y["over_ours_time"] = round(t_y / max(ours["seconds"], 1e-9), 2)
+            entry[f"yade_{name}"] = y
+        if not curves:
+            entry["yade"] = f"no yade_curve_{case}*.csv: run footing_yade.py {case} first"
         result[case] = entry
     text = json.dumps(result, indent=1)
     (HERE / "compare_result.json").write_text(text + "\n")

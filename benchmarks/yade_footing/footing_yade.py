@@ -1,12 +1,14 @@
 """YADE's side of the frictional footing comparison (issue 13, "External check"); run by hand.
 
     cd benchmarks/yade_footing && python problem.py          # packing.csv, problem.json (grainpolar)
-    yade -nx -j1 footing_yade.py CASE [INCREMENTS] [DAMPING] [MOVE_STEPS] [RTOL] [RESET] [TAG]
+    yade -nx -j1 footing_yade.py CASE [INCREMENTS] [DAMPING] [MOVE_STEPS] [RTOL] [RESET] [TAG] [STIFF]
 
 CASE is ``mu0.5`` (tension off, friction 0.5) or ``roll0.1`` (the same and rolling
 resistance 0.1); the defaults are 50 increments, damping 0.5, 1000 steps a move,
-an out-of-balance tolerance of 1e-4 and the rest lengths put back every 10 steps
-(RESET); TAG is a suffix of the output files.  INCREMENTS = 0 runs stage 1 only and
+an out-of-balance tolerance of 1e-4 and the rest lengths put back every step
+(RESET); TAG is a suffix of the output files; STIFF (default 1) multiplies every
+stiffness and divides the settlement, the CSV's settlements multiplied back (a
+small-displacement model gives the same curve: what changes is YADE's geometry).  INCREMENTS = 0 runs stage 1 only and
 writes ``yade_gravity_CASE.json`` with the particles that have no equilibrium
 under the law (see ``problem.UNSTABLE``).  It writes ``yade_curve_CASE.csv``
 (settlement, load and per record the out-of-balance, the sliding, open, rolling
@@ -84,8 +86,12 @@ INCREMENTS = int(args[1]) if len(args) > 1 else 50
 DAMPING = float(args[2]) if len(args) > 2 else 0.5
 MOVE_STEPS = int(args[3]) if len(args) > 3 else 1000
 RTOL = float(args[4]) if len(args) > 4 else 1e-4
-RESET = int(args[5]) if len(args) > 5 else 10
+RESET = int(args[5]) if len(args) > 5 else 1
 TAG = args[6] if len(args) > 6 else ""  # suffix of the output files (sensitivity runs)
+# STIFF: every stiffness times STIFF and the settlement over STIFF.  Under small displacements (grainpolar)
+# the load at settlement s / STIFF is then the load at s: the change is YADE's geometric nonlinearity.
+STIFF = float(args[7]) if len(args) > 7 else 1.0
+KN, KS, GT = P.KN * STIFF, P.KS * STIFF, P.GT * STIFF
 if CASE not in P.CASES:
     sys.exit(f"footing_yade.py: CASE must be one of {sorted(P.CASES)}, got {CASE!r}")
 ROLL = P.CASES[CASE]["rolling"]
@@ -147,7 +153,7 @@ geoms = [i.geom for i in inters]
 unp0 = [g.penetrationDepth for g in geoms]  # rest length at the initial gap
 rstar = 2 * radius[pairs[:, 0]] * radius[pairs[:, 1]] / (radius[pairs[:, 0]] + radius[pairs[:, 1]])
 for p, u in zip(phys, unp0):
-    p.kn, p.ks, p.kr, p.ktw = P.KN, P.KS, P.GT, 0.0
+    p.kn, p.ks, p.kr, p.ktw = KN, KS, GT, 0.0
     p.unp, p.unpMax = u, -1e30
     p.fragile = False
     p.momentRotationLaw = True
@@ -183,11 +189,11 @@ def reset_unp():
 # inertias raised so that no rotational mode is faster than the translational ones; the time step
 # a quarter of sqrt(m_min / k_n) (about a tenth of the critical one on six contacts)
 m = P.DENSITY * np.pi * radius**2
-inertia = np.maximum(0.5 * m * radius**2, m * (P.GT + P.KS * radius**2) / P.KN)
+inertia = np.maximum(0.5 * m * radius**2, m * (GT + KS * radius**2) / KN)
 for b, mk, ik in zip(O.bodies, m, inertia):
     b.state.mass = float(mk)
     b.state.inertia = (float(ik),) * 3
-O.dt = 0.25 * float(np.sqrt(m.min() / P.KN))
+O.dt = 0.25 * float(np.sqrt(m.min() / KN))
 weight = P.DENSITY * P.G * np.pi * radius**2
 live = np.flatnonzero(~removed)
 for k in live:
@@ -325,7 +331,7 @@ def footing_settlement():
 
 
 rows = [(0.0, footing_load(), r2, *counts(), int(detached().sum()), 0, 0.0, *near_cone())]
-ds = P.SETTLEMENT / INCREMENTS
+ds = P.SETTLEMENT / STIFF / INCREMENTS
 v = ds / (MOVE_STEPS * O.dt)
 t2 = time.time()
 for inc in range(INCREMENTS):
@@ -336,7 +342,7 @@ for inc in range(INCREMENTS):
     for k in footing:
         O.bodies[int(k)].state.vel = (0, 0, 0)
     steps, res = rest(RTOL)
-    row = (footing_settlement(), footing_load(), res, *counts(), int(detached().sum()), MOVE_STEPS + steps,
+    row = (footing_settlement() * STIFF, footing_load(), res, *counts(), int(detached().sum()), MOVE_STEPS + steps,
            time.time() - ts, *near_cone())
     rows.append(row)
     print(f"increment {inc + 1}: settlement {row[0]:.5f}, load {row[1]:.4f}, out-of-balance {res:.1e}, "
@@ -350,7 +356,7 @@ with open(out, "w") as fh:
         fh.write(f"{r[0]:.10e},{r[1]:.10e},{r[2]:.3e},{r[3]},{r[4]},{r[5]},{r[6]},{r[7]},{r[8]:.3f},{r[9]},{r[10]}\n")
 info = {
     "case": CASE, "yade": "2023.02a", "increments": INCREMENTS, "damping": DAMPING, "move_steps": MOVE_STEPS,
-    "rtol": RTOL, "unp_reset_period": RESET, "dt": O.dt, "time_steps": int(O.iter), "contacts": len(inters),
+    "rtol": RTOL, "unp_reset_period": RESET, "stiffness_scale": STIFF, "dt": O.dt, "time_steps": int(O.iter), "contacts": len(inters),
     "seconds_gravity": round(t_gravity, 2), "seconds_footing": round(t_footing, 2),
     "seconds_total": round(time.time() - t_wall, 2), "peak_load": max(r[1] for r in rows),
     "unstable_after_gravity_ids": [prob["ids"][k] for k in unstable],
