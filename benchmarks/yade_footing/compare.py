@@ -31,7 +31,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-import problem as P  # noqa: E402
+import problem as P
 
 
 def read_curve(path: Path) -> dict[str, np.ndarray]:
@@ -73,6 +73,7 @@ def compare_curves(s_ours, f_ours, s_yade, f_yade) -> dict:
 
 def run_ours(case: str, steps: int, max_iter: int, rtol: float) -> dict:
     """solve_steps on the problem; returns the footing stage's curve, the time and how it ended."""
+    from grainpolar.errors import GrainpolarError
     from grainpolar.stepping import solve_steps
 
     p = P.packing()
@@ -86,7 +87,7 @@ def run_ours(case: str, steps: int, max_iter: int, rtol: float) -> dict:
         try:
             res = solve_steps(p, c, P.law(case), P.stages(steps), rtol=rtol, max_iter=max_iter,
                               progress=lambda r: rows.append(r))
-        except Exception as exc:  # our side may fail today: report the message, do not hide it
+        except (GrainpolarError, ArithmeticError, RuntimeError) as exc:  # ours may fail today: report the message
             error = f"{type(exc).__name__}: {exc}"
     seconds = time.perf_counter() - t0
     foot = [r for r in rows if r["stage"] == 1]

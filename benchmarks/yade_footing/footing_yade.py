@@ -78,7 +78,7 @@ from yade.wrapper import (
 
 HERE = os.path.dirname(os.path.abspath(sys.argv[0])) if sys.argv and sys.argv[0].endswith(".py") else os.getcwd()
 sys.path.insert(0, HERE)
-import problem as P  # noqa: E402  (constants only: YADE's Python has no grainpolar)
+import problem as P  # constants only: YADE's Python has no grainpolar
 
 args = sys.argv[1:]
 CASE = args[0] if args else "mu0.5"

@@ -18,12 +18,12 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from compare import read_curve  # noqa: E402
+from compare import read_curve
 
 #: reference -> variants (file stems in this folder)
 RUNS = {
     "yade_curve_mu0.5_reset10": ["yade_curve_mu0.5_slow", "yade_curve_mu0.5_fine", "yade_curve_mu0.5",
-                                 "yade_curve_mu0.5_stiff10"],
+                                 "yade_curve_mu0.5_stiff10", "yade_curve_mu0.5_stiff100"],
     "yade_curve_roll0.1_reset10": ["yade_curve_roll0.1_slow", "yade_curve_roll0.1", "yade_curve_roll0.1_stiff10",
                                    "yade_curve_roll0.1_stiff100"],
 }
