@@ -256,10 +256,10 @@ def _hex_lattice(nx, ny, r=0.5, seed=0):
     return Packing(x, radii)
 
 
-def _footing_stages(width, settlement):
+def _footing_stages(width, settlement, steps=6):
     sup = _supports(2)
     return [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=sup, law="linear", release=1),
-            Stage(6, supports=sup, footing=RigidFooting(settlement, side="top", start=0, stop=width / 4))]
+            Stage(steps, supports=sup, footing=RigidFooting(settlement, side="top", start=0, stop=width / 4))]
 
 
 def test_merit_iteration_takes_a_footing_where_newton_chatters():
@@ -329,3 +329,18 @@ def test_merit_iteration_needs_circular_cones():
     law = ContactLaw(gp.Springs(KN, KS, GT, kt=300.0), friction=0.5)
     with pytest.raises(gp.errors.ParameterError, match="needs circular cones .* ks = 400.0 and kt = 300.0"):
         solve_steps(p, c, law, [Stage(1, supports=[_fixed(3, [0])])], min_contacts=1)
+
+
+def test_gmres_with_the_hessian_v_cycle_gives_the_direct_path():
+    """The Krylov solves of large systems (forced here on a small one) reach the same path as SuperLU."""
+    p = _hex_lattice(6, 6)
+    c = gp.detect_contacts(p, 0.01)
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1)
+    direct = solve_steps(p, c, law, _footing_stages(6.0, 0.008, 2), rtol=1e-10, krylov=False)
+    krylov = solve_steps(p, c, law, _footing_stages(6.0, 0.008, 2), rtol=1e-10, krylov=True)
+    assert direct.table["sliding"][-1] > 0 and direct.table["open"][-1] > 0
+    assert direct.stopped is None and krylov.stopped is None
+    assert len(krylov.table) == len(direct.table)
+    np.testing.assert_allclose(krylov.table["load"], direct.table["load"], rtol=1e-7)
+    scale = np.abs(direct.movements).max()
+    assert np.abs(krylov.movements - direct.movements).max() <= 1e-6 * scale

@@ -154,10 +154,13 @@ class SolveSpec(_Model):
     solver: Literal["auto", "cholmod", "amg", "superlu", "pardiso"] = "auto"
     rtol: Annotated[float, Field(allow_inf_nan=False, gt=0.0)] = 1e-10
     # stepping (a nonlinear case): steps of the one stage made of [[load]] when there is no [[stage]],
-    # Newton iterations a step may take before it is cut, and the Newton variant
+    # linear solves a step may take before it is cut, the iteration scheme (and its Newton variant), and
+    # what to do with particles that have no static equilibrium (see grainpolar.stepping.solve_steps)
     steps: Annotated[int, Field(ge=1)] = 10
-    max_iter: Annotated[int, Field(ge=1)] = 30
+    max_iter: Annotated[int, Field(ge=1)] = 80
+    iteration: Literal["merit", "newton"] = "merit"
     newton: Literal["full", "modified"] = "full"
+    mechanisms: Literal["detach", "stop"] = "detach"
 
 
 class MfemSpec(_Model):

@@ -165,6 +165,7 @@ def solve_case_steps(case, packing: Packing, contacts: Contacts, progress=None) 
 
     res = solve_steps(packing, contacts, law, stages, side_tolerance=case.side_tolerance, solver=case.solver,
                       rtol=case.stepping_rtol, max_iter=spec_solve.max_iter, newton=spec_solve.newton,
+                      iteration=spec_solve.iteration, mechanisms=spec_solve.mechanisms,
                       keep_movements=keep, progress=on_step)
     removed = np.asarray(res.removed, dtype=bool)
     U, F = res.movements, res.forces

@@ -124,10 +124,12 @@ class StepSystem:
         Relative stiffness added in the solves to components that carry none.
     move_limit : float
         Largest movement of one update, as a fraction of the mean radius.
+    krylov : bool, optional
+        GMRES for the non-symmetric solves (default: above the direct crossover).
     """
 
     def __init__(self, packing: Packing, contacts: Contacts, law: ContactLaw, keep_rows, solver, rtol, max_iter,
-                 iteration, floor, move_limit=0.25):
+                 iteration, floor, move_limit=0.25, krylov=None):
         self.full = packing
         self.keep_rows = keep_rows
         self.new_index = np.full(packing.n, -1)
@@ -146,7 +148,7 @@ class StepSystem:
         self.active = self.law  # the law of the stage being solved
         self.ndof = dofs_per_particle(packing.dim)
         self.kept_dofs = (keep_rows[:, None] * self.ndof + np.arange(self.ndof)).ravel()
-        self.solver = TangentSolver(self.contacts, self.packing.n, self.packing.centres, solver)
+        self.solver = TangentSolver(self.contacts, self.packing.n, self.packing.centres, solver, krylov)
         self.rtol, self.max_iter, self.iteration, self.floor = rtol, max_iter, iteration, floor
         radii = self.packing.radii
         self.radii = radii
@@ -250,11 +252,22 @@ class StepSystem:
         pi = float(E.sum()) - float(f_ext[free] @ U[free])
         return pi, P, H, flags
 
-    def _search(self, state_n, U, du, r, g, f_ext, free, pi, min_alpha):
-        """Backtracking (Armijo) on the frozen potential along du: (trial, alpha), or (None, 0) below min_alpha."""
+    def _search(self, state_n, U, du, r, g, f_ext, free, pi, min_alpha, rel=None):
+        """Backtracking (Armijo) on the frozen potential along du: (trial, alpha), or (None, 0) below min_alpha.
+
+        With ``rel`` (the iterate's relative out-of-balance), the full step is
+        taken at once when it halves the true out-of-balance force: near the
+        solution the frozen potential is not the true problem's, and Armijo on
+        it would cut the quadratic steps of Newton's method.
+        """
         slope = float(r @ du)
         if not slope > 0:
             return None, 0.0
+        if rel is not None:
+            trial = U + du
+            _, _, _, P = self.evaluate(state_n, trial)
+            if self.relative(np.where(free, f_ext - P, 0.0), P, f_ext, free) <= 0.5 * rel:
+                return trial, 1.0
         alpha = 1.0
         while alpha >= min_alpha:
             trial = U + alpha * du
@@ -281,6 +294,7 @@ class StepSystem:
         U[cm] = uc[cm]
         solves = fallbacks = 0
         reg = self.floor
+        refresh = True
         while True:
             new, F, Kl, P = self.evaluate(start.state, U)
             r = np.where(free, f_ext - P, 0.0)
@@ -295,16 +309,28 @@ class StepSystem:
                 raise StepFailed(msg)
             g = caps(self.active, new.forces[:, 0], ~new.open)
             pi, Pt, H, flags = self._frozen(start.state, U, g, f_ext, free, reg)
+            krylov = self.solver.krylov
+            if krylov and refresh:  # GMRES's preconditioner: the V-cycle of the frozen Hessian
+                self.solver.precondition(self.active.tangent_to_global(H), cm)
+                refresh = False
+            # (an elastic predictor for the first solve of a step was measured: 30-90 % more solves)
             rhs = self._factor(new, Kl, cm, r, floor=reg)
             raw = self.solver.solve(rhs)
+            refresh = self.solver.last_iterations > self.solver.REFRESH
             du = self._limit(raw)
             capped = du is not raw
             solves += 1
-            trial, alpha = self._search(start.state, U, du, r, g, f_ext, free, pi, 1.0 / 16)
+            trial, alpha = self._search(start.state, U, du, r, g, f_ext, free, pi, 1.0 / 16, rel)
             if trial is None:
                 fallbacks += 1
-                rhs = self.solver.factor(self.active.tangent_to_global(H), True, cm, r)
-                raw = self.solver.solve(rhs)
+                if krylov:
+                    if refresh:
+                        self.solver.precondition(self.active.tangent_to_global(H), cm)
+                        refresh = False
+                    raw = self.solver.solve_preconditioner(self.solver.rhs(r))
+                else:
+                    rhs = self.solver.factor(self.active.tangent_to_global(H), True, cm, r)
+                    raw = self.solver.solve(rhs)
                 du = self._limit(raw)
                 capped = capped or du is not raw
                 solves += 1

@@ -161,11 +161,12 @@ def solve_steps(
     side_tolerance: float = 0.05,
     solver: str = "auto",
     rtol: float = 1e-8,
-    max_iter: int = 30,
+    max_iter: int = 80,
     newton: str = "full",
     tangent_floor: float = 1e-9,
     iteration: str = "merit",
     mechanisms: str = "detach",
+    krylov: bool | None = None,
     keep_movements: bool = False,
     min_contacts: int | None = None,
     progress=None,
@@ -187,7 +188,9 @@ def solve_steps(
     rtol : float
         Equilibrium tolerance: out-of-balance force over the load scale.
     max_iter : int
-        Newton iterations a step may take before it is cut.
+        Linear solves a step may take before it is cut (80: a deposited
+        1000-disk footing with sliding, opening and rolling stalled at 30 on
+        steps that converged in 40-70).
     newton : {"full", "modified"}
         With ``iteration="newton"``: ``full``, the consistent tangent at every
         iteration; ``modified``, the tangent of the converged state, factored
@@ -212,14 +215,22 @@ def solve_steps(
         (more is the packing failing, not a particle falling out: the step is
         cut, and at the smallest size it is a limit point); ``stop``: treat
         every runaway as a failed step.
+    krylov : bool, optional
+        Solve the non-symmetric tangent systems by GMRES preconditioned with
+        the AMG V-cycle of the frozen potential's Hessian instead of SuperLU
+        (:class:`~grainpolar.stepping.TangentSolver`); default: above
+        :data:`~grainpolar.stepping.system.KRYLOV_LIMIT` DOFs.
     keep_movements : bool
         Keep the movements of every step in ``history``.
     min_contacts : int, optional
         Particles with fewer contacts (counted again after each removal) and
         no support in any stage are left out, with a warning.  Default: 1 for the linear law (as the linear
-        DEM), ``d + 1`` otherwise: a particle on one or two contacts becomes a
-        mechanism as soon as they slide, roll or open (a disk hanging on one
-        contact swings freely once its rolling moment is at its limit).
+        DEM), ``d`` otherwise: a particle on fewer contacts becomes a mechanism
+        as soon as they slide, roll or open (a disk hanging on one contact
+        swings freely once its rolling moment is at its limit), while a
+        deposit's top layer rests on ``d`` (``d + 1`` would take it away:
+        118 of 1000 deposited disks); a particle on ``d`` contacts that cannot
+        stand is detached (``mechanisms``).
     progress : callable, optional
         Called after each step with the row (a dict).
 
@@ -249,11 +260,11 @@ def solve_steps(
         raise ParameterError(msg)
     ndof = dofs_per_particle(packing.dim)
     if min_contacts is None:
-        min_contacts = 1 if law.linear else packing.dim + 1
+        min_contacts = 1 if law.linear else packing.dim
     drop = _removed(packing, contacts, stages, side_tolerance, int(min_contacts))
     keep_rows = np.flatnonzero(~drop)
     scheme = "merit" if iteration == "merit" else ("newton" if newton == "full" else "modified")
-    sysm = StepSystem(packing, contacts, law, keep_rows, solver, rtol, max_iter, scheme, tangent_floor)
+    sysm = StepSystem(packing, contacts, law, keep_rows, solver, rtol, max_iter, scheme, tangent_floor, krylov=krylov)
     kd = sysm.kept_dofs
     n = kd.size
     C = sysm.contacts.n
@@ -302,7 +313,8 @@ def solve_steps(
                 exc = failed
                 if dt / 2 < dt_min * (1 - 1e-9):
                     lf, ld, dc = record(t, None, None)
-                    reason = f"stage {s_idx}, load factor {lf:.6g}: {exc} after {cuts} cut(s)"
+                    reason = (f"stage {s_idx}, load factor {lf:.6g}: {exc}, at the smallest step (1/{round(1 / dt_min)} "
+                              f"of the stage, {max_cuts} halvings of its {n_steps} step(s))")
                     if dc:
                         stopped = reason
                     else:

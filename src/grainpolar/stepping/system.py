@@ -11,14 +11,15 @@ the lower blocks come from a second pass with ``K^c`` transposed, since
 from __future__ import annotations
 
 import numpy as np
+from scipy.sparse.linalg import LinearOperator, gmres
 
 from ..assembly import BlockPattern, apply_dirichlet, assemble_contact_stiffness, block_pattern
 from ..contacts import Contacts
 from ..errors import SingularSystemError
 from ..kinematics import rigid_body_modes
-from ..solvers import PreparedSolver
+from ..solvers import PreparedSolver, SAPreconditioner, pcg
 
-__all__ = ["assemble_tangent", "TangentSolver"]
+__all__ = ["assemble_tangent", "TangentSolver", "KRYLOV_LIMIT"]
 
 
 def assemble_tangent(pattern: BlockPattern, contacts: Contacts, tangent: np.ndarray, symmetric: bool):
@@ -47,8 +48,23 @@ def assemble_tangent(pattern: BlockPattern, contacts: Contacts, tangent: np.ndar
     return pattern.matrix(data)
 
 
+#: DOFs above which the non-symmetric solves go to GMRES by default.  Measured on lattice footings: at
+#: 3e4 DOFs (1e4 disks) SuperLU (minimum degree on A^T + A) factors in 0.5 s and the switch-on step took
+#: 10 s against GMRES's 61 s (20-60 iterations a solve even with the exact Hessian as preconditioner);
+#: the crossover lies beyond where SuperLU's fill-in runs out of memory, so these are guesses.
+KRYLOV_LIMIT = {2: 600_000, 3: 150_000}
+
+
 class TangentSolver:
     """Solves ``K_t dU = r`` with prescribed increments on a fixed contact graph.
+
+    Small systems are factored: symmetric tangents by the chosen back end,
+    non-symmetric ones (sliding, rolling on its limit) by SuperLU.  Large ones
+    (``krylov``) are solved iteratively: symmetric tangents by the back end
+    (AMG + CG above the direct crossover), non-symmetric ones by GMRES
+    preconditioned with an AMG V-cycle of a symmetric positive definite
+    tangent set by :meth:`precondition` (the merit iteration passes the frozen
+    potential's Hessian), kept while GMRES converges in few iterations.
 
     Parameters
     ----------
@@ -59,10 +75,16 @@ class TangentSolver:
         For the rigid-body modes of AMG.
     method : str
         Back end for symmetric tangents (``auto``, ``cholmod``, ``amg``,
-        ``superlu``, ...); non-symmetric ones always go to SuperLU (LU).
+        ``superlu``, ...).
+    krylov : bool, optional
+        Default: above :data:`KRYLOV_LIMIT` DOFs.
     """
 
-    def __init__(self, contacts: Contacts, n_particles: int, centres: np.ndarray, method: str = "auto"):
+    #: GMRES iterations above which the caller should refresh the preconditioner
+    REFRESH = 30
+
+    def __init__(self, contacts: Contacts, n_particles: int, centres: np.ndarray, method: str = "auto",
+                 krylov: bool | None = None):
         self.contacts = contacts
         self.pattern = block_pattern(contacts.i, contacts.j, n_particles)
         self.centres = centres
@@ -70,6 +92,33 @@ class TangentSolver:
         self.method = method
         self.prepared = None
         self.factorizations = 0
+        n_dofs = n_particles * (3 if self.dim == 2 else 6)
+        self.krylov = n_dofs > KRYLOV_LIMIT[self.dim] if krylov is None else bool(krylov)
+        self.cycle = None  # AMG V-cycle of the preconditioning tangent
+        self.cycle_K = None
+        self.K = None
+        self.last_iterations = 0
+
+    def _assemble(self, tangent, symmetric, constrained, r, du_c):
+        K = assemble_tangent(self.pattern, self.contacts, tangent, symmetric)
+        # a prescribed DOF whose contacts carry nothing (open, sliding) still needs a pivot
+        b = K.blocksize[0]
+        dd = K.data[self.pattern.diagonal]
+        diag = dd.diagonal(axis1=1, axis2=2)
+        weak = constrained.reshape(-1, b) & ~(diag > 0)
+        if weak.any():
+            ref = float(np.abs(diag).max()) or 1.0
+            p, k = np.nonzero(weak)
+            dd[p, k, k] = ref
+            K.data[self.pattern.diagonal] = dd
+        values = np.zeros(constrained.size) if du_c is None else du_c
+        rhs = apply_dirichlet(K, self.pattern, np.where(constrained, 0.0, r), constrained, values)
+        return K, rhs
+
+    def _near_null(self, constrained):
+        near_null = rigid_body_modes(self.centres)
+        near_null[constrained] = 0.0
+        return near_null
 
     def factor(self, tangent: np.ndarray, symmetric: bool, constrained: np.ndarray, r: np.ndarray,
                du_c: np.ndarray | None = None) -> np.ndarray:
@@ -91,30 +140,33 @@ class TangentSolver:
             The right-hand side of the first solve, ``r - K_fc du_c`` on the
             free DOFs (:meth:`solve` takes it).
         """
-        K = assemble_tangent(self.pattern, self.contacts, tangent, symmetric)
-        # a prescribed DOF whose contacts carry nothing (open, sliding) still needs a pivot
-        b = K.blocksize[0]
-        dd = K.data[self.pattern.diagonal]
-        diag = dd.diagonal(axis1=1, axis2=2)
-        weak = constrained.reshape(-1, b) & ~(diag > 0)
-        if weak.any():
-            ref = float(np.abs(diag).max()) or 1.0
-            p, k = np.nonzero(weak)
-            dd[p, k, k] = ref
-            K.data[self.pattern.diagonal] = dd
+        K, rhs = self._assemble(tangent, symmetric, constrained, r, du_c)
         self.constrained = constrained
-        values = np.zeros(constrained.size) if du_c is None else du_c
-        rhs = apply_dirichlet(K, self.pattern, np.where(constrained, 0.0, r), constrained, values)
-        near_null = rigid_body_modes(self.centres)
-        near_null[constrained] = 0.0
+        self.K = K
+        if self.krylov and not symmetric and self.cycle is not None:
+            self.prepared = None  # GMRES with the kept V-cycle
+            return rhs
         method = self.method if symmetric else "superlu"
-        self.prepared = PreparedSolver(K, method, self.dim, near_null, 1e-12)
+        self.prepared = PreparedSolver(K, method, self.dim, self._near_null(constrained), 1e-12)
         self.factorizations += 1
         return rhs
+
+    def precondition(self, tangent: np.ndarray, constrained: np.ndarray) -> None:
+        """Set up the AMG V-cycle of a symmetric positive definite tangent, for the GMRES solves."""
+        K, _ = self._assemble(tangent, True, constrained, np.zeros(constrained.size), None)
+        self.cycle = SAPreconditioner(K, self._near_null(constrained))
+        self.cycle_K = K
+        self.factorizations += 1
 
     def rhs(self, r: np.ndarray) -> np.ndarray:
         """Right-hand side of a later solve with the kept factor (no prescribed increment)."""
         return np.where(self.constrained, 0.0, r)
+
+    def _checked(self, x, what):
+        if not np.all(np.isfinite(x)):
+            msg = f"the {what} solve of the tangent system gave NaN or infinite movements"
+            raise SingularSystemError(msg)
+        return x
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """``dU`` for a right-hand side from :meth:`factor` or :meth:`rhs`.
@@ -124,8 +176,29 @@ class TangentSolver:
         SingularSystemError
             When the solve gives NaN or infinite movements.
         """
+        if self.prepared is None:
+            n = rhs.size
+            M = LinearOperator((n, n), matvec=lambda v: self.cycle.apply(np.asarray(v, float).ravel(), np.empty(n)))
+            count = [0]
+
+            def tick(_):
+                count[0] += 1
+
+            x, info = gmres(self.K, rhs, M=M, rtol=1e-8, atol=0.0, restart=60, maxiter=3, callback=tick,
+                            callback_type="pr_norm")
+            self.last_iterations = count[0]
+            if info != 0:  # GMRES did not reach its tolerance: factor this one
+                self.prepared = PreparedSolver(self.K, "superlu", self.dim, None, 1e-12)
+                self.factorizations += 1
+                self.last_iterations = 10**6
+                return self._checked(self.prepared.solve(rhs)[0], "SuperLU")
+            return self._checked(x, "GMRES")
+        self.last_iterations = 0
         x, _ = self.prepared.solve(rhs)
-        if not np.all(np.isfinite(x)):
-            msg = f"the {self.prepared.method} solve of the tangent system gave NaN or infinite movements"
-            raise SingularSystemError(msg)
-        return x
+        return self._checked(x, self.prepared.method)
+
+    def solve_preconditioner(self, rhs: np.ndarray) -> np.ndarray:
+        """``dU`` of the preconditioning tangent itself (CG with its V-cycle), prescribed DOFs held."""
+        x, its, _ = pcg(self.cycle_K, rhs, self.cycle.apply, 1e-10, maxiter=500)
+        self.last_iterations = its
+        return self._checked(x, "CG")
