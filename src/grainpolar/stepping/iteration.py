@@ -33,11 +33,11 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..contacts import Contacts
-from ..dem import out_of_balance
 from ..errors import ParameterError, SingularSystemError
-from ..kinematics import dofs_per_particle, relative_movements
+from ..kinematics import contact_operator, dofs_per_particle
 from ..laws import (
     BoundLaw,
     ContactLaw,
@@ -155,15 +155,35 @@ class StepSystem:
         self.move = move_limit * float(radii.mean()) if radii.size else np.inf
         self.line_search = True
         self.detached = np.zeros(self.packing.n, dtype=bool)
+        self.L, self.LT = self._operator()
         self.zero = np.zeros(self.packing.n * self.ndof)
 
     # --- evaluations -------------------------------------------------------------------------------------------
+    def _operator(self):
+        """Sparse ``L`` (C m x N m) with ``D_loc = L U``: eqns 1, 2 in the contact frame; ``B^T F = L^T F_loc``.
+
+        Built once: the iterations evaluate the contacts' movements and the
+        particles' internal forces a dozen times a solve, and a sparse product
+        costs a fraction of the grouped sums of :func:`grainpolar.dem.out_of_balance`.
+        """
+        Bi, Bj = contact_operator(self.contacts)
+        R = self.law.frame
+        C, m = self.contacts.n, self.ndof
+        Li = np.einsum("cab,cbd->cad", R, Bi)
+        Lj = np.einsum("cab,cbd->cad", R, Bj)
+        rows = np.broadcast_to((np.arange(C)[:, None] * m + np.arange(m))[:, :, None], (C, m, m))
+        cols_i = np.broadcast_to((self.contacts.i[:, None] * m + np.arange(m))[:, None, :], (C, m, m))
+        cols_j = np.broadcast_to((self.contacts.j[:, None] * m + np.arange(m))[:, None, :], (C, m, m))
+        L = sp.csr_matrix((np.concatenate([Li.ravel(), Lj.ravel()]),
+                           (np.concatenate([rows.ravel(), rows.ravel()]), np.concatenate([cols_i.ravel(), cols_j.ravel()]))),
+                          shape=(C * m, self.packing.n * m))
+        return L, L.T.tocsr()
+
     def _local(self, U):
-        return self.active.to_local(relative_movements(self.contacts, U.reshape(-1, self.ndof)))
+        return (self.L @ U).reshape(-1, self.ndof)
 
     def _internal(self, F_local):
-        F = self.active.to_global(F_local)
-        return F, -out_of_balance(self.packing, self.contacts, F, self.zero).ravel()
+        return self.active.to_global(F_local), self.LT @ F_local.ravel()
 
     def evaluate(self, state_n: ContactState, U: np.ndarray):
         """State, forces, consistent tangent and ``B^T F`` at movements U from the converged state."""
