@@ -344,3 +344,21 @@ def test_gmres_with_the_hessian_v_cycle_gives_the_direct_path():
     np.testing.assert_allclose(krylov.table["load"], direct.table["load"], rtol=1e-7)
     scale = np.abs(direct.movements).max()
     assert np.abs(krylov.movements - direct.movements).max() <= 1e-6 * scale
+
+
+def test_halving_the_footing_steps_moves_its_curve_by_less_than_one_percent():
+    """Step-size objectivity on the lattice footing: 6 and 12 steps give the same load-settlement curve."""
+    p = _hex_lattice(8, 8)
+    c = gp.detect_contacts(p, 0.01)
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1)
+    curves = []
+    for n in (6, 12):
+        res = solve_steps(p, c, law, _footing_stages(8.0, 0.032, n), rtol=1e-10)
+        T = res.table
+        assert res.stopped is None
+        on = T["stage"] == 1
+        curves.append((T["settlement"][on], T["load"][on]))
+    (s1, q1), (s2, q2) = curves
+    assert q1.max() > 0 and np.all(np.diff(s1) > 0)
+    fine = np.interp(s1, s2, q2)
+    assert np.abs(fine - q1).max() <= 0.01 * q1.max()
