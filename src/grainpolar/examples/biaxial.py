@@ -6,7 +6,10 @@ high as wide, is
 
 1. confined by a pressure ``sigma_3`` on its right side and its top (stage
    ``confine``: the linear prestress stage, ``law = "linear"``, then the
-   contact law switched on); the left side has ``ux = 0``, the bottom ``uy = 0``;
+   contact law switched on, the top particles held in place by the platen
+   during the switch-on: under the pressure alone some of them have no
+   equilibrium once the law is on and run away); the left side has ``ux = 0``, the bottom is fixed (``ux = uy = 0``: with
+   ``uy = 0`` alone bottom disks of small samples slide off at the switch-on);
 2. compressed by a rigid smooth platen over the whole top, pushed down by
    ``strain * H`` (displacement control, ``rough = false``), ``sigma_3`` kept
    on the right side (stage ``compress``).
@@ -94,7 +97,14 @@ side = "left"
 ux = 0.0
 [[stage.support]]
 side = "bottom"
+ux = 0.0
 uy = 0.0
+[stage.footing]                  # the platen, held where it is: the top particles cannot fall into the sample
+settlement = 0.0
+side = "top"
+from = 0.0
+to = {W!r}
+rough = false
 
 [[stage]]
 name = "compress"
@@ -104,6 +114,7 @@ side = "left"
 ux = 0.0
 [[stage.support]]
 side = "bottom"
+ux = 0.0
 uy = 0.0
 [stage.footing]
 settlement = {strain * H!r}
@@ -133,17 +144,24 @@ def stress_strain(res, packing) -> dict:
         ``strain`` (k,), ``ratio`` (k,) = sigma_1 / sigma_3 (from the start of
         the compression: strain 0, ratio 1), ``peak_ratio``, ``peak_strain``,
         ``sigma1``, ``phi_deg`` at the peak, ``peak_at_end``, ``stopped``.
+        A run that stopped before the compression, or stopped while the
+        ratio still rose, has no angle (NaN).
     """
     W, H = float(packing.box[2]), float(packing.box[3])
     T = res.steps.table
-    on = res.curve_rows()
+    on = T["stage"] == 1
+    if not on.any():  # stopped before the compression: no curve, no angle
+        nan = float("nan")
+        return {"strain": np.zeros(1), "ratio": np.full(1, nan), "peak_ratio": nan, "peak_strain": nan,
+                "sigma1": nan, "phi_deg": nan, "peak_at_end": True, "stopped": res.steps.stopped}
+    start = np.flatnonzero(T["stage"] == 0)[-1]  # the confined state
     strain = np.concatenate([[0.0], T["settlement"][on] / H])
-    s1 = np.concatenate([[SIGMA3], SIGMA3 + T["load"][on] / W])
+    s1 = SIGMA3 + np.concatenate([[T["load"][start]], T["load"][on]]) / W
     ratio = s1 / SIGMA3
     k = int(np.argmax(ratio))
     phi = math.degrees(math.asin((s1[k] - SIGMA3) / (s1[k] + SIGMA3)))
-    if not on.any():  # stopped before the compression: no curve, no angle
-        phi = s1[k] = ratio[k] = float("nan")
+    if res.steps.stopped and k == ratio.size - 1:  # stopped while still rising: no peak, no angle
+        phi = float("nan")
     return {"strain": strain, "ratio": ratio, "peak_ratio": float(ratio[k]), "peak_strain": float(strain[k]),
             "sigma1": float(s1[k]), "phi_deg": phi, "peak_at_end": k == ratio.size - 1, "stopped": res.steps.stopped}
 
@@ -261,7 +279,7 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int
                    "reaction against its movement), contact states, failure mechanism and fields.",
                    "sigma_1 = sigma_3 + reaction / W: the platen's reaction counts what it adds to the confining "
                    "pressure on its particles."] + (["Stopped early: " + "; ".join(stops)] if stops else []),
-            sections=[Section("Set-up", text="Left side ux = 0, bottom uy = 0, rotations free; contacts found "
+            sections=[Section("Set-up", text="Left side ux = 0, bottom fixed (ux = uy = 0), rotations free; contacts found "
                               f"at a gap tolerance of {gr.CONTACT_TOLERANCE} and never added to (small "
                               "displacements); equilibrium of every step to a relative out-of-balance "
                               f"{RTOL if rtol is None else rtol:g}.")],
