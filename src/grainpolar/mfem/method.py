@@ -106,6 +106,7 @@ def solve_mfem(
     solver: str = "auto",
     rtol: float = 1e-10,
     post: bool = True,
+    progress=None,
 ) -> MfemResult:
     """Solve a boundary value problem by MFEM.
 
@@ -139,6 +140,11 @@ def solve_mfem(
         eqn 48/49 residuals).  With ``False`` only the nodal solution, the
         particle movements, the energy and the residual are set, and
         ``relative``, ``forces``, ``stresses`` and ``out_of_balance`` are None.
+    progress : callable, optional
+        ``progress(stage)`` when each stage starts: ``"locate"``,
+        ``"assembly"``, ``"boundary"``, ``"solve"``, ``"movements"`` and
+        (with ``post``) ``"post"`` -- the stages of ``timings``, as
+        :func:`grainpolar.dem.solve_dem` reports its own.  Nothing is printed.
 
     Returns
     -------
@@ -153,6 +159,7 @@ def solve_mfem(
     if mesh.dim != packing.dim:
         msg = f"the mesh is {mesh.dim}D but the packing is {packing.dim}D"
         raise MeshError(msg)
+    stage = progress if progress is not None else (lambda name: None)
     t_start = time.perf_counter()
     timings = {}
     d = packing.dim
@@ -160,6 +167,7 @@ def solve_mfem(
     ndof = nd_full if rotation else d
     M, E = mesh.num_nodes, mesh.num_cells
 
+    stage("locate")
     t0 = time.perf_counter()
     cell, xi = locate(mesh, packing.centres)
     counts = np.bincount(cell, minlength=E)
@@ -173,6 +181,7 @@ def solve_mfem(
     dshape = None if by_moments else mesh.physical_grad(cell, xi)
     timings["locate"] = time.perf_counter() - t0
 
+    stage("assembly")
     t0 = time.perf_counter()
     if by_moments:
         factors = tensor_factors(packing, contacts, springs)
@@ -206,6 +215,7 @@ def solve_mfem(
         K = (T.T @ (Kd.tocsr() @ T)).tocsr()
     timings["assembly"] = time.perf_counter() - t0
 
+    stage("boundary")
     # loads
     t0 = time.perf_counter()
     f = np.zeros(M * ndof)
@@ -254,12 +264,14 @@ def solve_mfem(
         pdofs, pvals = pdofs[keep], pvals[keep]
     timings["boundary"] = time.perf_counter() - t0
 
+    stage("solve")
     t0 = time.perf_counter()
     U, info, residual = _solve_constrained(
         K, pattern, f, (cell, shape), cdofs, cvals, pdofs, pvals, mesh, ndof, d, rotation, solver, rtol
     )
     timings["solve"] = time.perf_counter() - t0
 
+    stage("movements")
     t0 = time.perf_counter()
     Un = U.reshape(M, ndof)
     nodal = np.zeros((M, nd_full))
@@ -290,6 +302,7 @@ def solve_mfem(
         particles_per_element=counts,
     )
     if post:
+        stage("post")
         t0 = time.perf_counter()
         if dshape is None:
             dshape = mesh.physical_grad(cell, xi)

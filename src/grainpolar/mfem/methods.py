@@ -28,9 +28,14 @@ def case_mesh(case, packing) -> Mesh:
 
 
 def mfem_method(rotation: bool):
-    """A case method solving by MFEM with or without rotation."""
+    """A case method solving by MFEM with or without rotation.
 
-    def run(case, packing, contacts):
+    The method takes ``progress`` (``progress(stage)``, see
+    :func:`grainpolar.mfem.method.solve_mfem`): :func:`grainpolar.case.run_case`
+    then reports its stages as ``"solve mfem: assembly"`` and so on.
+    """
+
+    def run(case, packing, contacts, progress=None):
         from .method import solve_mfem
 
         spec = case.spec.mfem
@@ -50,6 +55,7 @@ def mfem_method(rotation: bool):
             support_mode=spec.supports if spec else "nodes",
             solver=case.solver,
             rtol=case.rtol,
+            progress=progress,
         )
 
     return run
