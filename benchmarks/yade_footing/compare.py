@@ -85,7 +85,7 @@ def run_ours(case: str, steps: int, max_iter: int, rtol: float) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
-            res = solve_steps(p, c, P.law(case), P.stages(steps), rtol=rtol, max_iter=max_iter,
+            res = solve_steps(p, c, P.law(case), P.stages(steps), rtol=rtol, max_iter=max_iter, min_contacts=P.MIN_CONTACTS,
                               progress=lambda r: rows.append(r))
         except (GrainpolarError, ArithmeticError, RuntimeError) as exc:  # ours may fail today: report the message
             error = f"{type(exc).__name__}: {exc}"
@@ -110,7 +110,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", nargs="+", default=sorted(P.CASES), choices=sorted(P.CASES))
     ap.add_argument("--steps", type=int, default=None, help="footing steps (default: YADE's increments)")
-    ap.add_argument("--max-iter", type=int, default=30)
+    ap.add_argument("--max-iter", type=int, default=80)
     ap.add_argument("--rtol", type=float, default=1e-8)
     ap.add_argument("--reuse", action="store_true",
                     help="compare the ours_curve_CASE.csv and the 'ours' entries of compare_result.json already here "

@@ -47,7 +47,7 @@ DENSITY, G = 1.0, 10.0
 SIDE_TOLERANCE = 0.05  # diameters, as solve_steps' default
 FOOTING = (0.0, L / 4)  # interval of the footing along x on the top side
 SETTLEMENT = 0.02 * L
-MIN_CONTACTS = 3  # solve_steps' default for a nonlinear law in 2D (d + 1)
+MIN_CONTACTS = 3  # solve_steps' default for a nonlinear law in 2D when YADE ran (d + 1; now d): compare.py passes it
 #: ids (rows of the generated packing) of particles taken out of the problem: after the linear gravity
 #: stage they hang on contacts in tension, and once the law is on (no tension, fixed contacts) they have no
 #: equilibrium and slide off or fall (found by ``footing_yade.py CASE 0``, repeated until none is left)
