@@ -1,0 +1,59 @@
+"""Cost of the stepping DEM on a deposited strip footing: time, memory, solves per step.
+
+python benchmarks/stepping_footing_scale.py N [STEPS] [ROLLING]
+
+A packing of N disks deposited under gravity (``deposited_disks``, width sqrt(N) * 1.2, seed 1),
+springs k_n = 1e5, k_s = 4e4, g_t = 1e3, no tension, friction 0.5, rolling ROLLING (default 0.1);
+gravity (density 1, g = 10) as a linear prestress stage with the law switched on, then a rough
+rigid footing on the top's first eighth pushed down by 2 % of the width in STEPS steps (default
+20).  Prints JSON: particles, contacts, DOFs, steps done, solves (total, per step: mean and
+largest), cuts, detached particles, why it stopped (null: it did not), the seconds of the
+gravity stage and of the footing, seconds per footing step, peak RSS [MB], the final footing load.
+The issue's target: 1e5 disks, 100 steps, under 10 minutes on two cores.
+"""
+import json
+import resource
+import sys
+import time
+import warnings
+
+import numpy as np
+
+import grainpolar as gp
+from grainpolar.boundary import Support
+from grainpolar.generate import deposited_disks
+from grainpolar.laws import ContactLaw
+from grainpolar.stepping import GravityLoad, RigidFooting, Stage, solve_steps
+
+n = int(sys.argv[1])
+steps = int(sys.argv[2]) if len(sys.argv) > 2 else 20
+rolling = float(sys.argv[3]) if len(sys.argv) > 3 else 0.1
+width = 1.2 * np.sqrt(n)
+t0 = time.perf_counter()
+p = deposited_disks(n, width, seed=1)
+c = gp.detect_contacts(p, 0.01)
+t_pack = time.perf_counter() - t0
+sup = [Support({"ux": 0.0, "uy": 0.0, "rot": 0.0}, side="bottom"), Support({"ux": 0.0, "rot": 0.0}, side="left"),
+       Support({"ux": 0.0}, side="right")]
+stages = [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=sup, law="linear", release=1),
+          Stage(steps, supports=sup, footing=RigidFooting(0.02 * width, side="top", start=0, stop=width / 8))]
+warnings.simplefilter("ignore")
+t0 = time.perf_counter()
+res = solve_steps(p, c, ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=rolling), stages,
+                  rtol=1e-8)
+total = time.perf_counter() - t0
+T = res.table
+on = T["stage"] == 1
+sec = T["seconds"]
+print(json.dumps({
+    "particles": int(p.n), "contacts": int(c.n), "dofs": int(3 * p.n), "footing_steps_asked": steps,
+    "steps_done": int(on.sum()), "solves": int(T["iterations"].sum()),
+    "solves_per_footing_step_mean": float(T["iterations"][on].mean()) if on.any() else None,
+    "solves_per_footing_step_max": int(T["iterations"][on].max()) if on.any() else None,
+    "cuts": int(T["cuts"].sum()), "detached": int(res.detached.size), "stopped": res.stopped,
+    "seconds_packing_and_contacts": round(t_pack, 2), "seconds_gravity": round(float(sec[~on].sum()), 2),
+    "seconds_footing": round(float(sec[on].sum()), 2), "seconds_total": round(total, 2),
+    "seconds_per_footing_step": round(float(sec[on].mean()), 3) if on.any() else None,
+    "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+    "final_load": float(T["load"][-1]) if len(T) else None,
+}, indent=1))
