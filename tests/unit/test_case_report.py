@@ -252,10 +252,69 @@ def test_out_of_balance_cells_sum_to_the_particle_total(out2d, monkeypatch):
     data = ReportData.load(out2d)
     monkeypatch.setattr(F, "DISK_LIMIT", 10)  # force the binned drawing
     (fig,) = F.fig_out_of_balance(data)
-    held = F._supported(data)
-    total = data.results["mfem"].out_of_balance[~held, :2].sum(axis=0)
+    total = _free_out_of_balance(data, "mfem").sum(axis=0)
     np.testing.assert_allclose(fig.data["sums"]["MFEM"].sum(axis=(0, 1)), total, atol=1e-9)
     F._plt().close(fig.fig)
+
+
+def _free_out_of_balance(data, method):
+    """CASE_2D's supports written out: ux held on left, right and bottom, uy on the bottom."""
+    from grainpolar.boundary import side_particles
+
+    p, tol = data.packing, data.side_tolerance
+    f = data.results[method].out_of_balance[:, :2].copy()
+    for side in ("left", "right", "bottom"):
+        f[side_particles(p, side, tol), 0] = 0.0
+    f[side_particles(p, "bottom", tol), 1] = 0.0
+    return f
+
+
+def test_out_of_balance_leaves_out_only_the_held_components(out2d):
+    """A particle on the left wall (ux held) shows its free |f_y|, not a blank; one on the base (ux, uy held)
+    is blank.  The map blanked every supported particle: a 3D section on a symmetry plane (uz held) was
+    all grey."""
+    from grainpolar.boundary import side_particles
+
+    data = ReportData.load(out2d)
+    (fig,) = F.fig_out_of_balance(data)
+    F._plt().close(fig.fig)
+    shown = fig.data["values"]["MFEM"]
+    p = data.packing
+    bottom = side_particles(p, "bottom", data.side_tolerance)
+    wall = np.setdiff1d(side_particles(p, "left", data.side_tolerance), bottom)
+    assert wall.size and np.all(np.isnan(shown[bottom]))
+    oob = data.results["mfem"].out_of_balance
+    np.testing.assert_allclose(shown[wall], np.abs(oob[wall, 1]), rtol=1e-12)
+    free = np.setdiff1d(np.arange(p.n), np.r_[bottom, side_particles(p, "left", data.side_tolerance),
+                                              side_particles(p, "right", data.side_tolerance)])
+    np.testing.assert_allclose(shown[free], np.linalg.norm(oob[free, :2], axis=1), rtol=1e-12)
+    np.testing.assert_allclose(np.nan_to_num(shown), np.linalg.norm(_free_out_of_balance(data, "mfem"), axis=1),
+                               rtol=1e-12)
+
+
+def test_out_of_balance_of_a_3d_symmetry_section_is_not_blank(out3d):
+    data = ReportData.load(out3d)
+    (fig,) = F.fig_out_of_balance(data)
+    F._plt().close(fig.fig)
+    shown = fig.data["values"]["MFEM"]
+    assert np.mean(np.isfinite(shown)) > 0.5  # the section's particles hold uz only: their x, y forces show
+
+
+def test_panels_right_of_the_first_have_no_y_label_and_the_arrow_key_stays_in_the_figure(out2d):
+    data = ReportData.load(out2d)
+    (fig,) = F.fig_displacements(data)
+    figs = [fig] + F.fig_fields(data)[:1]
+    try:
+        for f in figs:
+            panels = [ax for ax in f.fig.axes if ax.get_label() != "<colorbar>"][:2]
+            assert panels[0].get_ylabel().startswith("y [") and panels[1].get_ylabel() == ""
+        key = next(a for a in fig.fig.axes[0].artists if type(a).__name__ == "QuiverKey")
+        fig.fig.canvas.draw()
+        arrow = key.vector.get_window_extent()
+        assert arrow.x0 >= 0.0 and arrow.x1 <= fig.fig.bbox.width
+    finally:
+        for f in figs:
+            F._plt().close(f.fig)
 
 
 def test_strip_load_closed_form_at_chosen_points():
@@ -340,7 +399,7 @@ def test_field_captions_name_their_field_whole(out2d):
 
 
 def test_force_chains_of_a_large_packing_zoom_on_the_load(out2d, monkeypatch):
-    """Beyond CHAIN_LIMIT contacts the figure shows a window under the load's start holding about
+    """Beyond CHAIN_LIMIT contacts the figure shows a window at the loaded surface holding about
     that many contacts (a whole large packing draws as a blur), and says so."""
     import matplotlib.pyplot as plt
 
@@ -354,4 +413,7 @@ def test_force_chains_of_a_large_packing_zoom_on_the_load(out2d, monkeypatch):
     x0, y0, x1, y1 = data.packing.extent
     side = np.sqrt(0.25 * (x1 - x0) * (y1 - y0))  # a quarter of the contacts: a window of a quarter of the area
     assert np.ptp(xy[:, 0]) <= side and np.ptp(xy[:, 1]) <= side
-    assert xy[:, 0].min() <= x0 + 0.1 * side and xy[:, 1].max() >= y1 - 0.1 * side  # under the load's start
+    assert xy[:, 1].max() >= y1 - 0.1 * side  # at the loaded surface
+    # the load (to x = 1.5) is wider than the window: the window straddles its edge, loaded and unloaded
+    # contacts side by side (from the load's start it showed only the uniformly loaded chains of the 1e5 run)
+    assert xy[:, 0].min() < 1.5 < xy[:, 0].max() and "around the load's edge" in fig.caption

@@ -248,7 +248,8 @@ def _frame(ax, view, length):
     ax.set_ylim(y0 - m, y1 + m)
     ax.set_aspect("equal")
     ax.set_xlabel(f"{view.axes[0]} [{length}]")
-    ax.set_ylabel(f"{view.axes[1]} [{length}]")
+    # panels right of the first share its y axis: their label would sit in the gap between panels
+    ax.set_ylabel("" if getattr(ax, "_gp_inner", False) else f"{view.axes[1]} [{length}]")
 
 
 def draw_values(ax, view, values, scale, length):
@@ -294,6 +295,7 @@ def _panels(n, view, extra_w=1.4, height=3.6):
         axes.append(ax)
     for ax in axes[1:]:
         ax.tick_params(labelleft=False)
+        ax._gp_inner = True  # _frame leaves its y label out
     fig._gp_cbar = ((left + n * pw + (n - 1) * gap + 0.25) / W, bottom / H, 0.18 / W, height / H)
     return fig, axes
 
@@ -375,7 +377,9 @@ def fig_displacements(data) -> list[Figure]:
         ax.set_title(f"{title}\nmax {float(np.max(np.hypot(U, V))) if len(U) else 0.0:.3g} {data.length}",
                      fontsize="medium")
         keyed = q if keyed is None else keyed
-    axes[0].quiverkey(keyed, 0.01, 0.03, ref, f"{ref:g} {data.length} (arrows drawn ×{scale:g})", labelpos="E",
+    # the key arrow is centred on X: under the first panel's left edge it stays inside the figure
+    x_key = axes[0].get_position().x0
+    axes[0].quiverkey(keyed, x_key, 0.03, ref, f"{ref:g} {data.length} (arrows drawn ×{scale:g})", labelpos="E",
                       coordinates="figure", fontproperties={"size": "small"})
     how = (f"mean movement of the particles in each of {g.shape[0]} x {g.shape[1]} cells" if g is not None
            else "one arrow per particle")
@@ -407,12 +411,31 @@ def fig_differences(data) -> list[Figure]:
     return out
 
 
-def _supported(data) -> np.ndarray:
+def _held_translations(data) -> np.ndarray:
+    """Which translations of each particle a support holds (N, d): those components carry reactions."""
     p = data.packing
-    mask = np.zeros(p.n, bool)
+    held = np.zeros((p.n, p.dim), bool)
     for s in data.support_objects():
-        mask[s.rows(p, data.side_tolerance)] = True
-    return mask
+        cols = [k for k in range(p.dim) if f"u{_AX[k]}" in s.values]
+        if cols:
+            held[np.ix_(np.asarray(s.rows(p, data.side_tolerance), dtype=np.int64), cols)] = True
+    return held
+
+
+def free_out_of_balance(data, result, rows) -> np.ndarray:
+    """The out-of-balance force of ``rows`` less its held components (K, d).
+
+    A held translation's component is the support's reaction, not an
+    error of the solution: it is set to 0; a particle with every
+    translation held is NaN (left blank).  A particle held only across the
+    section plane of a 3D figure (e.g. ``uz`` on a symmetry plane) keeps
+    its in-plane components.
+    """
+    held = _held_translations(data)[rows]
+    f = np.array(result.out_of_balance[rows][:, : data.packing.dim], dtype=float)
+    f[held] = 0.0
+    f[held.all(axis=1)] = np.nan
+    return f
 
 
 def fig_out_of_balance(data) -> list[Figure]:
@@ -422,11 +445,9 @@ def fig_out_of_balance(data) -> list[Figure]:
         return []
     p = data.packing
     view = plane_view(data)
-    held = _supported(data)[view.rows]
     panels, sums = {}, {}
     for k in mfem:
-        f = data.results[k].out_of_balance[view.rows][:, : p.dim].copy()
-        f[held] = np.nan
+        f = free_out_of_balance(data, data.results[k], view.rows)
         if view.disks:
             panels[method_label(k)] = np.linalg.norm(f, axis=1)
         else:
@@ -438,7 +459,8 @@ def fig_out_of_balance(data) -> list[Figure]:
     if view.disks:
         return [comparison(data, view, panels, "out-of-balance force |f|", unit, "out_of_balance",
                            "Out-of-balance force of each particle in the MFEM solutions (the DEM's is zero to "
-                           "round-off); supported particles, which carry reactions, left blank", diverging=False)]
+                           "round-off), less its components along held DOFs (the support reactions); particles "
+                           "with every translation held left blank", diverging=False)]
     scale = color_scale(list(panels.values()), diverging=False)
     fig, axes = _panels(len(panels), view)
     from matplotlib.colors import Normalize
@@ -454,7 +476,8 @@ def fig_out_of_balance(data) -> list[Figure]:
         ax.set_title(title, fontsize="medium")
     _colorbar(fig, m, axes, f"out-of-balance force per cell |Σf| [{unit}]")
     return [Figure("out_of_balance", fig, "Out-of-balance force of the MFEM solutions: the vector sum over the "
-                   f"particles in each of {g.shape[0]} x {g.shape[1]} cells (supported particles left out).",
+                   f"particles in each of {g.shape[0]} x {g.shape[1]} cells, less the components along held DOFs "
+                   "(the support reactions).",
                    {"scale": scale, "panels": panels, "sums": sums})]
 
 
@@ -480,7 +503,8 @@ def fig_force_chains(data) -> list[Figure]:
     if idx.size > CHAIN_LIMIT and geo is not None:
         # a window under the load holding about CHAIN_LIMIT / 4 contacts: a whole large packing is a blur
         view, idx = _chain_window(view, geo, p.centres, c, idx)
-        note = f" Zoomed on the loaded region: {idx.size} of the packing's {int(keep.sum())} contacts."
+        note = (f" Zoomed on the loaded region around the load's edge: {idx.size} of the packing's "
+                f"{int(keep.sum())} contacts.")
     if idx.size > CHAIN_LIMIT:
         idx = idx[np.argsort(-np.abs(fn[idx]))[:CHAIN_LIMIT]]
         note += f" The {CHAIN_LIMIT} largest of {int(keep.sum())} contacts are drawn."
@@ -490,7 +514,8 @@ def fig_force_chains(data) -> list[Figure]:
     top = top if top > 0 else 1.0
     span = max(view.extent[2] - view.extent[0], view.extent[3] - view.extent[1])
     dmean = 2.0 * float(p.radii.mean())
-    wmax = float(np.clip(3.0 * 400.0 * dmean / span, 0.4, 4.0))  # points: thinner lines for denser packings
+    # points: the widest line 0.4 of a drawn diameter (the panel is 5.5 in = 396 pt), so parallel chains stay apart
+    wmax = float(np.clip(0.4 * 396.0 * dmean / span, 0.4, 4.0))
     widths = wmax * np.abs(fn[idx]) / top
     colors = np.where(fn[idx] < 0, "0.15", "tab:red")
     fig, axes = _panels(1, view, extra_w=0.3, height=5.5)
@@ -520,6 +545,8 @@ def _chain_window(view, geo: LoadGeometry, centres: np.ndarray, contacts, idx: n
     t, a = geo.tang[0], geo.axis
     w_lo, w_hi = lo.copy(), hi.copy()
     start = float(np.clip(geo.interval[0] - 0.25 * side, lo[t], max(lo[t], hi[t] - side)))
+    if geo.edge > start + 0.75 * side:  # a wide load: a window from its start shows uniform chains; show its edge
+        start = float(np.clip(geo.edge - 0.5 * side, lo[t], max(lo[t], hi[t] - side)))
     w_lo[t], w_hi[t] = start, min(hi[t], start + side)
     if geo.sign > 0:
         w_lo[a], w_hi[a] = max(lo[a], geo.face - side), geo.face
