@@ -42,7 +42,7 @@ ASPECT = 2.0  # height / width
 #: size and path of the full and quick versions: disks, axial strain at the end, steps of the compression
 FULL = {"n": 1200, "strain": 0.03, "steps": 30}
 QUICK = {"n": 200, "strain": 0.02, "steps": 10}
-RTOL = 1e-6
+RTOL = 1e-5
 MAX_ITER = 40
 
 #: The steps ``run`` reports to ``progress``.

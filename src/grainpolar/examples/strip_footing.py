@@ -46,9 +46,9 @@ __all__ = ["SEED", "FULL", "QUICK", "STEPS", "case_text", "footing_case", "make_
 
 SEED = 5
 #: disks, half-width of the box, footing half-width B/2, settlement / B at the end, steps of the footing stage
-FULL = {"n": 5000, "width": 80.0, "half_width": 6.0, "settlement": 0.04, "steps": 30}
-QUICK = {"n": 300, "width": 20.0, "half_width": 2.5, "settlement": 0.04, "steps": 15}
-RTOL = 1e-6
+FULL = {"n": 5000, "width": 80.0, "half_width": 6.0, "settlement": 0.15, "steps": 40}
+QUICK = {"n": 300, "width": 20.0, "half_width": 2.5, "settlement": 0.15, "steps": 30}
+RTOL = 1e-5
 MAX_ITER = 40
 
 #: The steps ``run`` reports to ``progress``.
