@@ -33,8 +33,18 @@ import numpy as np
 
 from . import granular as gr
 
-__all__ = ["SEED", "FULL", "QUICK", "STEPS", "case_text", "make_packing", "biaxial_case", "stress_strain", "run",
-           "read_result"]
+__all__ = [
+    "FULL",
+    "QUICK",
+    "SEED",
+    "STEPS",
+    "biaxial_case",
+    "case_text",
+    "make_packing",
+    "read_result",
+    "run",
+    "stress_strain",
+]
 
 SEED = 11
 SIGMA3 = 100.0  # confining pressure [force/length]
@@ -182,8 +192,8 @@ def _figure(fig_dir: Path, curves: dict) -> list:
     ax.set_title(f"Biaxial compression, sigma_3 = {SIGMA3:g}", fontsize="medium")
     paths = save_figure(fig, fig_dir / "stress_strain")
     plt.close(fig)
-    return [(paths, "Stress ratio sigma_1 / sigma_3 against the axial strain, one point per converged step, both "
-             "laws; the star marks the peak.")]
+    return [(paths, ("Stress ratio sigma_1 / sigma_3 against the axial strain, one point per converged step, both "
+             "laws; the star marks the peak."))]
 
 
 def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int | None = None,
@@ -222,8 +232,8 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int
         ``out_dir`` cannot take the results (exists and is not empty without
         ``force``, or its parent is a file).
     """
-    from ..output import check_output_dir, staged_folder
     from ..io import write_packing
+    from ..output import check_output_dir, staged_folder
     from ..report.document import Section, packing_statistics, write_report
 
     version = dict(QUICK if quick else FULL)
@@ -277,8 +287,8 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int
             notes=["Each law's folder (" + ", ".join(f"`{lb}/`" for lb in chosen) + ") is the output of "
                    "`grainpolar run` on its case file (`cases/`): steps, contacts, load-settlement curve (platen "
                    "reaction against its movement), contact states, failure mechanism and fields.",
-                   "sigma_1 = sigma_3 + reaction / W: the platen's reaction counts what it adds to the confining "
-                   "pressure on its particles."] + (["Stopped early: " + "; ".join(stops)] if stops else []),
+                   ("sigma_1 = sigma_3 + reaction / W: the platen's reaction counts what it adds to the confining "
+                   "pressure on its particles.")] + (["Stopped early: " + "; ".join(stops)] if stops else []),
             sections=[Section("Set-up", text="Left side ux = 0, bottom fixed (ux = uy = 0), rotations free; contacts found "
                               f"at a gap tolerance of {gr.CONTACT_TOLERANCE} and never added to (small "
                               "displacements); equilibrium of every step to a relative out-of-balance "

@@ -21,8 +21,25 @@ import math
 
 import numpy as np
 
-__all__ = ["RADII", "KN", "KS", "GT", "FRICTION", "LAWS", "DENSITY", "G", "CONTACT_TOLERANCE", "SIDE_TOLERANCE",
-           "deposited_sample", "width_for", "bulk_solid_fraction", "chosen_laws", "law_tables", "run_law_case", "json_ready"]
+__all__ = [
+    "CONTACT_TOLERANCE",
+    "DENSITY",
+    "FRICTION",
+    "GT",
+    "KN",
+    "KS",
+    "LAWS",
+    "RADII",
+    "SIDE_TOLERANCE",
+    "G",
+    "bulk_solid_fraction",
+    "chosen_laws",
+    "deposited_sample",
+    "json_ready",
+    "law_tables",
+    "run_law_case",
+    "width_for",
+]
 
 RADII = (0.4, 0.6)
 KN, KS, GT = 1e5, 4e4, 1e3

@@ -41,8 +41,18 @@ import numpy as np
 from . import biaxial as bx
 from . import granular as gr
 
-__all__ = ["SEED", "FULL", "QUICK", "STEPS", "case_text", "footing_case", "make_packing", "n_gamma_classical",
-           "bearing", "run"]
+__all__ = [
+    "FULL",
+    "QUICK",
+    "SEED",
+    "STEPS",
+    "bearing",
+    "case_text",
+    "footing_case",
+    "make_packing",
+    "n_gamma_classical",
+    "run",
+]
 
 SEED = 5
 #: disks, half-width of the box, footing half-width B/2, settlement / B at the end, steps of the footing stage
@@ -181,10 +191,10 @@ def _figure(fig_dir: Path, curves: dict, classical: dict) -> list:
     ax.set_title("Strip footing: bearing pressure against settlement", fontsize="medium")
     paths = save_figure(fig, fig_dir / "footing_curves")
     plt.close(fig)
-    return [(paths, "Bearing pressure q (the half model's reaction over B/2) as 2 q / (gamma B) against settlement / B "
+    return [(paths, ("Bearing pressure q (the half model's reaction over B/2) as 2 q / (gamma B) against settlement / B "
              "for both laws, one point per converged step; the stars mark the peaks (N_gamma), the dashed and dotted "
              "lines the classical N_gamma of Vesic (1973) and Meyerhof (1963) for the friction angle of the biaxial "
-             "test of the same law.")]
+             "test of the same law."))]
 
 
 def _law_figures(tmp: Path, label: str) -> list:
@@ -334,10 +344,10 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
             packing=packing_statistics(packing), figures=figures,
             timings={k: round(v, 2) for k, v in seconds.items()},
             notes=[f"Friction angles from {source}.",
-                   "N_q = exp(pi tan phi) tan^2(45 deg + phi/2); Vesic (1973): N_gamma = 2 (N_q + 1) tan phi; "
-                   "Meyerhof (1963): N_gamma = (N_q - 1) tan(1.4 phi).",
-                   "The contact-state map and rotation field are those of the last converged step; they are the "
-                   "peak's where the peak is the last step (final / peak load = 1).",
+                   ("N_q = exp(pi tan phi) tan^2(45 deg + phi/2); Vesic (1973): N_gamma = 2 (N_q + 1) tan phi; "
+                   "Meyerhof (1963): N_gamma = (N_q - 1) tan(1.4 phi)."),
+                   ("The contact-state map and rotation field are those of the last converged step; they are the "
+                   "peak's where the peak is the last step (final / peak load = 1)."),
                    "Each law's folder (" + ", ".join(f"`{lb}/`" for lb in chosen) + ") is the output of "
                    "`grainpolar run` on its case file (`cases/`)."] + (["Stopped early: " + "; ".join(stops)]
                                                                        if stops else []),
