@@ -1,10 +1,17 @@
-"""Reproduces issue 13's stall: gravity then a rigid footing on a random_disks packing.
+"""Gravity then a rigid footing on a random_disks packing: where the stepping DEM stops on a loose packing.
 
 python benchmarks/stepping_gravity_stall.py CASE N [TANGENT_FLOOR] [MAX_ITER] [PRESTRESS] [FOOTING_STEPS]
 PRESTRESS: 1 solves the gravity stage with the linear law (Stage(law="linear")), then switches the law on;
-0 (default) reproduces the stall.
+0 (default) starts the law from the stress-free state.
 CASE: a (tension=False), b (tension=False, friction 0.5), c (friction 0.5, rolling 0.1),
 d (all three), l (linear law, the baseline that converges). Prints step, stage, iterations, cuts, residual, sliding, open, rolling, load.
+
+Measured (17 Dec, merit iteration, N = 400, MAX_ITER 80, 4 footing steps): with PRESTRESS = 1, case d
+detaches 4 particles (1 %) that have no equilibrium once contacts open (random_disks packings are not
+deposited: some particles hang on tension contacts), and a fifth runaway is a limit point at the switch-on;
+with PRESTRESS = 0, the first step from the stress-free state does not converge (every limit is
+proportional to a normal force that starts at zero).  Deposited packings (generate.deposited_disks) and
+lattices run through (benchmarks/stepping_iterations.py, benchmarks/stepping_footing_scale.py).
 """
 import sys, time, warnings
 import numpy as np
