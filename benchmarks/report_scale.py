@@ -23,6 +23,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -61,6 +64,12 @@ order = 2
 """
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and its finished children (the forked figure workers)."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def one(n: int, root: Path) -> dict:
     from packings import hex_packing
 
@@ -76,11 +85,12 @@ def one(n: int, root: Path) -> dict:
     e = p.extent
     m = max(2, int(round((p.n / 400) ** 0.5)))
     (folder / "case.toml").write_text(CASE.format(n=p.n, a=e[0], b=e[0] + 0.25 * (e[2] - e[0]), m=min(m, 60)))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu()
     res = run_case(load_case(folder / "case.toml"))
-    solve = time.perf_counter() - t0
+    solve, solve_cpu = time.perf_counter() - t0, _cpu() - c0
     out = folder / "out"
     out.mkdir(exist_ok=True)
+    c0 = _cpu()
     t0 = time.perf_counter()
     data = ReportData.from_case_result(res)
     data.save(out / DATA_FILE)
@@ -88,9 +98,11 @@ def one(n: int, root: Path) -> dict:
     info = write_case_report(out, data)
     sec = info["seconds"] | {"data": data_s}
     total = sum(sec.values())
+    report_cpu = _cpu() - c0
     row = {"n": p.n, "contacts": res.contacts.n, "solve_s": solve, "report_s": sec, "report_total_s": total,
-           "report_over_solve": total / solve, "html_MB": (out / "report.html").stat().st_size / 1e6,
-           "figures": len(info["figures"])}
+           "report_over_solve": total / solve, "solve_cpu_s": solve_cpu, "report_cpu_s": report_cpu,
+           "report_over_solve_cpu": report_cpu / solve_cpu, "load_average": os.getloadavg()[0],
+           "html_MB": (out / "report.html").stat().st_size / 1e6, "figures": len(info["figures"])}
     print(json.dumps(row), flush=True)
     return row
 
@@ -99,8 +111,17 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("n", type=int, nargs="+")
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--repeat", type=int, default=1, help="runs of each size; the median row is printed last")
     args = ap.parse_args(argv)
-    rows = [one(n, args.out) for n in args.n]
+    rows = []
+    for n in args.n:
+        runs = [one(n, args.out) for _ in range(max(1, args.repeat))]
+        if len(runs) > 1:
+            med = {k: statistics.median(r[k] for r in runs) for k in
+                   ("solve_s", "report_total_s", "report_over_solve", "solve_cpu_s", "report_cpu_s",
+                    "report_over_solve_cpu", "load_average")}
+            print(json.dumps({"n": runs[0]["n"], "median_of": len(runs)} | med), flush=True)
+        rows += runs
     (args.out / "report_scale.json").write_text(json.dumps(rows, indent=1))
     return 0
 

@@ -245,14 +245,13 @@ def write_results(case_result, out_dir=None, force: bool = False, report: bool =
 def _write_report(tmp: Path, case_result, step, n_steps: int) -> None:
     """The report data, ParaView files, figures and report of :func:`write_results` (``report=True``)."""
     from .report.case import write_case_report
-    from .report.data import DATA_FILE, ReportData
+    from .report.data import ReportData
 
     first = 1
     step(first)
     data = ReportData.from_case_result(case_result)
-    data.save(tmp / DATA_FILE)
 
     def sub(label, index, total):  # ParaView, then one step per figure builder, then the document
         step(min(first + 1 + index, n_steps - 1))
 
-    write_case_report(tmp, data, progress=sub)
+    write_case_report(tmp, data, progress=sub, save_data=True)  # DATA_FILE written beside the figure drawing

@@ -417,3 +417,17 @@ def test_force_chains_of_a_large_packing_zoom_on_the_load(out2d, monkeypatch):
     # the load (to x = 1.5) is wider than the window: the window straddles its edge, loaded and unloaded
     # contacts side by side (from the load's start it showed only the uniformly loaded chains of the 1e5 run)
     assert xy[:, 0].min() < 1.5 < xy[:, 0].max() and "around the load's edge" in fig.caption
+
+
+def test_report_writes_its_data_and_paraview_files_while_the_figures_are_drawn(out2d, tmp_path):
+    """write_case_report(save_data=True) writes report_data.npz itself, beside the forked figure workers,
+    and the report names it; the data read back is the data drawn."""
+    from grainpolar.report.case import write_case_report
+
+    data = ReportData.load(out2d)
+    info = write_case_report(tmp_path, data, formats=("png",), save_data=True)
+    again = ReportData.load(tmp_path)
+    assert np.array_equal(again.results["mfem"].movements, data.results["mfem"].movements)
+    assert set(info["seconds"]) == {"save data", "paraview", "figures", "report"}
+    assert (tmp_path / "paraview" / "results.pvd").is_file() and len(info["figures"]) == len(FIGS_2D)
+    assert "report_data.npz (what `grainpolar report` redraws" in (tmp_path / "report.md").read_text()

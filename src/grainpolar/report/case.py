@@ -27,8 +27,8 @@ import numpy as np
 from .data import DATA_FILE, ReportData
 from .document import Section, collect_versions, write_report
 
-__all__ = ["write_case_report", "render_folder", "draw_figures", "write_document", "write_paraview", "report_tables",
-           "FIGURE_FORMATS"]
+__all__ = ["write_case_report", "render_folder", "draw_figures", "start_figures", "FigureJob", "write_document",
+           "write_paraview", "report_tables", "FIGURE_FORMATS"]
 
 FIGURE_FORMATS = ("png", "svg")
 _DPI = 100
@@ -146,6 +146,48 @@ def draw_figures(fig_dir, data: ReportData, *, progress=None, formats=FIGURE_FOR
     list of (list of Path, str)
         Each figure's files (one per format) and caption, in report order.
     """
+    job = start_figures(fig_dir, data, formats=formats, workers=workers, builders=builders)
+    return job.collect(progress=progress, first=first, total=total)
+
+
+class FigureJob:
+    """Figures being drawn by forked workers (:func:`start_figures`); :meth:`collect` waits for them.
+
+    Between the start and :meth:`collect` the calling process is free: the
+    report writes the ParaView files and ``report_data.npz`` meanwhile (disk
+    writes beside the workers' drawing).
+    """
+
+    def __init__(self, fig_dir, data, formats, builders, pool=None, jobs=None):
+        self.fig_dir, self.data, self.formats, self.builders = fig_dir, data, formats, builders
+        self._pool, self._jobs = pool, jobs
+
+    def collect(self, progress=None, first: int = 0, total: int | None = None) -> list:
+        """Wait for (or, without workers, draw) every figure; ``progress(label, first + k, total)`` per builder."""
+        n = len(self.builders)
+        total = n if total is None else total
+        out = []
+        try:
+            for k in range(n):
+                _step(progress, _label(self.builders[k]), first + k, total)
+                if self._jobs is None:
+                    out.append(_draw_builder(self.builders[k], self.fig_dir, self.data, self.formats))
+                else:
+                    out.append(self._jobs[k].result())
+        finally:
+            self.close()
+        return [entry for part in out for entry in part]
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+            _FORKED.clear()
+
+
+def start_figures(fig_dir, data: ReportData, *, formats=FIGURE_FORMATS, workers: int | None = None,
+                  builders=None) -> FigureJob:
+    """Start drawing the figures in forked workers and return at once (see :func:`draw_figures`)."""
     import multiprocessing as mp
     import os
     from concurrent.futures import ProcessPoolExecutor
@@ -155,31 +197,24 @@ def draw_figures(fig_dir, data: ReportData, *, progress=None, formats=FIGURE_FOR
     fig_dir = Path(fig_dir)
     fig_dir.mkdir(parents=True, exist_ok=True)
     builders = list(FIGURES if builders is None else builders)
-    total = len(builders) if total is None else total
     n = len(builders)
     if n == 0:
-        return []
+        return FigureJob(fig_dir, data, formats, builders)
     workers = min(n, os.cpu_count() or 1) if workers is None else max(1, min(workers, n))
-    if workers == 1 or "fork" not in mp.get_all_start_methods():
-        out = []
-        for k in range(n):
-            _step(progress, _label(builders[k]), first + k, total)
-            out += _draw_builder(builders[k], fig_dir, data, formats)
-        return out
+    if workers == 1 or "fork" not in mp.get_all_start_methods() or _FORKED:
+        return FigureJob(fig_dir, data, formats, builders)  # drawn here, in collect
     # the children read it, nothing is pickled
     _FORKED.update(data=data, fig_dir=fig_dir, formats=formats, builders=builders)
+    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"))
     try:
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
-            # the builder of most figures first, so that the others fill the remaining workers
-            order = sorted(range(n), key=lambda k: getattr(builders[k], "__name__", "") not in _HEAVY)
-            jobs = {k: pool.submit(_draw_forked, k) for k in order}
-            for k in range(n):
-                _step(progress, _label(builders[k]), first + k, total)
-                jobs[k].result()
-            results = [jobs[k].result() for k in range(n)]
-    finally:
+        # the builder of most figures first, so that the others fill the remaining workers
+        order = sorted(range(n), key=lambda k: getattr(builders[k], "__name__", "") not in _HEAVY)
+        jobs = {k: pool.submit(_draw_forked, k) for k in order}
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
         _FORKED.clear()
-    return [entry for part in results for entry in part]
+        raise
+    return FigureJob(fig_dir, data, formats, builders, pool, jobs)
 
 
 _FORKED: dict = {}
@@ -238,7 +273,7 @@ def write_document(out_dir, data: ReportData, figures, *, title=None, summary=No
 
 def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: bool = True, formats=FIGURE_FORMATS,
                       title: str | None = None, summary: str | None = None, findings=(), sections=(),
-                      extra_figures=(), notes=(), tables=None, figure_builders=()) -> dict:
+                      extra_figures=(), notes=(), tables=None, figure_builders=(), save_data: bool = False) -> dict:
     """Draw every figure of a case and write the report (and the ParaView files) into ``out_dir``.
 
     Parameters
@@ -267,6 +302,12 @@ def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: boo
         An example's own figure builders, ``builder(data)`` returning a list
         of :class:`grainpolar.report.figures.Figure`; drawn with the case
         figures in the same forked workers, and placed before them.
+    save_data : bool
+        Also write ``report_data.npz`` (what ``grainpolar report`` redraws from).
+
+    The figures are drawn by forked workers while this process writes the
+    ParaView files and the report data (at a million disks about 1.2 GB
+    of disk writes beside the drawing).
 
     Returns
     -------
@@ -281,14 +322,24 @@ def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: boo
     builders = list(figure_builders) + list(FIGURES)
     total = len(builders) + 2 + (1 if paraview else 0)
     pv = []
-    if paraview:
-        t0 = time.perf_counter()
-        pv = write_paraview(out_dir, data, progress=None if progress is None else
-                            (lambda lab, i, n: progress(lab, 0, total)))
-        seconds["paraview"] = time.perf_counter() - t0
+    job = start_figures(out_dir / "figures", data, formats=formats, builders=builders)
+    try:
+        if save_data:
+            t0 = time.perf_counter()
+            data.save(out_dir / DATA_FILE)
+            seconds["save data"] = time.perf_counter() - t0
+        if paraview:
+            t0 = time.perf_counter()
+            pv = write_paraview(out_dir, data, progress=None if progress is None else
+                                (lambda lab, i, n: progress(lab, 0, total)))
+            seconds["paraview"] = time.perf_counter() - t0
+    except BaseException:
+        job.close()
+        raise
     t0 = time.perf_counter()
-    figures = draw_figures(out_dir / "figures", data, progress=progress, formats=formats, first=int(paraview),
-                           total=total, builders=builders)
+    figures = job.collect(progress=progress, first=int(paraview), total=total)
+    # the figures' wall time beyond the writes done meanwhile (all of it when drawn here, in collect):
+    # the stages add up to the report's wall time
     seconds["figures"] = time.perf_counter() - t0
     _step(progress, "report", total - 1, total)
     t0 = time.perf_counter()

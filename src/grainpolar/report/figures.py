@@ -439,11 +439,10 @@ def free_out_of_balance(data, result, rows) -> np.ndarray:
 
 
 def fig_out_of_balance(data) -> list[Figure]:
-    """The out-of-balance force of each MFEM solution (supported particles left out)."""
+    """The out-of-balance force of each MFEM solution, less the held components (:func:`free_out_of_balance`)."""
     mfem = [k for k, m in data.results.items() if m.mesh is not None]
     if not mfem:
         return []
-    p = data.packing
     view = plane_view(data)
     panels, sums = {}, {}
     for k in mfem:
