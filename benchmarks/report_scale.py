@@ -76,7 +76,7 @@ def one(n: int, root: Path) -> dict:
     from grainpolar.case import load_case, run_case
     from grainpolar.io import write_packing
     from grainpolar.report.case import write_case_report
-    from grainpolar.report.data import DATA_FILE, ReportData
+    from grainpolar.report.data import ReportData
 
     folder = root / f"n{n}"
     folder.mkdir(parents=True, exist_ok=True)
@@ -93,9 +93,8 @@ def one(n: int, root: Path) -> dict:
     c0 = _cpu()
     t0 = time.perf_counter()
     data = ReportData.from_case_result(res)
-    data.save(out / DATA_FILE)
     data_s = time.perf_counter() - t0
-    info = write_case_report(out, data)
+    info = write_case_report(out, data, save_data=True)  # as grainpolar run: the npz written beside the figures
     sec = info["seconds"] | {"data": data_s}
     total = sum(sec.values())
     report_cpu = _cpu() - c0

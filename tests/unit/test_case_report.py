@@ -431,3 +431,22 @@ def test_report_writes_its_data_and_paraview_files_while_the_figures_are_drawn(o
     assert set(info["seconds"]) == {"save data", "paraview", "figures", "report"}
     assert (tmp_path / "paraview" / "results.pvd").is_file() and len(info["figures"]) == len(FIGS_2D)
     assert "report_data.npz (what `grainpolar report` redraws" in (tmp_path / "report.md").read_text()
+
+
+def test_line_figures_are_laid_out_by_hand_and_keep_every_label_inside(out2d):
+    """settlement_profile and stress_depth have fixed margins (constrained layout took a third to a half of
+    their drawing time); every axis with its titles, labels and legend stays inside the figure."""
+    data = ReportData.load(out2d)
+    figs = F.fig_settlement_profile(data) + F.fig_stress_depth(data)
+    try:
+        for f in figs:
+            assert f.fig.get_layout_engine() is None
+            f.fig.canvas.draw()
+            r = f.fig.canvas.get_renderer()
+            W, H = f.fig.bbox.width, f.fig.bbox.height
+            for ax in f.fig.axes:
+                b = ax.get_tightbbox(r)
+                assert b.x0 >= 0 and b.y0 >= 0 and b.x1 <= W and b.y1 <= H, (f.name, b)
+    finally:
+        for f in figs:
+            F._plt().close(f.fig)

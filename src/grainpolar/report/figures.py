@@ -592,7 +592,10 @@ def fig_settlement_profile(data) -> list[Figure]:
         return []
     prof = settlement_profile(data, geo)
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7.0, 4.2), layout="constrained")
+    # margins by hand (inches: left 0.85, right 0.2, bottom 0.6, top 0.45): constrained layout cost a
+    # third of this figure's drawing time
+    fig, ax = plt.subplots(figsize=(7.0, 4.2), gridspec_kw=dict(left=0.85 / 7.0, right=1 - 0.2 / 7.0,
+                                                                 bottom=0.6 / 4.2, top=1 - 0.45 / 4.2))
     a, b = geo.interval
     ax.axvspan(a, b, color="tab:orange", alpha=0.15, label=f"load {abs(geo.value):g} on [{a:g}, {b:g}]")
     markers = "os^vDx"
@@ -681,7 +684,11 @@ def fig_stress_depth(data) -> list[Figure]:
     prof = depth_profiles(data, geo)
     d = data.packing.dim
     plt = _plt()
-    fig, axes = plt.subplots(1, 4, figsize=(14.0, 4.8), layout="constrained", sharey=True)
+    # margins by hand (inches: left 0.85, right 0.2, bottom 0.6, top 0.75 for two-line titles, 0.3
+    # between panels): constrained layout cost half of this figure's drawing time
+    fig, axes = plt.subplots(1, 4, figsize=(14.0, 4.8), sharey=True,
+                             gridspec_kw=dict(left=0.85 / 14.0, right=1 - 0.2 / 14.0, bottom=0.6 / 4.8,
+                                              top=1 - 0.75 / 4.8, wspace=0.3 / ((14.0 - 1.05 - 0.9) / 4)))
     v, h = _AX[geo.axis], _AX[geo.tang[0]]
     unit = _units(data, "stress")
     markers = "os^vDx"
