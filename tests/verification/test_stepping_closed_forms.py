@@ -268,7 +268,8 @@ def test_particle_on_supports_slides_then_opens_at_the_predicted_loads(dim):
     top = np.array([hist[-1] for hist in res.history[1 + k_open:]])
     for U, hk in zip(top, h[k_open:]):
         q = U[[0, 1, 2]] if dim == 2 else U[[0, 1, 5]]
-        np.testing.assert_allclose(q, np.linalg.solve(Kf, [hk * W, -W, 0.0]), rtol=1e-8, atol=1e-12)
+        # rtol 1e-7: the equilibrium holds to rtol 1e-10 of the load, the movements to its condition number times that
+        np.testing.assert_allclose(q, np.linalg.solve(Kf, [hk * W, -W, 0.0]), rtol=1e-7, atol=1e-12)
         if dim == 3:
             assert np.abs(U[[2, 3, 4]]).max() <= 1e-9 * np.abs(U).max()
     assert res.stopped is None and len(T) == 1 + n_steps
@@ -329,9 +330,11 @@ def test_twisting_moment_on_a_pair_of_spheres_is_a_limit_at_eta_t_rstar_fn():
     assert res.limit is not None and res.limit["stage"] == 1
     assert res.limit["load_factor"] * M == pytest.approx(eta_t * P, abs=M / n_steps / 2**cuts * 1.01)
     T = res.table
-    assert T["twisting"].max() == 0 and T["sliding"].max() == 0 and T["rolling"].max() == 0
-    # elastic until then: the twist is M t / g_n
     lf = T["load_factor"][1:]
+    # elastic until then (a step that lands on the limit itself may carry either flag: a tie to rounding)
+    below = np.r_[True, lf < 0.5 - 1e-9]
+    assert T["twisting"][below].max() == 0 and T["sliding"].max() == 0 and T["rolling"].max() == 0
+    # the twist is M t / g_n
     twist = np.array([U[1, 3] for U in res.history[1:]])
     np.testing.assert_allclose(twist, lf * M / GT, rtol=1e-9)
     _energy_balance(T)

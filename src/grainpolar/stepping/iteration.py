@@ -256,11 +256,16 @@ class StepSystem:
         self.detached |= gone
         return cut
 
-    def step(self, start: Converged, f_ext: np.ndarray, cm: np.ndarray, uc: np.ndarray) -> Converged:
-        """Equilibrium with ``f_ext`` and ``U[cm] = uc[cm]``, from the converged ``start``."""
+    def step(self, start: Converged, f_ext: np.ndarray, cm: np.ndarray, uc: np.ndarray, guess=None) -> Converged:
+        """Equilibrium with ``f_ext`` and ``U[cm] = uc[cm]``, from the converged ``start``.
+
+        ``guess`` (merit iteration): movements to start the iterations from
+        (e.g. the last step's increment extrapolated); the start is kept when
+        its out-of-balance force is the smaller.
+        """
         try:
             if self.iteration == "merit":
-                return self._step_merit(start, f_ext, cm, uc)
+                return self._step_merit(start, f_ext, cm, uc, guess)
             return self._step_newton(start, f_ext, cm, uc)
         except SingularSystemError as exc:
             raise StepFailed(str(exc)) from exc
@@ -297,7 +302,7 @@ class StepSystem:
             alpha *= 0.5
         return None, 0.0
 
-    def _step_merit(self, start, f_ext, cm, uc):
+    def _step_merit(self, start, f_ext, cm, uc, guess=None):
         """Newton on the consistent tangent, with the frozen potential at each iterate as merit function.
 
         The frozen-cap potential with the caps of the current iterate has the
@@ -312,6 +317,14 @@ class StepSystem:
         free = ~cm
         U = start.U.copy()
         U[cm] = uc[cm]
+        if guess is not None:
+            G = np.where(cm, uc, guess)
+            rel_of = []
+            for V in (U, G):
+                _, _, _, P = self.evaluate(start.state, V)
+                rel_of.append(self.relative(np.where(free, f_ext - P, 0.0), P, f_ext, free))
+            if rel_of[1] < rel_of[0]:
+                U = G
         solves = fallbacks = 0
         reg = self.floor
         refresh = True

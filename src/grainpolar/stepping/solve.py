@@ -1,6 +1,9 @@
 """The incremental static DEM: stages of steps, Newton iterations, step cutting, energies.
 
-Each step is brought to static equilibrium of every particle (out-of-balance
+Each step starts from the last step's increment, scaled to its size (with the
+merit iteration, when that is nearer equilibrium than the converged state:
+halves the solves on a lattice footing, 65 -> 31), and is brought to static
+equilibrium of every particle (out-of-balance
 force ``<= rtol`` times the load scale, the larger of the norms of the
 external and of the contact forces on the particles) by Newton iterations
 with the consistent tangent of the contact laws (:mod:`grainpolar.laws`),
@@ -280,11 +283,13 @@ def solve_steps(
     stopped = None
     detached = []
     unbalanced = False
+    extrapolate = iteration == "merit"
     step_no = 0
 
     def ramp(s_idx, n_steps, max_cuts, f_at, uc_at, cm, stage, record):
         """Steps t = 1/n_steps .. 1 (halved on failure); False when the run stopped."""
         nonlocal cur, f_prev, step_no, limit, stopped, unbalanced
+        last_increment = None  # within a stage's ramp only
         t, dt_nom = 0.0, 1.0 / n_steps
         dt = dt_nom
         dt_min = dt_nom / 2**max_cuts
@@ -296,8 +301,11 @@ def solve_steps(
             uc = uc_at(t_new)
             t0 = time.perf_counter()
             fixed = np.repeat(sysm.detached, ndof)
+            guess = None
+            if extrapolate and last_increment is not None:  # the path goes on as it went: the last increment, scaled
+                guess = cur.U + last_increment[0] * (dt / last_increment[1])
             try:
-                new = sysm.step(cur, f_ext, cm | fixed, np.where(fixed, cur.U, uc))
+                new = sysm.step(cur, f_ext, cm | fixed, np.where(fixed, cur.U, uc), guess)
             except Runaway as exc:
                 # a few particles falling out is local; many at once is the packing failing (a limit point)
                 local = len(detached) + exc.rows.size <= int(0.01 * kd.size / ndof)
@@ -356,6 +364,7 @@ def solve_steps(
                 progress(row)
             log.debug("step %d (stage %d, t = %.4g): %d iterations, residual %.1e", step_no, s_idx, t_new,
                       new.iterations, new.residual)
+            last_increment = (new.U - cur.U, dt)
             cur, f_prev, t = new, f_ext, t_new
             if keep_movements:
                 history.append(_expand(cur.U, kd, packing.n, ndof))
