@@ -8,15 +8,30 @@ width, solved by the DEM and MFEM (quad9 mesh); prints and writes JSON with
 the solve time, the time of the tables alone, of the report data, the
 ParaView files, the figures and the document, and the size of report.html.
 
-Measured (2 cores shared with other work, load 2-3; seconds):
+Measured 17 Dec 2026 on 2 cores shared with other engineers' jobs (load
+average 4.5-5.1 throughout: wall times are inflated about 2x, so CPU seconds,
+children included, are given too); 1e3 and 1e5 the median of 3 runs
+(``--repeat 3``), 1e6 one run.  report = report data (assembly tensor) +
+report_data.npz + ParaView + figures + document, as ``grainpolar run``
+writes it; the figures are drawn by 2 forked workers while the main
+process writes the npz and ParaView files, and "figures" is the wait left
+after those writes:
 
-    N      solve  report  paraview  figures  data  html
-    1e3     0.25   16.6     0.10     16.2    0.02  4.6 MB
-    1e5     7.0    12.1     0.09     11.5    0.45  1.2 MB
-    1e6    41.9    19.0     2.0      12.2    4.0   1.2 MB   (report / solve 0.45; paraview was 19.1 s with meshio's zlib)
+    N     solve wall/CPU  report wall/CPU  report/solve wall, CPU  data  npz  paraview  figures  html
+    1e3     0.21 / 0.15    26.6 / 17.2        127, 110             0.01  0.03   0.04     25.6    4.6 MB
+    1e5     9.9  / 5.9     28.2 / 13.1        2.1, 2.0             0.44  0.37   1.12     25.3    1.6 MB
+    1e6    90.1  / 45.2    38.7 / 21.7        0.43, 0.48           8.2   5.6   14.1       8.9    1.7 MB
 
-The figures cost about the same at every size (15 figures, PNG and SVG); at 1e6
-the report data (the assembly tensor and report_data.npz, 490 MB) is the next cost.
+Before the writes overlapped the figures (same day, load 5.1, 1e6): report
+75.4 s wall (paraview 10.6, figures 42.7, data with the npz 18.0, document
+4.1), report / solve 0.81.  An earlier quiet measurement (load 2-3): 1e6
+solve 41.9 s, report 19.0 s (0.45).
+
+The target (report under 20 % of a 1e6-disk run) is not met: the figures
+are a fixed 12-17 CPU s (15 figures, PNG and SVG, matplotlib's text and
+tick drawing; the 1e3 disks cost the most), hidden at 1e6 behind the main
+process's 28 s of tensor, npz (490 MB) and ParaView (765 MB) work, which is
+now the critical path.  The HTML stays under 10 MB at every size.
 """
 
 from __future__ import annotations
