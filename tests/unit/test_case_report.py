@@ -450,3 +450,22 @@ def test_line_figures_are_laid_out_by_hand_and_keep_every_label_inside(out2d):
     finally:
         for f in figs:
             F._plt().close(f.fig)
+
+
+def test_3d_settlement_profile_is_the_band_mean_per_diameter_bin(out3d):
+    """In 3D the profile averages the band's surface particles in bins one mean diameter long (the
+    particles at different distances from the line, joined in x order, drew a sawtooth)."""
+    data = ReportData.load(out3d)
+    geo = F.load_geometry(data)
+    prof = F.settlement_profile(data, geo)
+    p = data.packing
+    t = p.centres[prof["rows"], 0]
+    dmean = 2.0 * p.radii.mean()
+    nb = int(round(5.0 / dmean))
+    assert prof["t"].size <= nb and np.all(np.diff(prof["t"]) > 0) and prof["count"].sum() == prof["rows"].size
+    edges = np.linspace(0.0, 5.0, nb + 1)
+    first = (t >= edges[0]) & (t < edges[1])  # the first bin by hand
+    s = -geo.sign * data.results["dem"].movements[prof["rows"], 1]
+    assert first.any()
+    np.testing.assert_allclose(prof["dem"][0], s[first].mean(), rtol=1e-12)
+    np.testing.assert_allclose(prof["t"][0], t[first].mean(), rtol=1e-12)

@@ -564,8 +564,11 @@ def settlement_profile(data, geo: LoadGeometry) -> dict:
     dict
         ``t`` (k,): position along the first tangential axis; ``rows`` (k,);
         ``<method>`` (k,): the settlement (inward normal displacement) of each.
-        In 3D the surface particles within one mean diameter of the line
-        through the load centre along the first tangential axis.
+        In 3D the surface particles within two mean diameters of the line
+        through the load centre along the first tangential axis, averaged in
+        bins one mean diameter long (particles at different distances from
+        the line drew a sawtooth): ``t`` the bins' mean positions, ``rows``
+        the band's particles, ``count`` (k,) the particles of each bin.
     """
     p = data.packing
     rows, _ = surface_envelope(p, geo.side)
@@ -581,6 +584,18 @@ def settlement_profile(data, geo: LoadGeometry) -> dict:
     order = np.argsort(t, kind="stable")
     rows, t = rows[order], t[order]
     out = {"t": t, "rows": rows}
+    if p.dim == 3 and rows.size:
+        lo, hi = p.extent[geo.tang[0]], p.extent[3 + geo.tang[0]]
+        nb = max(1, int(round((hi - lo) / (2.0 * float(p.radii.mean())))))
+        b = np.clip(((t - lo) / (hi - lo) * nb).astype(np.int64), 0, nb - 1)
+        cnt = np.bincount(b, minlength=nb)
+        good = cnt > 0
+        out["t"] = np.bincount(b, t, minlength=nb)[good] / cnt[good]
+        out["count"] = cnt[good]
+        for k, m in data.results.items():
+            s = -geo.sign * m.movements[rows, geo.axis]
+            out[k] = np.bincount(b, s, minlength=nb)[good] / cnt[good]
+        return out
     for k, m in data.results.items():
         out[k] = -geo.sign * m.movements[rows, geo.axis]
     return out
@@ -610,7 +625,7 @@ def fig_settlement_profile(data) -> list[Figure]:
     where = ""
     if data.packing.dim == 3:
         where = (f" Surface particles within two mean diameters of {_AX[geo.tang[1]]} = "
-                 f"{geo.centre[1]:.3g} {data.length}.")
+                 f"{geo.centre[1]:.3g} {data.length}, averaged in bins one mean diameter long.")
     return [Figure("settlement_profile", fig, "Settlement profile: inward displacement of the particles forming "
                    f"the {geo.side} surface, every method on one plot; the loaded interval shaded.{where}", prof)]
 
