@@ -74,8 +74,9 @@ class TangentSolver:
     centres : ndarray, shape (N, d)
         For the rigid-body modes of AMG.
     method : str
-        Back end for symmetric tangents (``auto``, ``cholmod``, ``amg``,
-        ``superlu``, ...).
+        Back end for symmetric tangents (``cholmod``, ``amg``, ``superlu``,
+        ...); ``auto``: SuperLU, or with ``krylov`` the size's choice of
+        :func:`grainpolar.solvers.choose_solver`.
     krylov : bool, optional
         Default: above :data:`KRYLOV_LIMIT` DOFs.
     """
@@ -146,7 +147,13 @@ class TangentSolver:
         if self.krylov and not symmetric and self.cycle is not None:
             self.prepared = None  # GMRES with the kept V-cycle
             return rhs
-        method = self.method if symmetric else "superlu"
+        # "auto" below the Krylov size: SuperLU for every tangent.  The floor stiffness of the open and sliding
+        # contacts makes even the symmetric ones too ill-conditioned for AMG + CG to reach 1e-12 (measured at
+        # 1.5e4 DOFs: 7e-10 to 1e-8, then redone by CHOLMOD, every solve)
+        if not symmetric or (self.method == "auto" and not self.krylov):
+            method = "superlu"
+        else:
+            method = self.method
         self.prepared = PreparedSolver(K, method, self.dim, self._near_null(constrained), 1e-12)
         self.factorizations += 1
         return rhs
