@@ -419,17 +419,18 @@ def test_force_chains_of_a_large_packing_zoom_on_the_load(out2d, monkeypatch):
     assert xy[:, 0].min() < 1.5 < xy[:, 0].max() and "around the load's edge" in fig.caption
 
 
-def test_report_writes_its_data_and_paraview_files_while_the_figures_are_drawn(out2d, tmp_path):
+def test_report_writes_its_data_and_paraview_files_while_the_figures_are_drawn(out2d, tmp_path, monkeypatch):
     """write_case_report(save_data=True) writes report_data.npz itself, beside the forked figure workers,
     and the report names it; the data read back is the data drawn."""
     from grainpolar.report.case import write_case_report
 
     data = ReportData.load(out2d)
+    monkeypatch.setattr(F, "FIGURES", [F.fig_settlement_profile, F.fig_force_chains])  # two workers, fast
     info = write_case_report(tmp_path, data, formats=("png",), save_data=True)
     again = ReportData.load(tmp_path)
     assert np.array_equal(again.results["mfem"].movements, data.results["mfem"].movements)
     assert set(info["seconds"]) == {"save data", "paraview", "figures", "report"}
-    assert (tmp_path / "paraview" / "results.pvd").is_file() and len(info["figures"]) == len(FIGS_2D)
+    assert (tmp_path / "paraview" / "results.pvd").is_file() and len(info["figures"]) == 2
     assert "report_data.npz (what `grainpolar report` redraws" in (tmp_path / "report.md").read_text()
 
 
