@@ -271,7 +271,10 @@ def _call_generator(fn, args, progress=None):
         for key in ("radius", "rmin", "rmax"):
             given.pop(key, None)
     accepts_kw = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
-    kwargs = {k: v for k, v in given.items() if accepts_kw or k in params}
+    # options of one family of kinds: a generator taking **kwargs would pass them on and fail with a TypeError
+    family = {"width": "deposited", "depth": "deposited", "trials": "deposited", "init": "random", "vacancies": "random"}
+    kwargs = {k: v for k, v in given.items()
+              if (accepts_kw or k in params) and args.kind.startswith(family.get(k, ""))}
     # the per-axis forms are alternatives to n: keep only what the signature names
     if "nx" in kwargs and "n" in kwargs and not accepts_kw:
         kwargs.pop("n", None)

@@ -207,3 +207,17 @@ def test_spheres_solid_fraction_seed_and_errors(sphere_deposit):
         deposited_spheres(10, 4.0, depth=1.0)
     with pytest.raises(ParameterError, match=r"^trials: expected an integer >= 1, got 0$"):
         deposited_spheres(10, 4.0, trials=0)
+
+
+def test_cli_pack_options_of_another_kind_are_a_clear_error(tmp_path, capsys):
+    """--width on a random kind (whose generator takes **kwargs) used to end in a TypeError's text."""
+    from grainpolar import cli
+
+    out = tmp_path / "p.csv"
+    assert cli.main(["pack", "random-disks", "--n", "10", "--box", "0", "0", "5", "5", "--width", "3",
+                     "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "pack random-disks: option(s) --width do not apply to this kind" in err and "TypeError" not in err
+    assert "unexpected keyword" not in err and not out.exists()
+    assert cli.main(["pack", "deposited-disks", "--n", "10", "--width", "5", "--init", "hex", "--out", str(out)]) == 2
+    assert "option(s) --init do not apply" in capsys.readouterr().err
