@@ -66,7 +66,6 @@ class Converged:
     P: np.ndarray  # B^T F at every DOF, (n,)
     iterations: int  # linear solves
     residual: float
-    fallbacks: int = 0  # iterations that took the frozen Hessian's direction (scheme "merit")
 
 
 class StepFailed(Exception):
@@ -130,7 +129,6 @@ class StepSystem:
 
     def __init__(self, packing: Packing, contacts: Contacts, law: ContactLaw, keep_rows, solver, rtol, max_iter,
                  iteration, floor, move_limit=0.25, krylov=None):
-        self.full = packing
         self.keep_rows = keep_rows
         self.new_index = np.full(packing.n, -1)
         self.new_index[keep_rows] = np.arange(keep_rows.size)
@@ -150,13 +148,10 @@ class StepSystem:
         self.kept_dofs = (keep_rows[:, None] * self.ndof + np.arange(self.ndof)).ravel()
         self.solver = TangentSolver(self.contacts, self.packing.n, self.packing.centres, solver, krylov)
         self.rtol, self.max_iter, self.iteration, self.floor = rtol, max_iter, iteration, floor
-        radii = self.packing.radii
-        self.radii = radii
-        self.move = move_limit * float(radii.mean()) if radii.size else np.inf
-        self.line_search = True
+        self.radii = self.packing.radii
+        self.move = move_limit * float(self.radii.mean()) if self.radii.size else np.inf
         self.detached = np.zeros(self.packing.n, dtype=bool)
         self.L, self.LT = self._operator()
-        self.zero = np.zeros(self.packing.n * self.ndof)
 
     # --- evaluations -------------------------------------------------------------------------------------------
     def _operator(self):
@@ -182,13 +177,14 @@ class StepSystem:
     def _local(self, U):
         return (self.L @ U).reshape(-1, self.ndof)
 
-    def _internal(self, F_local):
+    def internal_forces(self, F_local):
+        """Contact forces in global components ``(C, m)`` and ``B^T F`` at every kept DOF, from contact-frame forces."""
         return self.active.to_global(F_local), self.LT @ F_local.ravel()
 
     def evaluate(self, state_n: ContactState, U: np.ndarray):
         """State, forces, consistent tangent and ``B^T F`` at movements U from the converged state."""
         new, Kl = update_local(self.active, state_n, self._local(U) - state_n.total)
-        F, P = self._internal(new.forces)
+        F, P = self.internal_forces(new.forces)
         return new, F, Kl, P
 
     @staticmethod
@@ -273,7 +269,7 @@ class StepSystem:
     # --- scheme "merit" ---------------------------------------------------------------------------------------
     def _frozen(self, state_n, U, g, f_ext, free, floor=0.0):
         E, Fl, H, flags = frozen_potential(self.active, state_n, self._local(U), g, floor)
-        _, P = self._internal(Fl)
+        _, P = self.internal_forces(Fl)
         pi = float(E.sum()) - float(f_ext[free] @ U[free])
         return pi, P, H, flags
 
@@ -325,7 +321,7 @@ class StepSystem:
                 rel_of.append(self.relative(np.where(free, f_ext - P, 0.0), P, f_ext, free))
             if rel_of[1] < rel_of[0]:
                 U = G
-        solves = fallbacks = 0
+        solves = 0
         reg = self.floor
         refresh = True
         while True:
@@ -335,7 +331,7 @@ class StepSystem:
             if not np.isfinite(rel):
                 raise StepFailed("the out-of-balance force is not finite")
             if rel <= self.rtol:
-                return Converged(U, new, F, P, solves, rel, fallbacks)
+                return Converged(U, new, F, P, solves, rel)
             if solves >= self.max_iter:
                 self._runaway(U, start.U)
                 msg = f"the iterations did not converge (relative out-of-balance {rel:.2e} after {solves} solves)"
@@ -355,7 +351,6 @@ class StepSystem:
             solves += 1
             trial, alpha = self._search(start.state, U, du, r, g, f_ext, free, pi, 1.0 / 16, rel)
             if trial is None:
-                fallbacks += 1
                 if krylov:
                     if refresh:
                         self.solver.precondition(self.active.tangent_to_global(H), cm)
@@ -398,7 +393,7 @@ class StepSystem:
             new, F, Kl, P = self.evaluate(start.state, U)
             r = f_ext - P
             rel = self.relative(r, P, f_ext, free)
-            if du is not None and self.line_search and not rel < last:
+            if du is not None and not rel < last:
                 # backtracking on the out-of-balance norm: the active sets of the cones may chatter
                 alpha = 1.0
                 while not rel < last and alpha > 1.0 / 64:

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..boundary import PressureLoad, constraints, load_vector
 from ..contacts import Contacts
-from ..dem import RattlerWarning, out_of_balance
+from ..dem import RattlerWarning
 from ..diagnose import contact_clusters
 from ..errors import ParameterError, SingularSystemError
 from ..kinematics import dofs_per_particle
@@ -386,7 +386,7 @@ def solve_steps(
         forces = cur.state.forces.copy()
         forces[cut] = 0.0
         state = replace(cur.state, forces=forces)
-        F, P = sysm._internal(forces)
+        F, P = sysm.internal_forces(forces)
         cur = Converged(cur.U, state, F, P, cur.iterations, cur.residual)
         detached.extend(int(r) for r in exc.rows)
         warnings.warn(
@@ -406,8 +406,7 @@ def solve_steps(
                              open=lin.open, sliding=lin.sliding, rolling=lin.rolling, twisting=lin.twisting)
         sysm.active = sysm.law
         mapped, _ = update_local(sysm.law, start, np.zeros_like(lin.total))
-        F = sysm.law.to_global(mapped.forces)
-        P = -out_of_balance(sysm.packing, sysm.contacts, F, np.zeros(cur.U.size)).ravel()
+        F, P = sysm.internal_forces(mapped.forces)
         # the switch moves nothing: what the contacts lose is dissipated there (the trapezoidal rule is exact
         # for the cones; the tension energy of the contacts that open goes to the opening loss)
         diss = dissipation(sysm.law, start, mapped)
