@@ -52,8 +52,7 @@ ASPECT = 2.0  # height / width
 #: size and path of the full and quick versions: disks, axial strain at the end, steps of the compression
 FULL = {"n": 1200, "strain": 0.03, "steps": 30}
 QUICK = {"n": 200, "strain": 0.02, "steps": 10}
-RTOL = 1e-5
-MAX_ITER = 40
+RTOL = gr.RTOL
 
 #: The steps ``run`` reports to ``progress``.
 STEPS = ("packing", "solve rolling-0.1", "solve rolling-0", "report")
@@ -73,22 +72,9 @@ def biaxial_case(packing, eta: float, strain: float, steps: int, packing_file: s
 # stage 2: a smooth rigid platen over the whole top pushed down by {strain!r} x H, sigma_3 kept on the right.
 title = "Biaxial compression, friction 0.5, rolling {eta!r}"
 
-[packing]
-file = "{packing_file}"
-contact_tolerance = {gr.CONTACT_TOLERANCE!r}
-side_tolerance = {gr.SIDE_TOLERANCE!r}
-box = [0.0, 0.0, {W!r}, {H!r}]
-
+{gr.packing_table(packing, packing_file)}
 {gr.law_tables(eta)}
-[solve]
-methods = ["dem"]
-rtol = {rtol!r}
-max_iter = {MAX_ITER}
-
-[output]
-dir = "{out}"
-every = 1
-
+{gr.solve_tables(rtol, out)}
 [[stage]]
 name = "confine"
 steps = 2

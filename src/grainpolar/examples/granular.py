@@ -37,6 +37,8 @@ __all__ = [
     "deposited_sample",
     "json_ready",
     "law_tables",
+    "packing_table",
+    "solve_tables",
     "run_law_case",
     "width_for",
 ]
@@ -49,6 +51,9 @@ LAWS = {"rolling-0.1": 0.1, "rolling-0": 0.0}
 DENSITY, G = 1.0, 10.0
 CONTACT_TOLERANCE = 0.01
 SIDE_TOLERANCE = 0.05
+#: equilibrium tolerance of every step (1e-6 stalled the full biaxial at 1.6e-5) and solves a step may take
+RTOL = 1e-5
+MAX_ITER = 40
 #: the solid fraction deposited_disks gives in the bulk (its docstring), used to size boxes
 _PHI_BULK = 0.8
 _MEAN_R2 = (RADII[0] ** 2 + RADII[0] * RADII[1] + RADII[1] ** 2) / 3.0  # E[r^2] for r uniform in RADII
@@ -121,6 +126,19 @@ def chosen_laws(laws=None) -> dict:
         msg = f"laws: expected labels from {list(LAWS)}, got {laws}"
         raise ParameterError(msg)
     return {lb: LAWS[lb] for lb in LAWS if lb in laws}
+
+
+def packing_table(packing, packing_file: str) -> str:
+    """The ``[packing]`` table of a sample's case file (its box given, so the sides stay where they are)."""
+    W, H = float(packing.box[2]), float(packing.box[3])
+    return (f'[packing]\nfile = "{packing_file}"\ncontact_tolerance = {CONTACT_TOLERANCE!r}\n'
+            f"side_tolerance = {SIDE_TOLERANCE!r}\nbox = [0.0, 0.0, {W!r}, {H!r}]\n")
+
+
+def solve_tables(rtol: float, out: str) -> str:
+    """The ``[solve]`` and ``[output]`` tables (every step's movements kept for the ParaView series)."""
+    return (f'[solve]\nmethods = ["dem"]\nrtol = {rtol!r}\nmax_iter = {MAX_ITER}\n\n'
+            f'[output]\ndir = "{out}"\nevery = 1\n')
 
 
 def law_tables(eta: float) -> str:

@@ -58,8 +58,7 @@ SEED = 5
 #: disks, half-width of the box, footing half-width B/2, settlement / B at the end, steps of the footing stage
 FULL = {"n": 5000, "width": 80.0, "half_width": 6.0, "settlement": 0.15, "steps": 40}
 QUICK = {"n": 300, "width": 20.0, "half_width": 2.5, "settlement": 0.15, "steps": 30}
-RTOL = 1e-5
-MAX_ITER = 40
+RTOL = gr.RTOL
 
 #: The steps ``run`` reports to ``progress``.
 STEPS = ("packing", "biaxial (friction angle)", "solve rolling-0.1", "solve rolling-0", "report")
@@ -80,17 +79,11 @@ def n_gamma_classical(phi_deg: float) -> dict:
 def footing_case(packing, eta: float, half_width: float, settlement: float, steps: int,
                  packing_file: str = "packing.csv", out: str = "results", rtol: float = RTOL) -> str:
     """The case file (TOML) of the footing of one law; ``settlement`` is the total [length]."""
-    W, H = float(packing.box[2]), float(packing.box[3])
     return f"""# Rough rigid strip footing on a deposited packing (grainpolar example strip-footing), half model:
 # x = 0 is the symmetry plane.  Friction 0.5, no tension, rolling {eta!r}.
 title = "Strip footing, half model, friction 0.5, rolling {eta!r}"
 
-[packing]
-file = "{packing_file}"
-contact_tolerance = {gr.CONTACT_TOLERANCE!r}
-side_tolerance = {gr.SIDE_TOLERANCE!r}
-box = [0.0, 0.0, {W!r}, {H!r}]
-
+{gr.packing_table(packing, packing_file)}
 {gr.law_tables(eta)}
 [[support]]                      # symmetry plane
 side = "left"
@@ -106,14 +99,7 @@ side = "bottom"
 ux = 0.0
 uy = 0.0
 
-[solve]
-methods = ["dem"]
-rtol = {rtol!r}
-max_iter = {MAX_ITER}
-
-[output]
-dir = "{out}"
-every = 1
+{gr.solve_tables(rtol, out)}
 
 [[stage]]
 name = "gravity"
