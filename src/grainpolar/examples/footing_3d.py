@@ -16,7 +16,6 @@ import time
 from importlib import resources
 from pathlib import Path
 
-import numpy as np
 
 __all__ = ["SEED", "STEPS", "make_packing", "case_text", "run"]
 
