@@ -26,7 +26,7 @@ from .packing import Packing
 from .solvers import PreparedSolver, SolveInfo
 from .springs import Springs, contact_stiffness
 
-__all__ = ["RattlerWarning", "SolveWarning", "DemResult", "assemble_stiffness", "solve_dem", "solve_dem_cases", "contact_results", "out_of_balance"]
+__all__ = ["RattlerWarning", "SolveWarning", "DemResult", "assemble_stiffness", "solve_dem", "solve_dem_cases", "contact_results", "out_of_balance", "Boundary", "boundary_stage"]
 
 log = logging.getLogger(__name__)
 
@@ -191,15 +191,15 @@ def new_index_of(keep_rows: np.ndarray, n: int) -> np.ndarray:
     return idx
 
 
-def _remove_unsupported(packing, contacts, constrained, f_ext, mode):
+def _remove_unsupported(packing, i, j, constrained, f_ext, mode):
     """Rattlers and clusters with no support: remove (with a warning) or raise.
 
     Returns ``(drop (N,) bool, label (N,) cluster of each particle)``.
     """
     ndof = dofs_per_particle(packing.dim)
-    n_cl, label = contact_clusters(packing.n, contacts.i, contacts.j)
+    n_cl, label = contact_clusters(packing.n, i, j)
     held = np.bincount(label, weights=constrained.reshape(-1, ndof).any(axis=1), minlength=n_cl) > 0
-    ncon = contacts.counts(packing.n)
+    ncon = np.bincount(i, minlength=packing.n) + np.bincount(j, minlength=packing.n)
     rattler = ncon == 0
     floating = ~held[label] & ~rattler
     drop = rattler | floating
@@ -222,9 +222,86 @@ def _remove_unsupported(packing, contacts, constrained, f_ext, mode):
         f"removed {int(rattler.sum())} rattler(s) (no contacts) and {int(floating.sum())} particle(s) in "
         "clusters not connected to any support",
         RattlerWarning,
-        stacklevel=4,
+        stacklevel=5,
     )
     return drop, label
+
+
+@dataclass
+class Boundary:
+    """The boundary stage of a linear DEM solve: what is prescribed, loaded and left out.
+
+    Attributes
+    ----------
+    cdofs : ndarray of int
+        Prescribed DOFs (particle row * ndof + component).
+    cvals : ndarray
+        Their values [length, rad].
+    constrained : ndarray of bool, shape (N * ndof,)
+    drop : ndarray of bool, shape (N,)
+        Particles left out (rattlers, clusters without supports).
+    fs : list of ndarray, shape (N * ndof,)
+        The load vector of each load case.
+    keep_rows : ndarray of int
+        The particles kept.
+    """
+
+    cdofs: np.ndarray
+    cvals: np.ndarray
+    constrained: np.ndarray
+    drop: np.ndarray
+    fs: list
+    keep_rows: np.ndarray
+
+
+def boundary_stage(packing: Packing, i: np.ndarray, j: np.ndarray, springs: Springs, supports, load_cases,
+                   side_tolerance: float, rattlers: str) -> Boundary:
+    """Supports, loads, rattlers and the checks that name a singular system, from the contact pairs alone.
+
+    Parameters
+    ----------
+    packing : Packing
+    i, j : ndarray of int, shape (C,)
+        The contact pairs (the geometry is not needed).
+    springs : Springs
+    supports, load_cases, side_tolerance, rattlers
+        As for :func:`solve_dem_cases`.
+
+    Returns
+    -------
+    Boundary
+
+    Raises
+    ------
+    SingularSystemError
+        Rattlers or unsupported clusters (with ``rattlers="error"`` or when
+        loaded), free rigid motions, mechanisms.
+    """
+    if rattlers not in ("remove", "error"):
+        msg = f"rattlers must be 'remove' or 'error', got {rattlers!r}"
+        raise ParameterError(msg)
+    d = packing.dim
+    ndof = dofs_per_particle(d)
+    nd = packing.n * ndof
+    cdofs, cvals = constraints(packing, supports, side_tolerance)
+    constrained = np.zeros(nd, dtype=bool)
+    constrained[cdofs] = True
+    # removed particles carry no pressure (the envelope of the rest takes it); point loads on them are errors
+    if not load_cases:
+        raise ParameterError("load_cases: expected at least one load case")
+    point = [ld for loads in load_cases for ld in loads if not isinstance(ld, PressureLoad)]
+    drop, label = _remove_unsupported(packing, i, j, constrained, load_vector(packing, point), rattlers)
+    fs = [load_vector(packing, loads, exclude=drop) for loads in load_cases]
+    keep_rows = np.flatnonzero(~drop)
+    # relabel clusters of the kept particles compactly
+    _, label_kept = np.unique(label[keep_rows], return_inverse=True)
+    cmask_kept = constrained.reshape(packing.n, ndof)[keep_rows].ravel()
+    check_supported(packing.centres[keep_rows], label_kept, cmask_kept, ndof)
+    kept_c = ~drop[i]
+    values = {k: v[kept_c] for k, v in springs.values(i.size, d).items()}
+    new_index = new_index_of(keep_rows, packing.n)
+    check_mechanisms(keep_rows.size, d, new_index[i[kept_c]], new_index[j[kept_c]], values, cmask_kept)
+    return Boundary(cdofs, cvals, constrained, drop, fs, keep_rows)
 
 
 def solve_dem(
@@ -308,9 +385,6 @@ def solve_dem_cases(
 def _solve(packing, contacts, springs, supports, load_cases, side_tolerance, solver, rattlers, rtol,
            progress=None) -> list[DemResult]:
     stage = progress if progress is not None else (lambda name: None)
-    if rattlers not in ("remove", "error"):
-        msg = f"rattlers must be 'remove' or 'error', got {rattlers!r}"
-        raise ParameterError(msg)
     t_start = time.perf_counter()
     timings = {}
     d = packing.dim
@@ -318,24 +392,8 @@ def _solve(packing, contacts, springs, supports, load_cases, side_tolerance, sol
     nd = packing.n * ndof
     stage("boundary")
     t0 = time.perf_counter()
-    cdofs, cvals = constraints(packing, supports, side_tolerance)
-    constrained = np.zeros(nd, dtype=bool)
-    constrained[cdofs] = True
-    # removed particles carry no pressure (the envelope of the rest takes it); point loads on them are errors
-    if not load_cases:
-        raise ParameterError("load_cases: expected at least one load case")
-    point = [ld for loads in load_cases for ld in loads if not isinstance(ld, PressureLoad)]
-    drop, label = _remove_unsupported(packing, contacts, constrained, load_vector(packing, point), rattlers)
-    fs = [load_vector(packing, loads, exclude=drop) for loads in load_cases]
-    keep_rows = np.flatnonzero(~drop)
-    # relabel clusters of the kept particles compactly
-    _, label_kept = np.unique(label[keep_rows], return_inverse=True)
-    cmask_kept = constrained.reshape(packing.n, ndof)[keep_rows].ravel()
-    check_supported(packing.centres[keep_rows], label_kept, cmask_kept, ndof)
-    kept_c = ~drop[contacts.i]
-    values = {k: v[kept_c] for k, v in springs.values(contacts.n, d).items()}
-    check_mechanisms(keep_rows.size, d, new_index_of(keep_rows, packing.n)[contacts.i[kept_c]],
-                     new_index_of(keep_rows, packing.n)[contacts.j[kept_c]], values, cmask_kept)
+    bnd = boundary_stage(packing, contacts.i, contacts.j, springs, supports, load_cases, side_tolerance, rattlers)
+    cdofs, cvals, constrained, drop, fs, keep_rows = bnd.cdofs, bnd.cvals, bnd.constrained, bnd.drop, bnd.fs, bnd.keep_rows
     timings["boundary"] = time.perf_counter() - t0
 
     # the system over the kept particles (contacts never touch removed ones)
@@ -373,14 +431,19 @@ def _solve(packing, contacts, springs, supports, load_cases, side_tolerance, sol
         if k == len(fs) - 1:
             del prepared, K  # the hierarchy or factor goes before the last post stage (peak memory)
         stage("post")
-        results.append(_post_case(x, info, rhs, f, dict(timings), packing, contacts, springs, Kc, drop, constrained,
-                                  u_c, kept_dofs, cm, rtol, t_start))
+        scale = float(np.linalg.norm(rhs[~cm])) or 1.0
+        results.append(_post_case(x, info, scale, f, dict(timings), packing, contacts, springs, Kc, drop, constrained,
+                                  u_c, kept_dofs, rtol, t_start))
     return results
 
 
-def _post_case(x, info, rhs, f, timings, packing, contacts, springs, Kc, drop, constrained, u_c, kept_dofs, cm, rtol,
+def _post_case(x, info, scale, f, timings, packing, contacts, springs, Kc, drop, constrained, u_c, kept_dofs, rtol,
                t_start) -> DemResult:
-    """Movements, contact forces, stresses and residual of one solved case."""
+    """Movements, contact forces, stresses and residual of one solved case.
+
+    ``x`` holds the kept DOFs (``kept_dofs``); ``scale`` is ``|rhs|`` over
+    the free DOFs, the residual's denominator.
+    """
     nd = constrained.size
     ndof = dofs_per_particle(packing.dim)
     timings["solve"] = info.seconds
@@ -396,7 +459,6 @@ def _post_case(x, info, rhs, f, timings, packing, contacts, springs, Kc, drop, c
     D, F, S, energy = contact_results(packing, contacts, springs, U, stiffness=Kc)
     net = out_of_balance(packing, contacts, F, f)
     free = ~constrained.reshape(packing.n, ndof) & ~drop[:, None]
-    scale = np.linalg.norm(rhs[~cm]) or 1.0
     residual = float(np.linalg.norm(net[free]) / scale)
     timings["post"] = time.perf_counter() - t0
     if residual > max(1e3 * rtol, 1e-6):

@@ -124,15 +124,19 @@ def contact_forces(stiffness: np.ndarray, relative: np.ndarray) -> np.ndarray:
     return np.einsum("cab,cb->ca", stiffness, relative)
 
 
-def rigid_body_modes(centres: np.ndarray) -> np.ndarray:
+def rigid_body_modes(centres: np.ndarray, origin=None) -> np.ndarray:
     """Rigid-body motions of a set of particles, shape (N*ndof, m).
 
     2D: translations in x1, x2 and the rotation about x3 (m = 3);
     3D: three translations and three rotations (m = 6).  A rotation ``w0``
     moves particle centres by ``w0 x x`` and rotates every particle by ``w0``.
+    The rotations are about ``origin`` (shape (d,)), by default the mean
+    centre; a part of a packing (one MPI rank's) passes the whole one's.
     """
     N, d = centres.shape
-    x = centres - centres.mean(axis=0) if N else centres
+    if origin is None:
+        origin = centres.mean(axis=0) if N else np.zeros(d)
+    x = centres - np.asarray(origin, dtype=float)
     if d == 2:
         B = np.zeros((N, 3, 3))
         B[:, 0, 0] = B[:, 1, 1] = 1.0
