@@ -8,6 +8,8 @@ dimension and says why (logged at INFO level).
   with the rigid-body modes as near-null space.
 * ``superlu`` -- scipy's SuperLU (what most users write; a reference).
 * ``pardiso`` -- MKL PARDISO in SPD mode through pypardiso (optional extra).
+* ``petsc`` -- CG with PETSc's GAMG and the rigid-body modes (optional extra
+  ``mpi``; the same solver the distributed DEM uses, here on one process).
 """
 
 from __future__ import annotations
@@ -61,9 +63,10 @@ def available_solvers() -> list[str]:
     """Back-end names that can run here (optional ones only when importable)."""
     names = []
     for name in _SOLVERS:
-        if name == "pardiso":
+        module = {"pardiso": "pypardiso", "petsc": "petsc4py"}.get(name)
+        if module is not None:
             try:
-                import pypardiso  # noqa: F401
+                __import__(module)
             except ImportError:
                 continue
         names.append(name)
@@ -445,6 +448,36 @@ def _pardiso(K, near_null, rtol):
     return apply
 
 
+@register_solver("petsc")
+def _petsc(K, near_null, rtol):
+    from .parallel.petsc import GamgSolver, block_matrix, near_null_space
+
+    if K.format != "bsr":  # no block structure known (e.g. a reduced MFEM system): scalar rows
+        K = K.tobsr(blocksize=(1, 1))
+    b = K.blocksize[0]
+    if near_null is None:
+        near_null = np.kron(np.ones((K.shape[0] // b, 1)), np.eye(b))
+    if not K.has_sorted_indices:
+        K.sort_indices()
+    A = block_matrix(K.indptr, K.indices, K.data, K.shape[0] // b, K.shape[0] // b)
+    near_null_space(A, near_null)
+    solver = GamgSolver(A, rtol)
+
+    def one(f):
+        rhs = A.createVecLeft()
+        rhs.setArray(np.ascontiguousarray(f, dtype=np.float64))
+        x, its = solver.solve(rhs)
+        return x.getArray().copy(), its
+
+    def apply(f):
+        if f.ndim == 1:
+            return one(f)
+        cols = [one(f[:, k]) for k in range(f.shape[1])]  # several right-hand sides, one after another
+        return np.column_stack([c[0] for c in cols]), max(c[1] for c in cols)
+
+    return apply
+
+
 #: Largest system (unknowns) that "auto" sends to the direct solver, by dimension.
 #: Measured on the benchmark packings (2 cores, loaded; times of the solve
 #: alone, rtol 1e-10 for AMG):
@@ -544,7 +577,7 @@ class PreparedSolver:
             raise ParameterError(msg)
         log.info("solver %s (%s)", method, reason)
         t0 = time.perf_counter()
-        if method == "amg":
+        if method in ("amg", "petsc"):
             b = 3 if dim == 2 else 6
             self.K = K if K.format == "bsr" or K.shape[0] % b else K.tobsr(blocksize=(b, b))
         else:

@@ -32,7 +32,7 @@ class CaseWarning(UserWarning):
     """A case that is valid but probably not what was meant (e.g. zero springs)."""
 
 
-KNOWN_SOLVERS = ("auto", "cholmod", "amg", "superlu", "pardiso")
+KNOWN_SOLVERS = ("auto", "cholmod", "amg", "superlu", "pardiso", "petsc")
 _ALL_DOFS = ("ux", "uy", "uz", "rot", "rx", "ry", "rz")
 _ALL_LOADS = ("fx", "fy", "fz", "m", "mx", "my", "mz")
 
@@ -151,7 +151,7 @@ class SolveSpec(_Model):
     """The ``[solve]`` table."""
 
     methods: list[str] = ["dem"]
-    solver: Literal["auto", "cholmod", "amg", "superlu", "pardiso"] = "auto"
+    solver: Literal["auto", "cholmod", "amg", "superlu", "pardiso", "petsc"] = "auto"
     rtol: Annotated[float, Field(allow_inf_nan=False, gt=0.0)] = 1e-10
     # stepping (a nonlinear case): steps of the one stage made of [[load]] when there is no [[stage]],
     # linear solves a step may take before it is cut, the iteration scheme (and its Newton variant), and
