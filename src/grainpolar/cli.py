@@ -116,17 +116,29 @@ def _read(path, fmt=None, box=None):
 # ============================================================ subcommands
 def cmd_run(args) -> int:
     from .case import case_steps, load_case, run_case
+    from .parallel.mpi import launched_size
     from .results import check_output_dir, write_results, write_steps
 
     case = load_case(args.case)
     methods = None
     if args.methods:
         methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    out_dir = check_output_dir(args.out if args.out is not None else case.output_dir, args.force, protect=case.inputs)
+    distributed = launched_size() > 1  # under mpiexec: every rank solves, rank 0 writes
+    if distributed:
+        from .parallel.case import run_case_distributed as run_case
+        from .parallel.mpi import agree, comm_world
+
+        comm = comm_world()
+        root = comm.rank == 0
+        out_dir = agree(comm, lambda: check_output_dir(args.out if args.out is not None else case.output_dir,
+                                                       args.force, protect=case.inputs) if root else None)
+    else:
+        root = True
+        out_dir = check_output_dir(args.out if args.out is not None else case.output_dir, args.force, protect=case.inputs)
     steps = case_steps(case, methods)
     report = not args.no_report
     n_write = len(write_steps(SimpleNamespace(results=dict.fromkeys(methods or case.methods)), report))
-    bar = _progress(len(steps) + n_write, args.quiet)
+    bar = _progress(len(steps) + n_write, args.quiet or not root)
 
     def progress(label, index, total):
         if ": step " in label and not args.quiet:  # a nonlinear case: one line per converged step
@@ -138,6 +150,8 @@ def cmd_run(args) -> int:
 
     try:
         result = run_case(case, methods=methods, progress=progress)
+        if result is None:  # a rank other than 0 of a distributed run: rank 0 writes
+            return 0
         out = write_results(result, out_dir, force=args.force, report=report,
                             progress=lambda label, k, n: progress(label, len(steps) + k, len(steps) + n))
         progress("done", len(steps) + n_write, len(steps) + n_write)
@@ -726,7 +740,7 @@ def main(argv=None) -> int:
         return int(exc.code) if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     debug = bool(getattr(args, "debug", False))
     with warnings.catch_warnings(), _signals_interrupt():
-        warnings.filterwarnings("default", category=UserWarning)
+        warnings.filterwarnings("default" if _root_rank() else "ignore", category=UserWarning)
         warnings.showwarning = _show_warning
         try:
             return int(args.func(args) or 0)
@@ -741,7 +755,8 @@ def main(argv=None) -> int:
         except GrainpolarError as exc:
             if debug:
                 raise
-            _err(f"{PROG}: error: {' '.join(str(exc).split())}")
+            if _root_rank():  # under mpiexec every rank raises it: rank 0 says it
+                _err(f"{PROG}: error: {' '.join(str(exc).split())}")
             return 2
         except MemoryError as exc:  # a request too large for the machine, never an internal error
             if debug:
@@ -754,7 +769,24 @@ def main(argv=None) -> int:
             if debug:
                 raise
             _err(f"{PROG}: internal error: {type(exc).__name__}: {' '.join(str(exc).split())} (rerun with --debug for the traceback)")
+            _abort_mpi_job()
             return 1
+
+
+def _root_rank() -> bool:
+    from .parallel.mpi import launched_rank
+
+    return launched_rank() == 0
+
+
+def _abort_mpi_job() -> None:
+    """Under mpiexec, end every rank: the others may be waiting for this one in a collective call."""
+    from .parallel.mpi import launched_size
+
+    if launched_size() > 1 and "mpi4py" in sys.modules:
+        from mpi4py import MPI
+
+        MPI.COMM_WORLD.Abort(1)
 
 
 if __name__ == "__main__":  # pragma: no cover

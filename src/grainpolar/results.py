@@ -150,6 +150,8 @@ def summary(case_result) -> dict:
             "timings": {k: float(v) for k, v in (res.timings or {}).items()},
             "files": {"particles": f"{name}_particles{suffix}"},
         }
+        if info is not None and "ranks" in info.extra:  # a distributed run: its split among the MPI ranks
+            out["results"][name]["mpi"] = {k: info.extra[k] for k in ("ranks", "particles", "ghosts", "contacts", "peak_rss")}
         out["files"][f"{name}_particles{suffix}"] = f"method {name}: one row per particle ({p.n}); columns {cols}"
     return out
 
