@@ -41,7 +41,11 @@ def _missing() -> str | None:
             return f"{module} is not installed (scripts/install_mpi.sh installs the MPI extra)"
     if shutil.which("mpiexec") is None:
         return "no mpiexec on PATH (scripts/install_mpi.sh installs Open MPI)"
-    run = _mpiexec(2, [sys.executable, "-c", "from mpi4py import MPI; assert MPI.COMM_WORLD.size == 2"], check=False)
+    try:
+        run = _mpiexec(2, [sys.executable, "-c", "from mpi4py import MPI; assert MPI.COMM_WORLD.size == 2"],
+                       check=False, timeout=60)
+    except subprocess.TimeoutExpired:
+        return "mpiexec -n 2 did not finish a two-rank hello in 60 s here"
     if run.returncode:
         return f"mpiexec -n 2 fails here: {run.stderr.strip()[-300:]}"
     return None
