@@ -116,14 +116,21 @@ def test_mpi_matches_serial_direct_solution(tmp_path, dim, ranks):
         assert set(np.unique(owner[rows])) == set(range(ranks)) and np.isin(rows, interface).all()
 
 
-def _write_case(folder: Path, dim: int) -> Path:
+METHODS = ("dem", "mfem", "mfem-no-rotation")
+
+
+def _write_case(folder: Path, dim: int, solve: str = "") -> Path:
+    """The problem's packing under a pressure, by the DEM and both MFEMs (2D: structured quad4, summed by
+    moments; 3D: hex8, summed particle by particle)."""
     pk, _, _, _ = problem(dim, 2)
     write_csv(folder / "packing.csv", pk)
     sides = '[[support]]\nside = "bottom"\nux = 0.0\nuy = 0.0\n' + ('uz = 0.0\n' if dim == 3 else "")
     springs = "kn = 1.0e5\nks = 4.0e4\ngt = 50.0\n"
+    elements = "[6, 2]" if dim == 2 else "[3, 2, 2]"
     text = (f'[packing]\nfile = "packing.csv"\ncontact_tolerance = {TOL}\n\n[springs]\n{springs}\n{sides}\n'
             '[[load]]\nkind = "pressure"\nside = "top"\nvalue = 80.0\nfrom = 20.0\nto = 21.0\n\n'
-            '[solve]\nmethods = ["dem"]\nrtol = 1e-12\n')
+            f'[solve]\nmethods = {list(METHODS)}\nrtol = 1e-12\n{solve}\n[mfem]\nelements = {elements}\norder = 1\n'
+            'supports = "particles"\n').replace("'", '"')
     path = folder / "case.toml"
     path.write_text(text)
     return path
@@ -131,7 +138,8 @@ def _write_case(folder: Path, dim: int) -> Path:
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_mpiexec_grainpolar_run_writes_the_serial_results(tmp_path, dim):
-    """``mpiexec -n 2 grainpolar run`` and ``grainpolar run`` write the same particles and contact count."""
+    """``mpiexec -n 2 grainpolar run`` and ``grainpolar run`` write the same particles (DEM and both MFEMs)
+    and contact count."""
     case = _write_case(tmp_path, dim)
     exe = [sys.executable, "-c", "import sys; from grainpolar.cli import main; sys.exit(main())"]
     serial = subprocess.run([*exe, "run", case, "--out", tmp_path / "serial", "--no-report", "-q"],
@@ -144,21 +152,24 @@ def test_mpiexec_grainpolar_run_writes_the_serial_results(tmp_path, dim):
     split = b["results"]["dem"]["mpi"]
     assert split["ranks"] == 2 and sum(split["particles"]) == a["n_particles"]
     assert a["n_contacts"] == b["n_contacts"]
-    pa = read_table(tmp_path / "serial" / "dem_particles.csv")
-    pb = read_table(tmp_path / "mpi" / "dem_particles.csv")
-    names = [k for k in pa if k.startswith(("u", "rot")) or k in ("rx", "ry", "rz")]
-    assert names
-    for k in names:
-        scale = np.abs(pa[k]).max() or 1.0
-        assert np.abs(pb[k] - pa[k]).max() / scale < 1e-8, k
+    for m in METHODS:
+        sa, sb = a["results"][m]["settlement"], b["results"][m]["settlement"]
+        assert abs(sb - sa) < 1e-8 * abs(sa), m
+        pa = read_table(tmp_path / "serial" / f"{m}_particles.csv")
+        pb = read_table(tmp_path / "mpi" / f"{m}_particles.csv")
+        names = [k for k in pa if k.startswith(("u", "rot", "s", "m")) or k in ("rx", "ry", "rz")]
+        assert len(names) > 6
+        for k in names:
+            scale = np.abs(pa[k]).max() or 1.0
+            assert np.abs(pb[k] - pa[k]).max() / scale < 1e-8, (m, k)
 
 
 def test_a_case_error_under_mpiexec_is_said_once_and_ends_every_rank(tmp_path):
-    """MFEM is serial: under mpiexec the run stops with exit code 2 and one message, no rank left waiting."""
-    case = _write_case(tmp_path, 2)
+    """A serial solver under mpiexec: the run stops with exit code 2 and one message, no rank left waiting."""
+    case = _write_case(tmp_path, 2, solve='solver = "cholmod"\n')
     exe = [sys.executable, "-c", "import sys; from grainpolar.cli import main; sys.exit(main())"]
-    run = _mpiexec(2, [*exe, "run", case, "--methods", "dem,mfem", "--out", tmp_path / "o"], check=False, timeout=120)
+    run = _mpiexec(2, [*exe, "run", case, "--out", tmp_path / "o"], check=False, timeout=120)
     assert run.returncode != 0
     lines = [ln for ln in run.stderr.splitlines() if ln.startswith("grainpolar: error:")]
-    assert len(lines) == 1 and "under MPI only 'dem'" in lines[0], run.stderr
+    assert len(lines) == 1 and "is a serial solver: under MPI use 'auto' or 'petsc'" in lines[0], run.stderr
     assert not (tmp_path / "o").exists()

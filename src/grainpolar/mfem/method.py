@@ -112,6 +112,7 @@ def solve_mfem(
     rtol: float = 1e-10,
     post: bool = True,
     progress=None,
+    elements=None,
 ) -> MfemResult:
     """Solve a boundary value problem by MFEM.
 
@@ -150,6 +151,11 @@ def solve_mfem(
         ``"assembly"``, ``"boundary"``, ``"solve"``, ``"movements"`` and
         (with ``post``) ``"post"`` -- the stages of ``timings``, as
         :func:`grainpolar.dem.solve_dem` reports its own.  Nothing is printed.
+    elements : (ndarray, ndarray), optional
+        The element stiffness sums (E, n, n) and the particles per element
+        (E,), computed elsewhere (the particles' share of each MPI rank,
+        summed: :func:`grainpolar.parallel.mfem.element_sums`); the affine
+        kinematics only.  ``contacts`` is then needed only by ``post``.
 
     Returns
     -------
@@ -175,28 +181,25 @@ def solve_mfem(
     stage("locate")
     t0 = time.perf_counter()
     cell, xi = locate(mesh, packing.centres)
-    counts = np.bincount(cell, minlength=E)
+    counts = np.bincount(cell, minlength=E) if elements is None else elements[1]
     if np.any(counts == 0):
         e = int(np.flatnonzero(counts == 0)[0])
         msg = f"{int(np.sum(counts == 0))} element(s) hold no particle (first: element {e}): the stiffness is singular"
         raise MeshError(msg)
     shape = mesh.element.shape(xi)
-    # structured 2D meshes: element sums by moments (same numbers, no per-particle operators)
-    by_moments = mesh.structured is not None and d == 2 and kinematics == "affine"
+    by_moments = _by_moments(mesh, kinematics)
     dshape = None if by_moments else mesh.physical_grad(cell, xi)
     timings["locate"] = time.perf_counter() - t0
 
     stage("assembly")
     t0 = time.perf_counter()
-    if by_moments:
-        factors = tensor_factors(packing, contacts, springs)
-        Ce = moment_stiffness(cell, xi, factors, mesh.element, mesh.structured.spacing, E, rotation=rotation)
-        _check_elements(Ce, mesh.nodes[mesh.cells[0]], counts, rotation)
+    if elements is None:
+        Ce = element_matrices(packing, contacts, springs, mesh, cell, xi, shape, dshape, rotation, kinematics)
     else:
-        A = constitutive_tensors(packing, contacts, springs)
-        weighted = A * packing.particle_volumes[:, None, None]  # V^a A^a
-        Ce = element_stiffness(cell, shape, dshape, weighted, E, rotation=rotation)
-        _check_elements(Ce, mesh.nodes[mesh.cells], counts, rotation)
+        if kinematics != "affine":
+            raise ParameterError("element stiffness sums given (elements=): only for the affine kinematics")
+        Ce, counts = elements
+    _check_elements(Ce, mesh.nodes[mesh.cells[0]] if by_moments else mesh.nodes[mesh.cells], counts, rotation)
     if kinematics == "interpolated":
         _check_interpolation(cell, shape, counts)
     node_dofs = (np.arange(M)[:, None] * nd_full + np.arange(ndof)).ravel()
@@ -298,6 +301,45 @@ def solve_mfem(
     result.seconds = time.perf_counter() - t_start
     log.info("MFEM (%s%s): %d DOFs, %.2f s", kinematics, "" if rotation else ", no rotation", U.size, result.seconds)
     return result
+
+
+def _by_moments(mesh: Mesh, kinematics: str) -> bool:
+    """Structured 2D meshes, affine: element sums by moments (the same numbers, no per-particle operators)."""
+    return mesh.structured is not None and mesh.dim == 2 and kinematics == "affine"
+
+
+def element_matrices(packing, contacts, springs, mesh, cell, xi, shape, dshape, rotation: bool,
+                     kinematics: str = "affine", rows=None) -> np.ndarray:
+    """Element stiffness sums ``C^e = sum_a V^a B^T A^a B`` over the particles of each element (eqn 58).
+
+    Parameters
+    ----------
+    packing, contacts, springs
+        The particles and their contacts.
+    mesh : Mesh
+    cell, xi, shape, dshape
+        The summed particles' elements, local coordinates, shape functions and
+        their physical gradients (``dshape`` may be None on structured 2D meshes).
+    rotation : bool
+    kinematics : str
+    rows : ndarray of int, optional
+        Sum only these particles (default: all): a part of a packing (one
+        MPI rank's own particles) gives its share, as long as each of them has
+        all its contacts in ``contacts`` (``V^a A^a`` does not depend on the
+        packing's volume).
+
+    Returns
+    -------
+    ndarray, shape (E, n, n)
+    """
+    E = mesh.num_cells
+    pick = slice(None) if rows is None else rows
+    if _by_moments(mesh, kinematics):
+        factors = tensor_factors(packing, contacts, springs)[pick]
+        return moment_stiffness(cell, xi, factors, mesh.element, mesh.structured.spacing, E, rotation=rotation)
+    A = constitutive_tensors(packing, contacts, springs)[pick]
+    weighted = A * packing.particle_volumes[pick, None, None]  # V^a A^a
+    return element_stiffness(cell, shape, dshape, weighted, E, rotation=rotation)
 
 
 def _post_process(result, packing, contacts, springs, loads, cell, shape, dshape) -> None:

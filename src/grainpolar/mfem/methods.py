@@ -41,10 +41,11 @@ def mfem_method(rotation: bool):
 
     The method takes ``progress`` (``progress(stage)``, see
     :func:`grainpolar.mfem.method.solve_mfem`): :func:`grainpolar.case.run_case`
-    then reports its stages as ``"solve mfem: assembly"`` and so on.
+    then reports its stages as ``"solve mfem: assembly"`` and so on; and
+    ``elements``, the element sums of a distributed run (``solve_mfem``'s).
     """
 
-    def run(case, packing, contacts, progress=None):
+    def run(case, packing, contacts, progress=None, elements=None):
         from .method import solve_mfem
 
         spec = case.spec.mfem
@@ -70,6 +71,7 @@ def mfem_method(rotation: bool):
             solver=case.solver,
             rtol=case.rtol,
             progress=progress,
+            elements=elements,
         )
 
     return run

@@ -27,7 +27,7 @@ from .mpi import agree, comm_world, petsc
 from .partition import Partition, ghost_rows, partition
 from .petsc import GamgSolver, block_matrix, near_null_space
 
-__all__ = ["LocalContacts", "local_contacts", "solve_dem_distributed"]
+__all__ = ["LocalContacts", "local_contacts", "distributed_contacts", "solve_dem_distributed"]
 
 
 class LocalContacts:
@@ -89,16 +89,27 @@ def _peak_rss() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
-def _gather_pairs(comm, lc: LocalContacts):
-    """Every contact pair on rank 0, sorted by ``(i, j)`` as the serial detection sorts them (None elsewhere)."""
-    a, b = lc.pairs(comm.rank)
-    got = comm.gather((a, b), root=0)
+def distributed_contacts(packing: Packing, tol: float, comm) -> tuple[LocalContacts, Contacts | None]:
+    """Each rank's contacts (:func:`local_contacts`) and, on rank 0, the whole packing's.
+
+    Rank 0 gathers the pairs (16 bytes a contact) and sorts them by
+    ``(i, j)`` as the serial detection does, then builds their geometry
+    (:func:`~grainpolar.contacts.contacts_from_pairs`): the same contacts, in
+    the same order, as ``detect_contacts(packing, tol)``.
+
+    Returns
+    -------
+    (LocalContacts, Contacts on rank 0 and None on the others)
+    """
+    lc = agree(comm, local_contacts, packing, tol, comm.rank, comm.size)
+    got = comm.gather(lc.pairs(comm.rank), root=0)
     if comm.rank:
-        return None
+        return lc, None
     i = np.concatenate([g[0] for g in got])
     j = np.concatenate([g[1] for g in got])
+    del got
     order = np.lexsort((j, i))
-    return i[order], j[order]
+    return lc, contacts_from_pairs(packing, i[order], j[order])
 
 
 def _own_rows_matrix(lc: LocalContacts, springs: Springs, n: int, comm):
@@ -125,6 +136,7 @@ def solve_dem_distributed(
     rtol: float = 1e-10,
     comm=None,
     progress=None,
+    local=None,
 ):
     """The linear static DEM of :func:`grainpolar.dem.solve_dem`, distributed over the ranks of ``comm``.
 
@@ -145,6 +157,8 @@ def solve_dem_distributed(
     progress : callable, optional
         ``progress(stage)`` as each stage starts (rank 0 only): ``"contacts"``,
         ``"boundary"``, ``"assembly"``, ``"constraints"``, ``"solve"``, ``"post"``.
+    local : (LocalContacts, Contacts or None), optional
+        :func:`distributed_contacts` of the packing at ``tol``, when already found.
 
     Returns
     -------
@@ -181,8 +195,8 @@ def solve_dem_distributed(
 
     stage("contacts")
     t0 = time.perf_counter()
-    lc = agree(comm, local_contacts, packing, tol, rank, size)
-    pairs = _gather_pairs(comm, lc)
+    lc, contacts = distributed_contacts(packing, tol, comm) if local is None else local
+    pairs = None if contacts is None else (contacts.i, contacts.j)
     timings["contacts"] = time.perf_counter() - t0
     peaks["contacts"] = _peak_rss()
 
@@ -244,11 +258,7 @@ def solve_dem_distributed(
     for dofs, values, _ in got:
         U[dofs] = values
     per_rank = [g[2] for g in got]
-    del got, lc  # rank 0's own contacts and the gathered pieces go before the whole packing's post-processing
-    i, j = pairs
-    del pairs
-    contacts = contacts_from_pairs(packing, i, j)
-    del i, j
+    del got
     Kc = spring_stiffness(contacts, springs)
     kept_dofs = (bnd.keep_rows[:, None] * ndof + np.arange(ndof)).ravel()
     info = SolveInfo(
