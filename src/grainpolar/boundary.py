@@ -128,11 +128,98 @@ def _membrane_filter(packing: Packing, cand: np.ndarray, axis: int, sign: int, t
     t = packing.centres[np.ix_(cand, list(tangential))]
     r = packing.radii[cand]
     top = sign * packing.centres[cand, axis] + r
-    i, j, _ = close_pairs(t, r, what="surface envelope")  # projections that overlap
-    local = top.copy()
-    np.maximum.at(local, i, top[j])
-    np.maximum.at(local, j, top[i])
-    return cand[top >= local - 2.0 * r]
+    return cand[_membrane_keep(t, r, top)]
+
+
+#: Most cells of the projection grid of :func:`_membrane_keep`, per particle (beyond it: pairs only).
+_MEMBRANE_CELLS_PER_PARTICLE = 16
+
+
+def _membrane_keep(t: np.ndarray, r: np.ndarray, top: np.ndarray) -> np.ndarray:
+    """``top >= local - 2 r``, with ``local`` the highest top among the particles whose projections overlap.
+
+    Overlap: ``|t_j - t_k| <= r_j + r_k`` (as :func:`~grainpolar.neighbours.close_pairs` finds them).
+    Listing those pairs costs the depth of the packing per particle when its
+    columns line up (a lattice seen along an axis: every particle of a column
+    projects onto one point), O(N^(4/3)) in 3D.  Most particles are decided
+    on a grid of cells of the median radius instead, by bounds on ``local``:
+    from below, the highest particle of each nearby cell that overlaps
+    (checked exactly); from above, the highest top of every cell within reach
+    ``r_k + r_max``.  A particle whose decision the bounds leave open is
+    decided by its exact pairs.  The result is the pairs' result.
+
+    Parameters
+    ----------
+    t : ndarray, shape (K, m)
+        Projected centres on the side (m = 1 or 2).
+    r, top : ndarray, shape (K,)
+
+    Returns
+    -------
+    ndarray of bool, shape (K,)
+    """
+    from scipy.ndimage import maximum_filter
+
+    K, m = t.shape
+    w = float(np.median(r))
+    lo = t.min(axis=0)
+    cell = np.floor((t - lo) / w).astype(np.int64)
+    shape = tuple(int(v) for v in cell.max(axis=0) + 1)
+    rmax = float(r.max())
+    reach = np.ceil((r + rmax) / w).astype(np.int64)  # cells a particle's overlaps can be away, per axis
+    if np.prod(shape, dtype=float) > _MEMBRANE_CELLS_PER_PARTICLE * K + 1e6 or reach.max() > 8:
+        return _membrane_keep_pairs(t, r, top, np.arange(K))  # a sparse or very polydisperse projection
+    flat = np.ravel_multi_index(tuple(cell.T), shape)
+    order = np.lexsort((-top, flat))  # by cell, highest first
+    first = order[np.r_[True, flat[order][1:] != flat[order][:-1]]]
+    rep = np.full(int(np.prod(shape)), -1, dtype=np.int64)
+    rep[flat[first]] = first  # the highest particle of each cell
+    highest = np.full(shape, -np.inf)
+    highest.flat[flat[first]] = top[first]
+    # from above: the highest top within reach (every overlapping particle's cell is within `reach`)
+    upper = np.empty(K)
+    for k in np.unique(reach):
+        sel = reach == k
+        upper[sel] = maximum_filter(highest, size=2 * int(k) + 1, mode="constant", cval=-np.inf)[tuple(cell[sel].T)]
+    # from below: the cells' highest particles that overlap, exactly
+    lower = top.copy()
+    span = int(reach.max())
+    for offset in np.ndindex(*(2 * span + 1,) * m):
+        nb = cell + (np.array(offset) - span)
+        inside = np.all((nb >= 0) & (nb < np.array(shape)), axis=1)
+        p = np.full(K, -1, dtype=np.int64)
+        p[inside] = rep[np.ravel_multi_index(tuple(nb[inside].T), shape)]
+        ok = p >= 0
+        k, q = np.flatnonzero(ok), p[ok]
+        diff = t[q] - t[k]
+        near = np.einsum("ij,ij->i", diff, diff) <= (r[k] + r[q]) ** 2
+        np.maximum.at(lower, k[near], top[q[near]])
+    keep = top >= upper - 2.0 * r
+    drop = top < lower - 2.0 * r
+    open_ = np.flatnonzero(~keep & ~drop)
+    if open_.size:
+        keep[open_] = _membrane_keep_pairs(t, r, top, open_)
+    return keep
+
+
+def _membrane_keep_pairs(t: np.ndarray, r: np.ndarray, top: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """:func:`_membrane_keep` for ``rows`` by their pairs with every particle."""
+    from scipy.spatial import cKDTree
+
+    if rows.size == t.shape[0]:
+        i, j, _ = close_pairs(t, r, what="surface envelope")  # projections that overlap
+        local = top.copy()
+        np.maximum.at(local, i, top[j])
+        np.maximum.at(local, j, top[i])
+        return top >= local - 2.0 * r
+    reach = float(r[rows].max() + r.max())
+    pairs = cKDTree(t[rows]).sparse_distance_matrix(cKDTree(t), reach, output_type="ndarray")
+    a, b = pairs["i"], pairs["j"]
+    diff = t[b] - t[rows[a]]
+    near = np.einsum("ij,ij->i", diff, diff) <= (r[rows[a]] + r[b]) ** 2
+    local = top[rows].copy()
+    np.maximum.at(local, a[near], top[b[near]])
+    return top[rows] >= local - 2.0 * r[rows]
 
 
 def _column_candidates(packing: Packing, axis: int, sign: int, tangential) -> np.ndarray:
