@@ -743,6 +743,7 @@ def main(argv=None) -> int:
         warnings.filterwarnings("default" if _root_rank() else "ignore", category=UserWarning)
         warnings.showwarning = _show_warning
         try:
+            _only_run_under_mpi(args.command)
             return int(args.func(args) or 0)
         except KeyboardInterrupt as exc:
             if debug:
@@ -771,6 +772,16 @@ def main(argv=None) -> int:
             _err(f"{PROG}: internal error: {type(exc).__name__}: {' '.join(str(exc).split())} (rerun with --debug for the traceback)")
             _abort_mpi_job()
             return 1
+
+
+def _only_run_under_mpi(command: str) -> None:
+    """Under mpiexec only ``run`` shares its work; any other command would run P times into the same files."""
+    from .parallel.mpi import launched_size
+
+    if command != "run" and launched_size() > 1:
+        msg = (f"'{PROG} {command}' does not run under mpiexec ({launched_size()} ranks would each do all of it): "
+               f"only '{PROG} run' shares its work among the ranks")
+        raise ParameterError(msg)
 
 
 def _root_rank() -> bool:

@@ -173,3 +173,13 @@ def test_a_case_error_under_mpiexec_is_said_once_and_ends_every_rank(tmp_path):
     lines = [ln for ln in run.stderr.splitlines() if ln.startswith("grainpolar: error:")]
     assert len(lines) == 1 and "is a serial solver: under MPI use 'auto' or 'petsc'" in lines[0], run.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_commands_other_than_run_refuse_mpiexec(tmp_path):
+    """``mpiexec -n 2 grainpolar pack`` would write one file twice at once: it stops, said once, exit code 2."""
+    exe = [sys.executable, "-c", "import sys; from grainpolar.cli import main; sys.exit(main())"]
+    run = _mpiexec(2, [*exe, "pack", "square", "--n", "4", "4", "--out", tmp_path / "p.csv"], check=False, timeout=120)
+    assert run.returncode != 0
+    lines = [ln for ln in run.stderr.splitlines() if ln.startswith("grainpolar: error:")]
+    assert len(lines) == 1 and "only 'grainpolar run' shares its work" in lines[0], run.stderr
+    assert not (tmp_path / "p.csv").exists()
