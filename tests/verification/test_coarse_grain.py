@@ -227,3 +227,103 @@ def test_divergence_of_the_line_integral_stress_is_the_coarse_grained_contact_fo
     centred = div(deposit(grid, k, pk.centres, pk.particle_volumes[:, None] * particle_stresses(pk, c, F)))
     assert np.abs(line - expected).max() < 0.015 * scale  # measured 0.0068: finite differences and quadrature
     assert np.abs(centred - expected).max() > 0.1 * scale  # measured 0.21
+
+
+# ------------------------------------------------------------------ periodic cells (issue 15, item 4)
+@pytest.fixture(scope="module")
+def periodic_disks():
+    from grainpolar.periodic import periodic_random_packing
+
+    pk = periodic_random_packing(150, 2, solid_fraction=0.86, seed=7)
+    c = detect_contacts(pk, tol=0.02)
+    rng = np.random.default_rng(8)
+    return pk, c, rng.normal(size=(c.n, 3))
+
+
+@pytest.fixture(scope="module")
+def periodic_spheres():
+    from grainpolar.periodic import periodic_random_packing
+
+    pk = periodic_random_packing(60, 3, solid_fraction=0.66, seed=9)
+    c = detect_contacts(pk, tol=0.02)
+    rng = np.random.default_rng(10)
+    return pk, c, rng.normal(size=(c.n, 6))
+
+
+def _across(pk, c) -> int:
+    """Contacts whose branch vector crosses a side of the cell (x_i + l outside it)."""
+    d = pk.dim
+    end = pk.centres[c.i] + c.branch
+    return int(np.sum(np.any((end < pk.box[:d]) | (end > pk.box[d:]), axis=1)))
+
+
+@pytest.mark.parametrize("kernel_name, width, cells, tol", [("lucy", 2.5, 96, 1e-6), ("gaussian", 0.8, 96, 5e-4)])
+def test_periodic_stress_integral_over_the_cell_is_the_particle_stress_sum(periodic_disks, kernel_name, width, cells, tol):
+    """Over the cell alone (no padding), the kernel mass beyond a side counts on the opposite side."""
+    pk, c, F = periodic_disks
+    assert _across(pk, c) > 10  # contacts through the sides are part of the sum
+    k = make_kernel(kernel_name, width, 2)
+    grid = grid_over(pk.box, (cells, cells), 2)
+    S = stress_fields(grid, k, pk, c, F)
+    total = S.sum(axis=0) * grid.cell_volume
+    expected = pk.particle_volumes @ particle_stresses(pk, c, F)
+    assert np.abs(total - expected).max() < tol * np.abs(expected).max()
+    # the same grid over a non-periodic copy loses the mass beyond the sides
+    flat = Packing(pk.centres, pk.radii, pk.box, pk.ids)
+    lost = stress_fields(grid, k, flat, c, F).sum(axis=0) * grid.cell_volume
+    assert np.abs(lost - expected).max() > 100 * tol * np.abs(expected).max()
+    # and the field is periodic: the solid fraction integrates to the cell's
+    nu = density_fields(grid, k, pk)["solid_fraction"]
+    assert abs(nu.sum() * grid.cell_volume - pk.solid_volumes.sum()) < tol * pk.solid_volumes.sum()
+
+
+def test_periodic_stress_integral_3d(periodic_spheres):
+    pk, c, F = periodic_spheres
+    assert _across(pk, c) > 10
+    k = make_kernel("lucy", 1.6, 3)
+    grid = grid_over(pk.box, (14, 14, 14), 3)
+    S = stress_fields(grid, k, pk, c, F, nq=3)
+    total = S.sum(axis=0) * grid.cell_volume
+    expected = pk.particle_volumes @ particle_stresses(pk, c, F)
+    assert np.abs(total - expected).max() < 2e-4 * np.abs(expected).max()
+
+
+@pytest.mark.parametrize("kernel_name", ["gaussian", "lucy"])
+def test_periodic_field_tends_to_the_assembly_average_everywhere(periodic_disks, kernel_name):
+    """A kernel wider than the cell sums many images: the field is the assembly average at every node."""
+    pk, c, F = periodic_disks
+    average = pk.particle_volumes @ particle_stresses(pk, c, F) / pk.volume
+    L = float(pk.period.max())
+    errors = []
+    for factor in (1.0, 2.0, 4.0):
+        w = factor * L * (1.0 if kernel_name == "gaussian" else 3.0)
+        grid = grid_over(pk.box, (24, 24), 2)
+        S = stress_fields(grid, make_kernel(kernel_name, w, 2), pk, c, F)
+        errors.append(np.abs(S - average).max() / np.abs(average).max())
+    assert errors[-1] < 1e-3 and errors[-1] < errors[0]
+
+
+def test_periodic_fields_need_the_grid_over_the_cell(periodic_disks):
+    from grainpolar.errors import ParameterError
+
+    pk, c, F = periodic_disks
+    d = pk.dim
+    half = np.r_[pk.box[:d], 0.5 * (pk.box[:d] + pk.box[d:])]
+    with pytest.raises(ParameterError, match="periodic cell: along axis x the grid spans"):
+        stress_fields(grid_over(half, (8, 8), 2), make_kernel("lucy", 2.0, 2), pk, c, F)
+
+
+def test_a_grid_over_part_of_the_packing_gives_the_whole_grids_values_there():
+    """Particles outside a sub-region's grid but within reach of it count (they overran the padded grid's
+    memory before: 'free(): invalid next size', the process aborted)."""
+    pk = random_disks(1500, (0, 0, 40, 40), seed=1)
+    c = detect_contacts(pk, tol=0.05)
+    F = np.random.default_rng(2).normal(size=(c.n, 3))
+    k = make_kernel("lucy", 3.0, 2)
+    whole = grid_over((0, 0, 40, 40), (40, 40), 2)
+    part = grid_over((12, 16, 28, 30), (16, 14), 2)  # the same nodes: cells of 1 x 1
+    rows = np.ravel_multi_index(np.meshgrid(np.arange(12, 28), np.arange(16, 30), indexing="ij"), (40, 40)).ravel()
+    np.testing.assert_allclose(density_fields(part, k, pk)["solid_fraction"],
+                               density_fields(whole, k, pk)["solid_fraction"][rows], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(stress_fields(part, k, pk, c, F), stress_fields(whole, k, pk, c, F)[rows],
+                               rtol=1e-10, atol=1e-12)

@@ -122,7 +122,7 @@ def _accumulate(out: np.ndarray, data, rows, indptr, values: np.ndarray) -> None
 
 
 def deposit(grid, kernel, points, weights, *, segments=None, nq: int = 4, clip: bool = False, w1=None, w2=None,
-            chunk_entries: int = CHUNK_ENTRIES, workers: int | None = None):
+            chunk_entries: int = CHUNK_ENTRIES, workers: int | None = None, period=None):
     """Kernel sums at the grid nodes (module notes).
 
     Parameters
@@ -147,6 +147,12 @@ def deposit(grid, kernel, points, weights, *, segments=None, nq: int = 4, clip: 
         (point, node) pairs per chunk (memory: about 60 bytes each, per worker).
     workers : int, optional
         Threads over chunks (default: 2, or 1 for small inputs).
+    period : array_like, shape (D,), optional
+        A periodic cell: its length along each resolved axis that is
+        periodic, 0 along the others [length].  The grid must span the cell
+        along those axes; points are wrapped into it and the kernel mass that
+        falls beyond a side is added on the opposite side (every image of a
+        point within reach counts, also for kernels wider than the cell).
 
     Returns
     -------
@@ -164,6 +170,18 @@ def deposit(grid, kernel, points, weights, *, segments=None, nq: int = 4, clip: 
     w2 = None if w2 is None else np.asarray(w2, dtype=float).reshape(X.shape[0], -1)
     h, lo, n = grid.spacing, grid.lower, np.asarray(grid.shape, dtype=np.int64)
     c = kernel.cutoff
+    per = np.zeros(D, dtype=bool) if period is None else np.asarray(period, dtype=float).reshape(D) > 0
+    if per.any():
+        L_cell = np.asarray(period, dtype=float).reshape(D)
+        span = grid.upper - grid.lower
+        bad = per & (np.abs(span - L_cell) > 1e-9 * L_cell)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            msg = (f"periodic cell: along axis {'xyz'[grid.axes[k]]} the grid spans {span[k]:g}, the cell "
+                   f"{L_cell[k]:g}: a periodic field needs the grid over the whole cell (its box)")
+            raise ParameterError(msg)
+        X = X.copy()
+        X[:, per] = lo[per] + np.mod(X[:, per] - lo[per], L_cell[per])  # points into the cell
     if segments is not None:
         L = np.asarray(segments, dtype=float).reshape(X.shape[0], D)
         centre = X + 0.5 * L
@@ -173,7 +191,7 @@ def deposit(grid, kernel, points, weights, *, segments=None, nq: int = 4, clip: 
         L, centre, half = None, X, np.zeros(D)
     q_all = W.shape[1] + (0 if w1 is None else D * w1.shape[1]) + (0 if w2 is None else D * D * w2.shape[1])
     reach = np.ceil((c + half) / h + 0.5)
-    n_box, g_pad = float(np.prod(2.0 * reach + 1.0)), float(np.prod(n + 2.0 * reach))
+    n_box, g_pad = float(np.prod(2.0 * reach + 1.0)), float(np.prod(n + 4.0 * reach))
     from .._memory import require_memory
 
     require_memory(f"coarse-graining onto {' x '.join(str(int(v)) for v in n)} nodes ({q_all} components, the kernel "
@@ -182,7 +200,10 @@ def deposit(grid, kernel, points, weights, *, segments=None, nq: int = 4, clip: 
                    hint="use a coarser grid, a narrower kernel or fewer fields")
     off = _stencil(grid, kernel, half)
     pad = np.abs(off).max(axis=0) if off.size else np.zeros(D, np.int64)
-    npad = n + 2 * pad  # deposit on a padded grid: no bounds checks per entry, crop at the end
+    # deposit on a padded grid, no bounds checks per entry, crop at the end: a point that can reach a node lies
+    # within `pad` cells of the grid, and its stencil `pad` further, so the margin is twice the stencil's
+    margin = 2 * pad
+    npad = n + 2 * margin
     cell = np.floor((centre - lo) / h).astype(np.int64)
     inside = np.all((cell >= -pad) & (cell < n + pad), axis=1)  # others cannot reach a node
     if not inside.all():
@@ -214,7 +235,7 @@ def deposit(grid, kernel, points, weights, *, segments=None, nq: int = 4, clip: 
             cl = cell[sl]
             p_count = cl.shape[0]
             base = lo + (cl + 0.5) * h - X[sl]  # node 0 minus the point, (p, D)
-            flat = ((cl + pad).astype(itype) @ strides)[:, None] + off_flat[None, :]
+            flat = ((cl + margin).astype(itype) @ strides)[:, None] + off_flat[None, :]
 
             def sq_dist(b):  # q2 = |b + o h|^2 / sigma^2; einsum, not matmul: a multithreaded BLAS on busy cores
                 b = b / sigma  # ran it 20x slower
@@ -294,7 +315,21 @@ def deposit(grid, kernel, points, weights, *, segments=None, nq: int = 4, clip: 
 
         with ThreadPoolExecutor(workers) as pool:
             parts = list(pool.map(work, [starts[k::workers] for k in range(workers)]))
-    crop = tuple(slice(int(pk), int(pk + nk)) for pk, nk in zip(pad, n))
+    crop = tuple(slice(int(pk), int(pk + nk)) for pk, nk in zip(margin, n))
+
+    def fold(a, lead: int):
+        """Padded (..., npad..., q) -> (..., n..., q): cropped, or wrapped onto the cell along periodic axes."""
+        for k in range(D):
+            axis = lead + k
+            if not per[k]:
+                a = a[(slice(None),) * axis + (crop[k],)]
+                continue
+            out = np.zeros(a.shape[:axis] + (int(n[k]),) + a.shape[axis + 1:])
+            for i in range(int(npad[k])):  # each padded slab onto its node of the cell
+                j = (i - int(margin[k])) % int(n[k])
+                out[(slice(None),) * axis + (j,)] += a[(slice(None),) * axis + (i,)]
+            a = out
+        return a
 
     def total(index):
         acc = parts[0][index]
@@ -305,7 +340,7 @@ def deposit(grid, kernel, points, weights, *, segments=None, nq: int = 4, clip: 
     def cropped(a):  # (..., Gp, q) -> (G, ..., q)
         lead = a.shape[:-2]
         a = a.reshape(lead + tuple(int(v) for v in npad) + (a.shape[-1],))
-        a = a[(Ellipsis,) + crop + (slice(None),)]
+        a = fold(a, len(lead))
         a = a.reshape(lead + (grid.size, a.shape[-1]))
         return np.moveaxis(a, -2, 0) if lead else a
 
