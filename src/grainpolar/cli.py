@@ -506,6 +506,10 @@ def cmd_cg(args) -> int:
     if args.reference and args.movements:
         raise ParameterError("--reference and --movements: expected one source of movements, got both")
     packing = _read(args.snapshot, args.packing_format, _box(args.box))
+    if args.periodic:  # before the contacts: branch vectors across the cell's sides by minimum image
+        from .periodic import make_periodic, parse_periodic
+
+        packing = make_periodic(packing, parse_periodic(args.periodic, packing.dim))
     contacts = forces = None
     source = None
     if args.forces:
@@ -670,6 +674,9 @@ def build_parser() -> argparse.ArgumentParser:
     cg.add_argument("--nq", type=int, default=4, help="Gauss points along each branch vector (default 4)")
     cg.add_argument("--clip", action="store_true", help="Gauss points on the part of each branch vector inside the "
                     "kernel's support: more accurate node values, the stress integral no longer exact")
+    cg.add_argument("--periodic", metavar="AXES",
+                    help="the box is a periodic cell along AXES (e.g. xy, xyz): contacts by minimum image, the "
+                         "kernel mass beyond a side counted on the opposite side (the grid must span the cell)")
     cg.add_argument("--packing-format", help="format of SNAPSHOT and --reference (default: from the suffix)")
     cg.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1]: the packing's "
                     "and the grid's (default: the particles' bounding box)")

@@ -197,3 +197,31 @@ def test_a_grid_too_large_for_the_memory_is_a_one_line_error(tmp_path, snap, cap
     assert code == 2 and len(err) == 1
     assert "coarse-graining onto 300000 x 300000 nodes (2 components, the kernel reaching up to" in err[0]
     assert "needs about" in err[0] and "use a coarser grid, a narrower kernel or fewer fields" in err[0]
+
+
+def test_cli_cg_periodic_counts_the_mass_beyond_the_sides(tmp_path):
+    """`grainpolar cg --periodic xy` on a periodic cell: the stress integral is the particle-stress sum."""
+    from grainpolar.io.csv import write_csv
+    from grainpolar.micropolar import particle_stresses
+    from grainpolar.periodic import periodic_random_packing
+    from grainpolar.snapshot import write_lammps_local
+
+    pk = periodic_random_packing(80, 2, solid_fraction=0.86, seed=3)
+    c = detect_contacts(pk, tol=0.02)
+    F = np.random.default_rng(5).normal(size=(c.n, 3))
+    write_csv(tmp_path / "p.csv", pk)
+    write_lammps_local(tmp_path / "f.dump", pk, c, F)
+    expected = pk.particle_volumes @ particle_stresses(pk, c, F)
+    box = [str(v) for v in pk.box]
+    totals = {}
+    for flag in ("periodic", "flat"):
+        extra = ["--periodic", "xy"] if flag == "periodic" else []
+        out = tmp_path / flag
+        assert main(["cg", str(tmp_path / "p.csv"), "--forces", str(tmp_path / "f.dump"), "--box", *box, *extra,
+                     "--width", "2.0", "--grid", "64", "64", "--out", str(out), "--no-figures", "-q"]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        totals[flag] = np.array(list(summary["stress_integral"].values()))
+        assert ("periodic" in summary) == (flag == "periodic")
+    scale = np.abs(expected).max()
+    assert np.abs(totals["periodic"] - expected).max() < 1e-5 * scale
+    assert np.abs(totals["flat"] - expected).max() > 1e-2 * scale

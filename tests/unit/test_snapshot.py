@@ -411,3 +411,44 @@ def test_liggghts_layout_periodic_flag_and_missing_force(tmp_path):
         read_contacts(p, "liggghts-local", keywords="id")
     with pytest.raises(InputFileError, match=r"unknown compute pair/gran/local keyword 'forces'"):
         read_contacts(p, "liggghts-local", keywords="id forces")
+
+
+# ------------------------------------------------------------------ periodic cells (issue 15, item 4)
+def test_a_contact_through_a_side_of_a_periodic_cell_is_kept():
+    """Particles at x = 0.6 and 3.5 of a cell [0, 4): their contact runs through the side, the file's
+    x_1 - x_2 = 1.1 is to the image (x_1 - x_2 of the positions: -2.9, a cell length away)."""
+    from grainpolar.periodic import make_periodic
+
+    flat = Packing([[0.6, 1.0], [3.5, 1.0], [1.6, 1.0]], [0.5, 0.5, 0.5], box=[0, 0, 4, 2], ids=[10, 20, 30])
+    cols = "id1 id2 fx fy p10 p11 p12"
+    rows = "10 20 1 0 1.1 0 0\n10 30 -1 0 -1.0 0 0\n"
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        p = _lines(Path(tmp) / "c.dump", _LOCAL.format(n=2, cols=cols, rows=rows))
+        with pytest.warns(SnapshotWarning, match=r"1 contact\(s\) whose x_1 - x_2 is not the positions file's"):
+            assert read_snapshot(flat, p).contacts.n == 1
+        cell = make_periodic(flat, (True, False))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            snap = read_snapshot(cell, p)
+    assert snap.contacts.n == 2
+    k = int(np.flatnonzero((snap.contacts.i == 0) & (snap.contacts.j == 1))[0])
+    np.testing.assert_allclose(snap.contacts.branch[k], [-1.1, 0.0])  # to the image of 20 at x = -0.5
+
+
+def test_periodic_snapshot_round_trip_gives_the_particle_stresses(tmp_path):
+    from grainpolar.periodic import periodic_random_packing
+
+    pk = periodic_random_packing(80, 2, solid_fraction=0.86, seed=3)
+    c = detect_contacts(pk, tol=0.02)
+    end = pk.centres[c.i] + c.branch
+    assert np.any((end < pk.box[:2]) | (end > pk.box[2:]))  # contacts through the sides
+    F = np.random.default_rng(5).normal(size=(c.n, 3))
+    for fmt, writer in (("lammps-local", write_lammps_local), ("yade-csv", write_yade_csv)):
+        path = tmp_path / f"{fmt}.txt"
+        writer(path, pk, c, F)
+        snap = read_snapshot(pk, path, fmt)
+        assert snap.contacts.n == c.n
+        expected = particle_stresses(pk, c, F)
+        assert np.abs(snapshot_stresses(snap) - expected).max() <= 1e-12 * np.abs(expected).max()

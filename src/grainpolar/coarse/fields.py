@@ -15,7 +15,12 @@ continuum fields near a boundary")
 * couple stress, the same line integral of
   ``l_j M_k`` with ``M = m + ((r_i + r_j) / 2) x f``.
 
-Integrated over all space, ``int phi ds dx = 1`` for every contact and any
+In a periodic cell (a packing with ``periodic`` axes, the grid over its
+cell) every image of a particle or branch vector within reach counts: the
+kernel mass beyond a side is added on the opposite side, and the fields are
+periodic.
+
+Integrated over all space (or the periodic cell), ``int phi ds dx = 1`` for every contact and any
 kernel, so ``int s dx = sum_c l f = sum_a V^a s^a`` and
 ``int m dx = sum_a V^a m^a`` exactly: the two particle-stress terms of a
 contact (eqn 31 from ``i`` and from ``j``) add up to ``l (2 m + (r_i + r_j) x f) / 2``.
@@ -68,6 +73,13 @@ def _check(grid, kernel, packing) -> None:
         raise ParameterError(msg)
 
 
+def _period(grid: Grid, packing):
+    """The periodic cell's lengths along the grid's resolved axes (0: not periodic), or None."""
+    if not packing.is_periodic:
+        return None
+    return packing.period[list(grid.axes)]
+
+
 def density_fields(grid: Grid, kernel: Kernel, packing) -> dict:
     """Solid fraction and number density at the nodes.
 
@@ -79,7 +91,7 @@ def density_fields(grid: Grid, kernel: Kernel, packing) -> dict:
     _check(grid, kernel, packing)
     X = packing.centres[:, list(grid.axes)]
     W = np.column_stack([packing.solid_volumes, np.ones(packing.n)])
-    F = deposit(grid, kernel, X, W) / grid.averaged_length
+    F = deposit(grid, kernel, X, W, period=_period(grid, packing)) / grid.averaged_length
     return {"solid_fraction": F[:, 0], "number_density": F[:, 1]}
 
 
@@ -132,7 +144,7 @@ def stress_fields(grid: Grid, kernel: Kernel, packing, contacts, forces, nq: int
     Q = contact_moments(contacts, F, d)
     ax = list(grid.axes)
     X = packing.centres[contacts.i][:, ax]
-    S = deposit(grid, kernel, X, Q, segments=contacts.branch[:, ax], nq=nq, clip=clip)
+    S = deposit(grid, kernel, X, Q, segments=contacts.branch[:, ax], nq=nq, clip=clip, period=_period(grid, packing))
     return S / grid.averaged_length
 
 
@@ -183,7 +195,7 @@ def kinematic_fields(grid: Grid, kernel: Kernel, packing, movements, min_rcond: 
     X = packing.centres[:, list(grid.axes)]
     W0 = np.column_stack([v, v[:, None] * U])
     c = kernel.cutoff
-    S0, S1, S2 = _moments(grid, kernel, X, W0, v, c)
+    S0, S1, S2 = _moments(grid, kernel, X, W0, v, c, _period(grid, packing))
     # normal equations of the fit u ~ a + dX/c . b, per node: A (G, D+1, D+1), B (G, D+1, ncomp)
     A = np.zeros((G, D + 1, D + 1))
     A[:, 0, 0] = S0[:, 0]
@@ -216,7 +228,7 @@ def kinematic_fields(grid: Grid, kernel: Kernel, packing, movements, min_rcond: 
     return {"displacement": u, "rotation": w, "strain": np.column_stack([e, k]), "fit_valid": ok}
 
 
-def _moments(grid, kernel, X, W0, v, c):
-    """Kernel sums of ``W0``, ``W0 dX/c`` and ``v dX dX / c^2`` (dX = X_a - x)."""
-    S0, S1, S2 = deposit(grid, kernel, X, W0, w1=W0, w2=v[:, None])
+def _moments(grid, kernel, X, W0, v, c, period=None):
+    """Kernel sums of ``W0``, ``W0 dX/c`` and ``v dX dX / c^2`` (dX = X_a - x, to the nearest image in a periodic cell)."""
+    S0, S1, S2 = deposit(grid, kernel, X, W0, w1=W0, w2=v[:, None], period=period)
     return S0, S1 / c, S2 / (c * c)

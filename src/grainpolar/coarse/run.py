@@ -109,6 +109,8 @@ def cg_summary(grid, kernel_name: str, width: float, fields: dict, packing) -> d
            "resolved_axes": grid.axis_names(), "lower": grid.lower.tolist(), "upper": grid.upper.tolist(),
            "spacing": grid.spacing.tolist(), "kernel": kernel_name, "width": float(width), "cutoff": k.cutoff,
            "fields": sorted(fields)}
+    if packing.is_periodic:
+        out["periodic"] = [bool(v) for v in packing.periodic]  # the kernel mass beyond a side counted on the other
     if "stress" in fields:
         integral = fields["stress"].sum(axis=0) * grid.cell_volume * grid.averaged_length
         out["stress_integral"] = {n: float(v) for n, v in zip(component_names(packing.dim), integral)}

@@ -295,8 +295,10 @@ def build_snapshot(packing: Packing, rec: ContactRecords, *, packing_source=None
     except ParameterError as exc:
         raise InputFileError(path, str(exc)) from None
     if pt is not None:
-        p = pt[sel][:, :d]
-        contacts = replace(contacts, point=p, arm_i=p - x[contacts.i], arm_j=p - x[contacts.j])
+        # in a periodic cell the file's point may lie by either particle's image: the arm from i to the
+        # nearest image of the point, and r^c = r - l (l to the nearest image of j)
+        arm_i = packing.minimum_image(pt[sel][:, :d] - x[contacts.i])
+        contacts = replace(contacts, point=x[contacts.i] + arm_i, arm_i=arm_i, arm_j=arm_i - contacts.branch)
     if d == 2 and f.size:
         _warn_out_of_plane(path, packing, f, mom, lines, rec.line_of)
     forces = np.column_stack([f[:, :d], mom[:, 2:3]]) if d == 2 else np.column_stack([f, mom])
@@ -337,7 +339,10 @@ def _same_separation(packing, rec, ra, rb, known, notes, where_pk) -> np.ndarray
     x = packing.centres
     x3 = x if packing.dim == 3 else np.column_stack([x, np.zeros(packing.n)])
     k = np.flatnonzero(known)
-    diff = np.linalg.norm(np.asarray(rec.separation, dtype=float)[k] - (x3[ra[k]] - x3[rb[k]]), axis=1)
+    off = np.asarray(rec.separation, dtype=float)[k] - (x3[ra[k]] - x3[rb[k]])
+    if packing.is_periodic:  # a contact through a side: the file's separation is to an image, a cell vector away
+        off[:, :packing.dim] = packing.minimum_image(off[:, :packing.dim])
+    diff = np.linalg.norm(off, axis=1)
     bad = diff > 1e-6 * (packing.radii[ra[k]] + packing.radii[rb[k]])
     ok = np.ones(known.shape, bool)
     if bad.any():
