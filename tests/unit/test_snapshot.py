@@ -452,3 +452,19 @@ def test_periodic_snapshot_round_trip_gives_the_particle_stresses(tmp_path):
         assert snap.contacts.n == c.n
         expected = particle_stresses(pk, c, F)
         assert np.abs(snapshot_stresses(snap) - expected).max() <= 1e-12 * np.abs(expected).max()
+
+
+def test_liggghts_contacts_flagged_periodic_are_kept_in_a_periodic_cell(tmp_path):
+    from grainpolar.periodic import make_periodic
+
+    cell = make_periodic(Packing([[0.6, 1.0], [3.5, 1.0], [1.6, 1.0]], [0.5, 0.5, 0.5], box=[0, 0, 4, 2],
+                                 ids=[10, 20, 30]), (True, False))
+    cols = "c_p[1] c_p[2] c_p[3] c_p[4] c_p[5] c_p[6]"
+    p = _lines(tmp_path / "c.dump", _LOCAL.format(n=2, cols=cols, rows="10 20 1 2 0 0\n10 30 0 -1 0 0\n"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        snap = read_snapshot(cell, p, keywords="id force")
+    assert snap.contacts.n == 2 and snap.left_out == 0
+    k = int(np.flatnonzero(snap.contacts.j == 1)[0])
+    np.testing.assert_allclose(snap.contacts.branch[k], [-1.1, 0.0])  # through the side, to the image
+    np.testing.assert_allclose(snap.forces[k], [2.0, 0.0, 0.0])

@@ -41,7 +41,8 @@ the computes it was written from:
   ``force`` is the force on the first particle, ``torque`` its whole torque
   from the contact about its centre (LIGGGHTS' ``delta_torque``, so the
   moment of the tangential force is in it and is subtracted), ``id`` its
-  third value 1 for a contact across a periodic boundary (left out).
+  third value 1 for a contact across a periodic boundary (kept when the
+  positions' box is a periodic cell, left out otherwise).
 """
 
 from __future__ import annotations
@@ -314,17 +315,7 @@ def read_liggghts_local(path, keywords=None, history: int | None = None) -> Cont
     ids = got["id"]
     id_a = _ids(path, ids[:, 0], labels[want["id"][0]], line_of)
     id_b = _ids(path, ids[:, 1], labels[want["id"][1]], line_of)
-    periodic = ids[:, 2] != 0
     force = got["force"] if "force" in got else got["fn"] + got["ft"]
-    torque, point = got.get("torque"), got.get("cp")
-    skipped = int(np.count_nonzero(periodic))
-    if skipped:
-        keep = np.flatnonzero(~periodic)
-        id_a, id_b, force = id_a[keep], id_b[keep], force[keep]
-        torque = None if torque is None else torque[keep]
-        point = None if point is None else point[keep]
-        base = line_of
-        line_of = lambda row: base(int(keep[row]))
-    return ContactRecords(str(path), "liggghts-local", id_a, id_b, force, line_of, torque=torque, point=point,
-                          timestep=head["timestep"], skipped=skipped,
-                          skipped_what="across a periodic boundary (id flag 1; periodic cells are not supported)")
+    # id flag 1: a contact through a periodic side, kept or left out by build_snapshot as the packing is a cell or not
+    return ContactRecords(str(path), "liggghts-local", id_a, id_b, force, line_of, torque=got.get("torque"),
+                          point=got.get("cp"), timestep=head["timestep"], image=ids[:, 2] != 0)

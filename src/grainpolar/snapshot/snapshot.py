@@ -71,6 +71,9 @@ class ContactRecords:
         Lines the reader left out itself (wall or periodic contacts).
     skipped_what : str
         What those were, for the warning.
+    image : ndarray of bool, shape (C,), optional
+        Contacts the file marks as through a periodic side (LIGGGHTS's id
+        flag 1): kept in a periodic cell, left out otherwise.
     """
 
     path: str
@@ -87,6 +90,16 @@ class ContactRecords:
     timestep: float | None = None
     skipped: int = 0
     skipped_what: str = ""
+    image: np.ndarray | None = None
+
+    def without(self, drop: np.ndarray, what: str) -> "ContactRecords":
+        """These records less the rows ``drop`` (bool), counted as skipped ``what``."""
+        keep = np.flatnonzero(~drop)
+        pick = {f: (None if getattr(self, f) is None else getattr(self, f)[keep])
+                for f in ("id_a", "id_b", "force", "moment", "torque", "twist", "point", "separation", "image")}
+        base = self.line_of
+        return replace(self, **pick, line_of=lambda row: base(int(keep[row])), skipped=self.skipped + int(drop.sum()),
+                       skipped_what=what)
 
 
 @dataclass(frozen=True, eq=False)
@@ -210,6 +223,9 @@ def build_snapshot(packing: Packing, rec: ContactRecords, *, packing_source=None
     """
     if not isinstance(packing, Packing):
         raise ParameterError(f"packing: expected a Packing, got {type(packing).__name__}")
+    if rec.image is not None and rec.image.any() and not packing.is_periodic:
+        rec = rec.without(rec.image, "across a periodic boundary (id flag 1; the positions' box is not a periodic "
+                                     "cell: give it with --periodic AXES or make_periodic)")
     path, d = rec.path, packing.dim
     where_pk = f" ({packing_source})" if packing_source else ""
     ra, rb = _rows_of(packing, rec, rec.id_a), _rows_of(packing, rec, rec.id_b)
