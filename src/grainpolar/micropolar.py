@@ -273,6 +273,9 @@ def assembly_tensor(packing: Packing, contacts: Contacts, springs: Springs) -> n
     -------
     ndarray, shape (6, 6) in 2D or (18, 18) in 3D
     """
+    if packing.dim == 2:  # sum the factors over the particles first: no (N, 6, 6) tensors (1e6 disks: 1.9 -> 0.8 s)
+        S = tensor_factors(packing, contacts, springs).sum(axis=0, keepdims=True)
+        return factors_to_tensors(S)[0] / (2.0 * packing.volume)
     A = constitutive_tensors(packing, contacts, springs)
     return np.einsum("a,aij->ij", packing.particle_volumes, A) / packing.volume
 

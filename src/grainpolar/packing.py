@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -123,9 +124,14 @@ class Packing:
         return out
 
     # -------------------------------------------------------------- geometry
-    @property
+    @cached_property
     def extent(self) -> np.ndarray:
-        """The box, or the particles' bounding box (centres +- radii), shape (2 d,)."""
+        """The box, or the particles' bounding box (centres +- radii), shape (2 d,).
+
+        Computed once (a packing's arrays are not changed after it is made):
+        the supports, loads and reports ask for it again and again, 0.08 s a
+        time at a million disks.
+        """
         if self.box is not None:
             return self.box
         if self.n == 0:
