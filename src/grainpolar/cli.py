@@ -126,12 +126,12 @@ def cmd_run(args) -> int:
     distributed = launched_size() > 1  # under mpiexec: every rank solves, rank 0 writes
     if distributed:
         from .parallel.case import run_case_distributed as run_case
-        from .parallel.mpi import agree, comm_world
+        from .parallel.mpi import comm_world, on_root
 
         comm = comm_world()
         root = comm.rank == 0
-        out_dir = agree(comm, lambda: check_output_dir(args.out if args.out is not None else case.output_dir,
-                                                       args.force, protect=case.inputs) if root else None)
+        out_dir = on_root(comm, check_output_dir, args.out if args.out is not None else case.output_dir,
+                          args.force, protect=case.inputs)
     else:
         root = True
         out_dir = check_output_dir(args.out if args.out is not None else case.output_dir, args.force, protect=case.inputs)

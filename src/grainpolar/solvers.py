@@ -408,11 +408,16 @@ def pcg(K, f, M, rtol: float, maxiter: int = 1000):
     return x, its, relres
 
 
+def _translations(K) -> np.ndarray:
+    """The translation of each DOF component of a block (the near-null space when none is given)."""
+    b = K.blocksize[0] if K.format == "bsr" else 1
+    return np.kron(np.ones((K.shape[0] // b, 1)), np.eye(b))
+
+
 @register_solver("amg")
 def _amg(K, near_null, rtol):
-    if near_null is None:  # translations of each DOF component as near-null space
-        b = K.blocksize[0] if K.format == "bsr" else 1
-        near_null = np.kron(np.ones((K.shape[0] // b, 1)), np.eye(b))
+    if near_null is None:
+        near_null = _translations(K)
     if K.format != "bsr":
         K = K.tobsr()
     M = SAPreconditioner(K, near_null)  # the hierarchy, kept for every right-hand side
@@ -456,7 +461,7 @@ def _petsc(K, near_null, rtol):
         K = K.tobsr(blocksize=(1, 1))
     b = K.blocksize[0]
     if near_null is None:
-        near_null = np.kron(np.ones((K.shape[0] // b, 1)), np.eye(b))
+        near_null = _translations(K)
     if not K.has_sorted_indices:
         K.sort_indices()
     A = block_matrix(K.indptr, K.indices, K.data, K.shape[0] // b, K.shape[0] // b)

@@ -230,24 +230,23 @@ def test_divergence_of_the_line_integral_stress_is_the_coarse_grained_contact_fo
 
 
 # ------------------------------------------------------------------ periodic cells (issue 15, item 4)
-@pytest.fixture(scope="module")
-def periodic_disks():
+def _periodic_snapshot(n, dim, solid_fraction, seed):
+    """A jammed periodic packing, its contacts and random forces (the identities do not need equilibrium)."""
     from grainpolar.periodic import periodic_random_packing
 
-    pk = periodic_random_packing(150, 2, solid_fraction=0.86, seed=7)
+    pk = periodic_random_packing(n, dim, solid_fraction=solid_fraction, seed=seed)
     c = detect_contacts(pk, tol=0.02)
-    rng = np.random.default_rng(8)
-    return pk, c, rng.normal(size=(c.n, 3))
+    return pk, c, np.random.default_rng(seed + 1).normal(size=(c.n, 3 if dim == 2 else 6))
+
+
+@pytest.fixture(scope="module")
+def periodic_disks():
+    return _periodic_snapshot(150, 2, 0.86, 7)
 
 
 @pytest.fixture(scope="module")
 def periodic_spheres():
-    from grainpolar.periodic import periodic_random_packing
-
-    pk = periodic_random_packing(60, 3, solid_fraction=0.66, seed=9)
-    c = detect_contacts(pk, tol=0.02)
-    rng = np.random.default_rng(10)
-    return pk, c, rng.normal(size=(c.n, 6))
+    return _periodic_snapshot(60, 3, 0.66, 9)
 
 
 def _across(pk, c) -> int:

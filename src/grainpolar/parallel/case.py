@@ -14,7 +14,7 @@ from ..cases.case import Case
 from ..cases.run import CaseResult, case_steps, settlement
 from .dem import distributed_contacts, solve_dem_distributed
 from .mfem import element_sums, local_element_sums
-from .mpi import agree, comm_world
+from .mpi import agree, comm_world, on_root
 
 __all__ = ["check_distributed", "run_case_distributed"]
 
@@ -115,9 +115,7 @@ def run_case_distributed(case: Case, methods=None, progress=None, comm=None) -> 
             share = agree(comm, local_element_sums, packing, local[0], springs, case._cache[("mfem-mesh",)],
                           m == "mfem", spec.kinematics if spec else "affine")
             elements = element_sums(share, comm)
-            method = METHODS[m]
-            res = agree(comm, lambda: method(case, packing, local[1], progress=stages, elements=elements)  # noqa: B023
-                        if root else None)  # called at once, in this iteration
+            res = on_root(comm, METHODS[m], case, packing, local[1], progress=stages, elements=elements)
         seconds[m] = time.perf_counter() - t0
         if root:
             result.results[m] = res

@@ -23,7 +23,7 @@ from ..kinematics import dofs_per_particle, rigid_body_modes
 from ..packing import Packing
 from ..solvers import SolveInfo
 from ..springs import Springs
-from .mpi import agree, comm_world, petsc
+from .mpi import agree, comm_world, on_root, petsc
 from .partition import Partition, ghost_rows, partition
 from .petsc import GamgSolver, block_matrix, near_null_space
 
@@ -196,14 +196,13 @@ def solve_dem_distributed(
     stage("contacts")
     t0 = time.perf_counter()
     lc, contacts = distributed_contacts(packing, tol, comm) if local is None else local
-    pairs = None if contacts is None else (contacts.i, contacts.j)
     timings["contacts"] = time.perf_counter() - t0
     peaks["contacts"] = _peak_rss()
 
     stage("boundary")
     t0 = time.perf_counter()
-    bnd = agree(comm, lambda: boundary_stage(packing, *pairs, springs, supports, [loads], side_tolerance, rattlers)
-                if rank == 0 else None)
+    bnd = on_root(comm, lambda: boundary_stage(packing, contacts.i, contacts.j, springs, supports, [loads],
+                                               side_tolerance, rattlers))
     bnd = comm.bcast(bnd, root=0)
     timings["boundary"] = time.perf_counter() - t0
     peaks["boundary"] = _peak_rss()
@@ -242,7 +241,7 @@ def solve_dem_distributed(
 
     stage("solve")
     t0 = time.perf_counter()
-    x, its = agree(comm, GamgSolver(A, rtol).solve, rhs)
+    x, its = agree(comm, lambda: GamgSolver(A, rtol).solve(rhs))  # the setup's errors too: it is collective
     seconds = time.perf_counter() - t0
     U_own = x.getArray().copy()
     for obj in (A, x, rhs, x0):  # the matrix and GAMG's hierarchy go before rank 0's post-processing

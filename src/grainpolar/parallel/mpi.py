@@ -6,7 +6,7 @@ import os
 
 from ..errors import GrainpolarError, ParameterError
 
-__all__ = ["INSTALL_HINT", "RankError", "agree", "comm_world", "launched_rank", "launched_size", "petsc"]
+__all__ = ["INSTALL_HINT", "RankError", "agree", "comm_world", "launched_rank", "launched_size", "on_root", "petsc"]
 
 #: What to do when mpi4py or petsc4py is missing.
 INSTALL_HINT = (
@@ -109,3 +109,12 @@ def agree(comm, fn, *args, **kwargs):
     if first is not None:
         raise RankError(f"rank {first}: {failed[first]}")
     return out
+
+
+def _nothing(*args, **kwargs) -> None:
+    return None
+
+
+def on_root(comm, fn, *args, **kwargs):
+    """``fn`` on rank 0 only (its result there, None elsewhere); a user-facing error it raises is raised on all."""
+    return agree(comm, fn if comm.rank == 0 else _nothing, *args, **kwargs)

@@ -69,10 +69,6 @@ class Partition:
     starts: np.ndarray
     position: np.ndarray
 
-    @property
-    def parts(self) -> int:
-        return self.starts.size - 1
-
     def owned(self, rank: int) -> np.ndarray:
         """Rows owned by ``rank``, in curve order."""
         return self.order[self.starts[rank]:self.starts[rank + 1]]
