@@ -41,7 +41,7 @@ from .output import check_output_dir, staged_folder
 from .micropolar import component_names
 
 __all__ = ["particle_columns", "particle_table", "check_output_dir", "summary", "write_results", "write_steps",
-           "write_particles", "write_particles_csv", "write_particles_parquet", "write_summary", "results_format",
+           "write_particles", "write_method_particles", "write_particles_csv", "write_particles_parquet", "write_summary", "results_format",
            "list_files"]
 
 
@@ -212,6 +212,11 @@ def write_particles(folder, name: str, packing, result, fmt: str) -> Path:
     return path
 
 
+def write_method_particles(folder, case_result, fmt: str) -> list[Path]:
+    """:func:`write_particles` of every method of a case result, in the order run."""
+    return [write_particles(folder, name, case_result.packing, res, fmt) for name, res in case_result.results.items()]
+
+
 def list_files(content: dict, case_result, report: bool) -> dict:
     """Add the case copy and the report's files to ``content["files"]`` (what :func:`write_results` writes)."""
     files = content.setdefault("files", {})
@@ -289,9 +294,7 @@ def write_results(case_result, out_dir=None, force: bool = False, report: bool =
     step = (lambda k: progress(steps[k], k, len(steps))) if progress is not None else (lambda k: None)
     with staged_folder(out, force, protect=inputs) as tmp:
         step(0)
-        fmt = content["table_format"]["format"]
-        for name, res in case_result.results.items():
-            write_particles(tmp, name, case_result.packing, res, fmt)
+        write_method_particles(tmp, case_result, content["table_format"]["format"])
         write_summary(tmp / "summary.json", content)
         case_path = case_result.case.path
         if case_path is not None and Path(case_path).is_file():

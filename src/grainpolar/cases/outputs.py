@@ -166,7 +166,7 @@ def write_stepped_results(case_result, out_dir=None, force: bool = False, report
     Parameters and errors as :func:`grainpolar.results.write_results`; the
     files are listed in the module notes.
     """
-    from ..results import _check_finite, list_files, summary, write_particles, write_summary
+    from ..results import _check_finite, list_files, summary, write_method_particles, write_summary
 
     case = case_result.case
     inputs = case.inputs
@@ -195,8 +195,7 @@ def write_stepped_results(case_result, out_dir=None, force: bool = False, report
     step = (lambda k: progress(steps[k], k, len(steps))) if progress is not None else (lambda k: None)
     with staged_folder(out, force, protect=inputs) as tmp:
         step(0)
-        for name, res in case_result.results.items():
-            write_particles(tmp, name, case_result.packing, res, fmt)
+        write_method_particles(tmp, case_result, fmt)
         for name, res in stepped.items():
             write_steps_csv(tmp, res.steps.table, name)
             write_contacts(tmp / f"{name}_contacts{suffix}", case_result.packing, case_result.contacts, res, fmt)

@@ -318,7 +318,7 @@ def run(out_dir, force: bool = False, progress=None, seeds=OTHER_SEEDS) -> dict:
     from ..output import check_output_dir, staged_folder
     from ..report.case import write_case_report
     from ..report.data import ReportData
-    from ..results import results_format, summary, write_particles, write_summary
+    from ..results import results_format, summary, write_method_particles, write_summary
 
     report = progress or (lambda *a: None)
     n0 = len(STEPS)
@@ -336,8 +336,7 @@ def run(out_dir, force: bool = False, progress=None, seeds=OTHER_SEEDS) -> dict:
         result = solve(packing, tmp)
         seconds["solve"] = time.perf_counter() - t0
         (tmp / "results").mkdir()
-        for name, res in result.results.items():  # in the format summary.json names ([output] format, by size)
-            write_particles(tmp / "results", name, packing, res, results_format(result))
+        write_method_particles(tmp / "results", result, results_format(result))  # the format summary.json names
         content = summary(result)
         content["case"] = "case.toml"  # beside the results (it was read from the staging folder)
 

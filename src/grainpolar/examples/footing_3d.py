@@ -61,7 +61,7 @@ def run(out_dir, force: bool = False, progress=None, n: int = N_PARTICLES) -> di
     from ..output import check_output_dir, staged_folder
     from ..report.case import write_case_report
     from ..report.data import ReportData
-    from ..results import results_format, summary, write_particles, write_summary
+    from ..results import results_format, summary, write_method_particles, write_summary
 
     report = progress or (lambda *a: None)
     n0 = len(STEPS)
@@ -81,8 +81,7 @@ def run(out_dir, force: bool = False, progress=None, n: int = N_PARTICLES) -> di
         result = run_case(load_case(tmp / "case.toml"), methods=list(METHODS))
         seconds["solve"] = time.perf_counter() - t0
         (tmp / "results").mkdir()
-        for name, res in result.results.items():  # in the format summary.json names ([output] format, by size)
-            write_particles(tmp / "results", name, packing, res, results_format(result))
+        write_method_particles(tmp / "results", result, results_format(result))  # the format summary.json names
         table = [{"method": LABELS[k], "settlement [in]": result.settlements[k].value, "paper [in]": None,
                   "DOFs": result.results[k].dofs, "residual": result.results[k].residual,
                   "seconds": result.results[k].seconds} for k in METHODS]
