@@ -42,12 +42,15 @@ class LocalContacts:
         particles are ``rows[own_start : own_start + n_own]`` and the local
         block columns map to increasing global ones.
     own_start, n_own : int
+    packing : Packing
+        The packing's particles ``rows``, in that order.
     contacts : Contacts
         Every contact of an own particle, in local numbering (rows of ``rows``).
     """
 
-    def __init__(self, part: Partition, rows: np.ndarray, own_start: int, n_own: int, contacts: Contacts):
-        self.partition, self.rows, self.contacts = part, rows, contacts
+    def __init__(self, part: Partition, rows: np.ndarray, own_start: int, n_own: int, packing: Packing,
+                 contacts: Contacts):
+        self.partition, self.rows, self.packing, self.contacts = part, rows, packing, contacts
         self.own_start, self.n_own = own_start, n_own
 
     @property
@@ -78,10 +81,11 @@ def local_contacts(packing: Packing, tol: float, rank: int, size: int) -> LocalC
     ghosts = ghost_rows(packing.centres, packing.radii, own, tol)
     rows = part.order[np.sort(part.position[np.concatenate([own, ghosts])])]  # curve order
     own_start = int(np.searchsorted(part.position[rows], part.starts[rank]))
-    found = detect_contacts(packing.subset(rows), tol)
+    local = packing.subset(rows)
+    found = detect_contacts(local, tol)
     mine = ((found.i >= own_start) & (found.i < own_start + own.size)) | (
         (found.j >= own_start) & (found.j < own_start + own.size))
-    return LocalContacts(part, rows, own_start, own.size, found.subset(mine))
+    return LocalContacts(part, rows, own_start, own.size, local, found.subset(mine))
 
 
 def _peak_rss() -> int:

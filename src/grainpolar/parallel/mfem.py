@@ -33,8 +33,8 @@ def local_element_sums(packing: Packing, lc: LocalContacts, springs: Springs, me
     shape = mesh.element.shape(xi)
     dshape = None if _by_moments(mesh, kinematics) else mesh.physical_grad(cell, xi)
     own = np.arange(lc.own_start, lc.own_start + lc.n_own)
-    Ce = element_matrices(packing.subset(lc.rows), lc.contacts, springs, mesh, cell, xi, shape, dshape, rotation,
-                          kinematics, rows=own)
+    Ce = element_matrices(lc.packing, lc.contacts, springs, mesh, cell, xi, shape, dshape, rotation, kinematics,
+                          rows=own)
     return Ce, np.bincount(cell, minlength=mesh.num_cells).astype(np.int64)
 
 
