@@ -4,7 +4,7 @@ Subcommands::
 
     grainpolar run CASE.toml [--out DIR] [--force] [--methods dem,...] [--no-report] [--quiet] [--debug]
     grainpolar report OUTDIR [--paraview]
-    grainpolar tensor PACKING --kn KN --ks KS --gt GT [--kt --gn --gs] [--tol 0.01] [--box ...] [--periodic AXES]
+    grainpolar tensor PACKING --kn KN --ks KS --gt GT [--kt --gn --gs] [--tol 0.01] [--box ...] [--periodic file|none|AXES]
                       [--relaxed] [--json]
     grainpolar pack KIND --out FILE [--n ...] [--box ...] [--radius R | --rmin A --rmax B] [--seed S]
                     [--width W [--depth D] --trials K (deposited-disks/-spheres)]
@@ -107,10 +107,28 @@ def _box(values):
     return np.asarray(values, dtype=float)
 
 
-def _read(path, fmt=None, box=None):
+def _read(path, fmt=None, box=None, periodic=None):
     from .io import read_packing
 
-    return read_packing(path, format=fmt, box=box)
+    return read_packing(path, format=fmt, box=box, periodic=_periodic(periodic, path, fmt))
+
+
+def _periodic(arg, path, fmt):
+    """``read_packing``'s ``periodic`` from ``--periodic``: 'file' (the file's own cell), 'none' (walls) or axes."""
+    if arg is None:
+        return None
+    if arg.strip().lower() == "none":  # walls, asked for: no warning about a pp box
+        return False
+    if arg.strip().lower() == "file":
+        return "file"
+    from .periodic import parse_periodic
+
+    flags = parse_periodic(arg, 3)
+    if flags[2]:  # z: only for a 3D packing (the message names the axes a 2D one has)
+        from .io import read_packing
+
+        parse_periodic(arg, read_packing(path, format=fmt).dim)
+    return flags
 
 
 # ============================================================ subcommands
@@ -201,11 +219,7 @@ def cmd_tensor(args) -> int:
     from .micropolar import assembly_tensor, component_names
     from .springs import Springs
 
-    packing = _read(args.packing, args.format, _box(args.box))
-    if args.periodic:
-        from .periodic import make_periodic, parse_periodic
-
-        packing = make_periodic(packing, parse_periodic(args.periodic, packing.dim))
+    packing = _read(args.packing, args.format, _box(args.box), args.periodic)
     if packing.dim == 2:
         extra = [k for k in ("kt", "gn", "gs") if getattr(args, k) is not None]
         if extra:
@@ -472,7 +486,7 @@ def cmd_stress(args) -> int:
 
     protect = {"PACKING": args.packing, "--forces": args.forces}
     check_output_dir(args.out, args.force, protect=protect)
-    packing = _read(args.packing, args.packing_format, _box(args.box))
+    packing = _read(args.packing, args.packing_format, _box(args.box), args.periodic)
     snap = read_snapshot(packing, args.forces, args.format, packing_source=args.packing, columns=args.columns,
                          keywords=args.keywords, history=args.history)
     check_same_timestep(args.packing, snap, args.packing_format)
@@ -505,11 +519,8 @@ def cmd_cg(args) -> int:
     check_output_dir(args.out, args.force, protect=protect)
     if args.reference and args.movements:
         raise ParameterError("--reference and --movements: expected one source of movements, got both")
-    packing = _read(args.snapshot, args.packing_format, _box(args.box))
-    if args.periodic:  # before the contacts: branch vectors across the cell's sides by minimum image
-        from .periodic import make_periodic, parse_periodic
-
-        packing = make_periodic(packing, parse_periodic(args.periodic, packing.dim))
+    # the cell before the contacts: branch vectors across its sides by minimum image
+    packing = _read(args.snapshot, args.packing_format, _box(args.box), args.periodic)
     contacts = forces = None
     source = None
     if args.forces:
@@ -521,7 +532,7 @@ def cmd_cg(args) -> int:
         contacts, forces, source = snap.contacts, snap.forces, snap.source
     movements = reference = None
     if args.reference:
-        reference = _read(args.reference, args.packing_format, _box(args.box))
+        reference = _read(args.reference, args.packing_format, _box(args.box), args.periodic)
         movements = movements_between(reference, packing)
     elif args.movements:
         movements = read_movement_columns(args.snapshot, packing)
@@ -586,8 +597,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1]")
     t.add_argument("--format", help="packing file format (default: from the suffix)")
     t.add_argument("--json", action="store_true", help="print JSON {dim, components, A}")
-    t.add_argument("--periodic", metavar="AXES",
-                   help="the box is a periodic cell along AXES (e.g. xy, xyz): contacts across it by minimum image")
+    t.add_argument("--periodic", metavar="AXES", default="file",
+                   help="periodic cell: 'file' (default: the axes the file declares, LAMMPS BOX BOUNDS pp; none for "
+                        "formats that declare none), 'none' (the box's sides are walls) or the axes, e.g. xy, xyz; "
+                        "contacts across the cell by minimum image")
     t.add_argument("--relaxed", action="store_true",
                    help="also the relaxed tensor A_relaxed of a periodic cell (DEM fluctuations; needs --periodic "
                         "along every axis) and A_relaxed / A; JSON adds A_relaxed, ratio, moduli")
@@ -645,6 +658,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="lever arm: half the branch vector (the paper, default) or centre to contact point (YADE)")
     st.add_argument("--volume", choices=["cell", "solid"], default="cell",
                     help="divide by V^a = v^a / n (the paper, default) or 4/3 pi R^3 (YADE, also for disks)")
+    st.add_argument("--periodic", metavar="AXES", default="file",
+                   help="periodic cell: 'file' (default: the axes the file declares, LAMMPS BOX BOUNDS pp; none for "
+                        "formats that declare none), 'none' (the box's sides are walls) or the axes, e.g. xy, xyz; "
+                        "contacts across the cell by minimum image; contacts through a side (LIGGGHTS id flag 1) kept")
     st.add_argument("--packing-format", help="format of PACKING (default: from its suffix)")
     st.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1] of PACKING")
     st.add_argument("--out", required=True, metavar="DIR", help="output folder: particle_stresses.csv, summary.json")
@@ -674,9 +691,11 @@ def build_parser() -> argparse.ArgumentParser:
     cg.add_argument("--nq", type=int, default=4, help="Gauss points along each branch vector (default 4)")
     cg.add_argument("--clip", action="store_true", help="Gauss points on the part of each branch vector inside the "
                     "kernel's support: more accurate node values, the stress integral no longer exact")
-    cg.add_argument("--periodic", metavar="AXES",
-                    help="the box is a periodic cell along AXES (e.g. xy, xyz): contacts by minimum image, the "
-                         "kernel mass beyond a side counted on the opposite side (the grid must span the cell)")
+    cg.add_argument("--periodic", metavar="AXES", default="file",
+                   help="periodic cell: 'file' (default: the axes the file declares, LAMMPS BOX BOUNDS pp; none for "
+                        "formats that declare none), 'none' (the box's sides are walls) or the axes, e.g. xy, xyz; "
+                        "contacts across the cell by minimum image; the kernel mass beyond a side counted on the opposite one (the grid "
+                        "must span the cell); movements from --reference to the nearest image")
     cg.add_argument("--packing-format", help="format of SNAPSHOT and --reference (default: from the suffix)")
     cg.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1]: the packing's "
                     "and the grid's (default: the particles' bounding box)")

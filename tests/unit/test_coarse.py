@@ -225,3 +225,28 @@ def test_cli_cg_periodic_counts_the_mass_beyond_the_sides(tmp_path):
     scale = np.abs(expected).max()
     assert np.abs(totals["periodic"] - expected).max() < 1e-5 * scale
     assert np.abs(totals["flat"] - expected).max() > 1e-2 * scale
+
+
+def test_cli_cg_movements_of_a_periodic_cell_are_to_the_nearest_image(tmp_path):
+    """Particles that crossed a side of a pp box moved by the translation, not by a cell length back."""
+    from grainpolar.periodic import periodic_random_packing
+
+    p0 = periodic_random_packing(120, 2, seed=4)
+    L = p0.box[2:] - p0.box[:2]
+    t = np.array([0.35, -0.2])  # a rigid translation: some particles cross a side and are wrapped back in
+    moved = p0.box[:2] + np.mod(p0.centres + t - p0.box[:2], L)
+    assert np.any(np.abs(moved - p0.centres - t) > 0.5 * L.min())
+    write_packing(tmp_path / "p0.dump", p0)
+    write_packing(tmp_path / "p1.dump", Packing(moved, p0.radii, p0.box, p0.ids, p0.periodic))
+    assert "BOX BOUNDS pp pp ff" in (tmp_path / "p1.dump").read_text()
+    args = ["cg", str(tmp_path / "p1.dump"), "--reference", str(tmp_path / "p0.dump"), "--width", "2.5", "--grid",
+            "8", "8", "--box", *map(str, p0.box), "--no-figures", "-q"]
+    assert main([*args, "--out", str(tmp_path / "cell")]) == 0
+    _, arrays = read_vti(tmp_path / "cell" / "fields.vti")
+    ok = arrays["fit_valid"][:, 0] > 0
+    assert ok.sum() > 40
+    for name in ("e11", "e12", "e21", "e22"):
+        assert np.abs(arrays[name][ok, 0]).max() < 1e-10
+    assert main([*args, "--periodic", "none", "--out", str(tmp_path / "walls")]) == 0
+    _, walls = read_vti(tmp_path / "walls" / "fields.vti")
+    assert np.abs(walls["e11"][walls["fit_valid"][:, 0] > 0, 0]).max() > 0.01  # a cell length in a few movements

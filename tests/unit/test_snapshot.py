@@ -468,3 +468,55 @@ def test_liggghts_contacts_flagged_periodic_are_kept_in_a_periodic_cell(tmp_path
     k = int(np.flatnonzero(snap.contacts.j == 1)[0])
     np.testing.assert_allclose(snap.contacts.branch[k], [-1.1, 0.0])  # through the side, to the image
     np.testing.assert_allclose(snap.forces[k], [2.0, 0.0, 0.0])
+
+
+# ------------------------------------------------------------------ a genuine periodic cell (LAMMPS pp box)
+def test_genuine_lammps_periodic_cell_gives_lammps_stress_atom():
+    """A LAMMPS run in a pp pp ff box: read as its cell, every contact is kept and V^a s^a is LAMMPS' stress/atom.
+
+    Read as walls (the Python default), the 27 contacts through the sides are left out and the particle
+    stresses at the sides are off by half the largest.
+    """
+    atoms, contacts = DATA / "lammps_periodic" / "atoms.dump", DATA / "lammps_periodic" / "contacts.dump"
+    sa = _last_rows(atoms, 48)[:, 6:12]
+    pk = read_packing(atoms, periodic="file")
+    assert pk.periodic == (True, True, False)
+    snap = read_snapshot(pk, contacts, "lammps-local", columns=LAMMPS_ROLES)
+    assert snap.contacts.n == 113 and snap.left_out == 0
+    through = np.any((pk.centres[snap.contacts.i] + snap.contacts.branch < pk.box[:3]) |
+                     (pk.centres[snap.contacts.i] + snap.contacts.branch > pk.box[3:]), axis=1)
+    assert through.sum() == 27
+    ours = (snapshot_stresses(snap) * pk.particle_volumes[:, None])[:, [0, 4, 8, 1, 2, 5]]
+    assert np.abs(ours - sa).max() <= 2e-6 * np.abs(sa).max()
+    with pytest.warns(Warning):
+        walls = read_snapshot(read_packing(atoms), contacts, "lammps-local", columns=LAMMPS_ROLES)
+    assert walls.contacts.n == 113 - 27
+    wrong = (snapshot_stresses(walls) * walls.packing.particle_volumes[:, None])[:, [0, 4, 8, 1, 2, 5]]
+    assert np.abs(wrong - sa).max() > 0.1 * np.abs(sa).max()
+
+
+def test_cli_stress_reads_a_pp_box_as_its_periodic_cell(tmp_path, capsys):
+    atoms, contacts = DATA / "lammps_periodic" / "atoms.dump", DATA / "lammps_periodic" / "contacts.dump"
+    common = ["--forces", str(contacts), "--columns", LAMMPS_ROLES, "--json", "-q"]
+    assert main(["stress", str(atoms), *common, "--out", str(tmp_path / "cell")]) == 0
+    cell = json.loads((tmp_path / "cell" / "summary.json").read_text())
+    assert cell["n_contacts"] == 113 and cell["contacts_left_out"] == 0 and cell["periodic"] == ["x", "y"]
+    assert main(["stress", str(atoms), *common, "--periodic", "none", "--out", str(tmp_path / "walls")]) == 0
+    assert "27 contact(s) whose x_1 - x_2 is not the positions file's left out" in capsys.readouterr().err
+    walls = json.loads((tmp_path / "walls" / "summary.json").read_text())
+    assert walls["n_contacts"] == 86 and walls["contacts_left_out"] == 27 and walls["periodic"] == []
+
+
+def test_lammps_atoms_outside_a_periodic_side_are_wrapped_into_the_cell(tmp_path):
+    """LAMMPS wraps atoms only when it re-neighbours: a dump may hold x a little outside a pp side."""
+    f = tmp_path / "a.dump"
+    f.write_text("ITEM: TIMESTEP\n5\nITEM: NUMBER OF ATOMS\n3\nITEM: BOX BOUNDS pp ff pp\n0 4\n0 2\n-0.5 0.5\n"
+                 "ITEM: ATOMS id x y z radius\n1 -0.2 1.0 0.0 0.25\n2 1.0 1.0 0.0 0.25\n3 4.3 1.0 0.0 0.25\n")
+    pk = read_packing(f, periodic="file")
+    np.testing.assert_allclose(pk.centres[:, 0], [3.8, 1.0, 0.3])
+    assert pk.periodic == (True, False)
+    c = detect_contacts(pk, 0.01)  # the first and the last touch through the side
+    assert c.n == 1 and {int(c.i[0]), int(c.j[0])} == {0, 2}
+    np.testing.assert_allclose(np.abs(c.branch[0]), [0.5, 0.0], atol=1e-12)
+    with pytest.raises(InputFileError, match=r"a.dump, line 10: 2 particle centre\(s\) outside the box"):
+        read_packing(f)  # as walls the atoms outside are an error, as before

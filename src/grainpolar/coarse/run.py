@@ -25,7 +25,8 @@ def movements_between(reference, current, rotations=None) -> np.ndarray:
     Returns
     -------
     ndarray, shape (N, 3) in 2D or (N, 6) in 3D
-        ``u = x_current - x_reference`` and the rotations, rows of ``reference``.
+        ``u = x_current - x_reference`` (to the nearest image when ``current``
+        is a periodic cell) and the rotations, rows of ``reference``.
 
     Raises
     ------
@@ -45,7 +46,9 @@ def movements_between(reference, current, rotations=None) -> np.ndarray:
                f"{reference.n} ids missing); expected the same particles at two instants")
         raise ParameterError(msg)
     rows = order[pos]
-    u = current.centres[rows] - reference.centres
+    # in a periodic cell a particle that crossed a side is a cell length away: its movement is to the nearest
+    # image (exact while every particle moved less than half the cell)
+    u = current.minimum_image(current.centres[rows] - reference.centres)
     nr = 1 if reference.dim == 2 else 3
     w = np.zeros((reference.n, nr)) if rotations is None else np.asarray(rotations, dtype=float).reshape(reference.n, nr)
     return np.column_stack([u, w])

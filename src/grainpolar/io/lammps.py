@@ -31,7 +31,7 @@ from itertools import chain
 
 import numpy as np
 
-from ..errors import InputFileError
+from ..errors import InputFileError, ParameterError
 from ..packing import Packing
 from .registry import (
     Table,
@@ -190,7 +190,7 @@ def _pick(path, columns: list[str], where) -> dict[str, str]:
     return pick
 
 
-def read_lammps(path, dim: int | None = None, box=None, overlap_threshold: float = 0.05) -> Packing:
+def read_lammps(path, dim: int | None = None, box=None, overlap_threshold: float = 0.05, periodic=None) -> Packing:
     """Read the last snapshot of a LAMMPS/LIGGGHTS ``dump custom`` file.
 
     Parameters
@@ -205,6 +205,11 @@ def read_lammps(path, dim: int | None = None, box=None, overlap_threshold: float
     overlap_threshold : float
         Warn when two particles overlap by more than this fraction of the
         smaller diameter.
+    periodic : None, "file", bool or sequence of d bool
+        None: the box's sides are walls, with a :class:`PeriodicBoxWarning`
+        where BOX BOUNDS says ``pp`` (False: walls, no warning).  ``"file"``: the ``pp`` axes are a
+        periodic cell (atoms a little outside it, as LAMMPS leaves them between
+        re-neighbourings, wrapped in).  Flags: those axes.
 
     Returns
     -------
@@ -256,14 +261,23 @@ def read_lammps(path, dim: int | None = None, box=None, overlap_threshold: float
         radius_column=pick["r"],
         z_optional=True,
     )
-    packing = build_packing(table, dim=dim, box=box, overlap_threshold=overlap_threshold)
-    periodic = [a for a in head.get("periodic", []) if _AXES.index(a) < packing.dim]
-    if periodic:
+    declared = [a in head.get("periodic", []) for a in _AXES]
+    if isinstance(periodic, str):
+        if periodic != "file":
+            raise ParameterError(f"periodic: expected None, 'file', True/False or one flag per axis, got {periodic!r}")
+        flags = declared
+    elif periodic is None or isinstance(periodic, bool):
+        flags = None if not periodic else [True] * 3
+    else:
+        flags = [bool(f) for f in periodic]
+    packing = build_packing(table, dim=dim, box=box, overlap_threshold=overlap_threshold, periodic=flags)
+    walls = [a for a, on in zip(_AXES, declared) if on and _AXES.index(a) < packing.dim]
+    if walls and periodic is None:  # periodic=False: walls asked for, nothing to say
         msg = (
-            f"{path}, line {lines(head['box_line'])}: the box is periodic along {', '.join(periodic)} (BOX BOUNDS 'pp'); "
+            f"{path}, line {lines(head['box_line'])}: the box is periodic along {', '.join(walls)} (BOX BOUNDS 'pp'); "
             "grainpolar reads its sides as walls: no contacts across the periodic boundary, and side supports and "
-            "loads act on particles next to those sides; for the periodic cell use grainpolar.periodic.make_periodic "
-            "(Python) or 'grainpolar tensor --periodic AXES'"
+            "loads act on particles next to those sides; for the periodic cell read it with periodic='file' "
+            "(Python) or give --periodic file to 'grainpolar tensor', 'stress' or 'cg'"
         )
         warnings.warn(msg, PeriodicBoxWarning, stacklevel=2)
     return packing
@@ -293,7 +307,8 @@ def _unscale(path, got: dict, pick: dict, bounds, where):
 def write_lammps(path, packing: Packing, timestep: int = 0) -> None:
     """Write a packing as one ``dump custom`` snapshot: ``id type x y z radius``.
 
-    The box is the packing's box (or its extent); 2D packings get z = 0 in a
+    The box is the packing's box (or its extent), ``pp`` along the axes
+    where it is a periodic cell, ``ff`` along the others; 2D packings get z = 0 in a
     box with z bounds -0.5, 0.5 (as LAMMPS writes 2D runs).  Floats at full
     precision (``%.17g``); ids are written as they are, type 1.
 
@@ -317,8 +332,9 @@ def write_lammps(path, packing: Packing, timestep: int = 0) -> None:
     if d == 2:
         lo, hi = lo + [-0.5], hi + [0.5]
     z = packing.centres[:, 2] if d == 3 else np.zeros(n)
+    flags = " ".join("pp" if on else "ff" for on in tuple(packing.periodic) + (False,) * (3 - d))  # a cell stays one
     head = (
-        f"ITEM: TIMESTEP\n{int(timestep)}\nITEM: NUMBER OF ATOMS\n{n}\nITEM: BOX BOUNDS ff ff ff\n"
+        f"ITEM: TIMESTEP\n{int(timestep)}\nITEM: NUMBER OF ATOMS\n{n}\nITEM: BOX BOUNDS {flags}\n"
         + "".join(f"{a:.17g} {b:.17g}\n" for a, b in zip(lo, hi))
         + "ITEM: ATOMS id type x y z radius\n"
     )

@@ -140,7 +140,8 @@ def format_for(path, format: str | None = None) -> FileFormat:
 
 
 def read_packing(
-    path, format: str | None = None, dim: int | None = None, box=None, overlap_threshold: float = 0.05
+    path, format: str | None = None, dim: int | None = None, box=None, overlap_threshold: float = 0.05,
+    periodic=None,
 ) -> Packing:
     """Read a packing from a file.
 
@@ -162,6 +163,13 @@ def read_packing(
     overlap_threshold : float
         Warn (:class:`OverlapWarning`) when two particles overlap by more than
         this fraction of the smaller diameter.
+    periodic : None, "file", bool or sequence of d bool
+        None (default): the box's sides are walls (a LAMMPS ``pp`` box with a
+        :class:`~grainpolar.io.lammps.PeriodicBoxWarning`; False: walls, no
+        warning).  ``"file"``: the
+        periodic axes the file declares (LAMMPS ``BOX BOUNDS pp``; none for
+        formats that declare none).  Flags: those axes are periodic (see
+        :func:`grainpolar.periodic.make_periodic`).
 
     Returns
     -------
@@ -176,7 +184,19 @@ def read_packing(
     fmt = format_for(path, format)
     if fmt.reader is None:
         raise InputFileError(path, f"format {fmt.name!r} cannot be read (write-only)")
-    return fmt.reader(path, dim=dim, box=box, overlap_threshold=overlap_threshold)
+    if periodic is None:
+        return fmt.reader(path, dim=dim, box=box, overlap_threshold=overlap_threshold)
+    if fmt.name == "lammps":  # the one format that declares its periodic axes (and may hold unwrapped atoms)
+        return fmt.reader(path, dim=dim, box=box, overlap_threshold=overlap_threshold, periodic=periodic)
+    packing = fmt.reader(path, dim=dim, box=box, overlap_threshold=overlap_threshold)
+    if isinstance(periodic, str):
+        if periodic != "file":
+            raise ParameterError(f"periodic: expected None, 'file', True/False or one flag per axis, got {periodic!r}")
+        return packing
+    from ..periodic import make_periodic
+
+    flags = periodic if isinstance(periodic, bool) else tuple(bool(f) for f in periodic)[: packing.dim]
+    return make_periodic(packing, flags) if np.any(flags) else packing
 
 
 def write_packing(path, packing: Packing, format: str | None = None) -> None:
@@ -504,7 +524,8 @@ class Table:
         return f"particle id {pid}"
 
 
-def build_packing(table: Table, dim: int | None = None, box=None, overlap_threshold: float = 0.05) -> Packing:
+def build_packing(table: Table, dim: int | None = None, box=None, overlap_threshold: float = 0.05,
+                  periodic=None) -> Packing:
     """Run the shared checks on a reader's :class:`Table` and build the :class:`Packing`.
 
     Parameters
@@ -517,6 +538,11 @@ def build_packing(table: Table, dim: int | None = None, box=None, overlap_thresh
         Box replacing the file's box.
     overlap_threshold : float
         Overlap warning threshold, fraction of the smaller diameter.
+    periodic : sequence of bool, optional
+        Axes along which the box is a periodic cell (one flag per axis of the
+        file, extra ones ignored).  Centres a little outside the cell along
+        those axes (LAMMPS wraps atoms only when it re-neighbours) are wrapped
+        into it.
 
     Returns
     -------
@@ -526,7 +552,8 @@ def build_packing(table: Table, dim: int | None = None, box=None, overlap_thresh
     ------
     InputFileError
         Non-finite values, radii <= 0, bad or repeated ids, dimension mismatch,
-        centres outside the box, coincident centres.
+        centres outside the box (along its non-periodic axes), coincident
+        centres, a periodic cell without a box.
     ResourceError
         So many overlapping pairs that listing them would exceed the memory available.
     """
@@ -543,12 +570,15 @@ def build_packing(table: Table, dim: int | None = None, box=None, overlap_thresh
         _check_radii(table)
         centres, file_box = _resolve_dim(table, dim)
         box = _resolve_box(table, box, file_box, centres.shape[1])
+        flags = _periodic_flags(table, periodic, box, centres.shape[1])
+        if flags is not None:
+            centres = _wrap(centres, box, flags)
         if box is not None:
             _check_inside(table, centres, box)
         _check_coincident(table, centres)
         pairs = _near_pairs(centres, table.radii, what=f"{path}: overlap check")
         try:
-            packing = Packing(centres, table.radii, box, ids)
+            packing = Packing(centres, table.radii, box, ids, flags)
         except ParameterError as exc:  # pragma: no cover - all checked above
             raise InputFileError(path, str(exc)) from None
         _overlap_report(packing, pairs, overlap_threshold, source=path, line_of=table.line_of)
@@ -646,6 +676,28 @@ def _resolve_box(t: Table, box, file_box, d: int) -> np.ndarray | None:
     if not np.all(np.isfinite(b)) or not np.all(b[d:] > b[:d]):
         raise ParameterError(f"box: upper corner {b[d:].tolist()} must exceed lower corner {b[:d].tolist()}")
     return b
+
+
+def _periodic_flags(t: Table, periodic, box, d: int):
+    """One flag per axis of the packing, or None when no axis is periodic."""
+    if periodic is None:
+        return None
+    flags = tuple(bool(f) for f in list(periodic)[:d])
+    if not any(flags):
+        return None
+    if box is None:
+        raise InputFileError(t.path, "a periodic cell needs the box (its sides are the cell's); give it with --box")
+    return flags + (False,) * (d - len(flags))
+
+
+def _wrap(centres: np.ndarray, box: np.ndarray, flags) -> np.ndarray:
+    """Centres brought into the cell along the periodic axes (x0 <= x < x1)."""
+    d = centres.shape[1]
+    lo, L = box[:d], box[d:] - box[:d]
+    on = np.asarray(flags)
+    wrapped = lo + np.mod(centres - lo, L)
+    wrapped = np.where(wrapped >= lo + L, lo, wrapped)  # mod can round up to L itself
+    return np.where(on, wrapped, centres)
 
 
 def _check_inside(t: Table, centres: np.ndarray, box: np.ndarray) -> None:

@@ -225,7 +225,7 @@ def build_snapshot(packing: Packing, rec: ContactRecords, *, packing_source=None
         raise ParameterError(f"packing: expected a Packing, got {type(packing).__name__}")
     if rec.image is not None and rec.image.any() and not packing.is_periodic:
         rec = rec.without(rec.image, "across a periodic boundary (id flag 1; the positions' box is not a periodic "
-                                     "cell: give it with --periodic AXES or make_periodic)")
+                                     "cell: give it with --periodic file or AXES, or read_packing(periodic=...))")
     path, d = rec.path, packing.dim
     where_pk = f" ({packing_source})" if packing_source else ""
     ra, rb = _rows_of(packing, rec, rec.id_a), _rows_of(packing, rec, rec.id_b)

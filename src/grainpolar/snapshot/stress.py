@@ -181,7 +181,8 @@ def stress_summary(snapshot: Snapshot, stresses: np.ndarray, arm: str, volume: s
     ``boundary_contacts`` (wall contacts taken as external forces),
     ``timestep``, ``has_moments``, ``contact_points`` (``"file"`` or
     ``"line of centres"``), ``arm``, ``volume``, ``box_volume``,
-    ``average_stress`` (component name -> value), ``virial`` (LAMMPS
+    ``periodic`` (the axes along which the box is a periodic cell, e.g.
+    ``["x", "y"]``; empty when its sides are walls), ``average_stress`` (component name -> value), ``virial`` (LAMMPS
     ``pressure_tensor`` rows, ``pressure``, and ``average_minus_virial``, the
     largest ``|s_avg + P|`` over the Cauchy components), ``unbalanced``
     (largest net force and moment with the particle ids, the mean contact
@@ -214,6 +215,7 @@ def stress_summary(snapshot: Snapshot, stresses: np.ndarray, arm: str, volume: s
         "arm": arm,
         "volume": volume,
         "box_volume": float(p.volume),
+        "periodic": [a for a, on in zip("xyz", p.periodic) if on],
         "average_stress": {n: float(v) for n, v in zip(names, avg)},
         "virial": {"convention": "LAMMPS compute pressure, static part: P_ab = -(1/V) sum_c l_a f_b",
                    "pressure_tensor": P.tolist(), "pressure": pressure,
