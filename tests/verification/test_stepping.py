@@ -324,6 +324,33 @@ def test_a_disk_that_slides_off_is_detached_and_the_run_goes_on():
     assert stopped.stopped is not None and f"rows {extra}" in stopped.stopped and stopped.detached.size == 0
 
 
+def test_a_falling_disk_is_detached_within_a_few_solves(monkeypatch):
+    """A particle past half its radius while its updates are still capped is falling: detached at once.
+
+    Before, the step spent ``max_iter`` solves (80) on the fall before the runaway was named: 87 solves in
+    all against 10 now, with the same detached disk and the same converged path (at 1e4 deposited disks the
+    switch-on spent 80 solves on each such fall).
+    """
+    from grainpolar.stepping import system
+
+    count = [0]
+    solve = system.TangentSolver.solve
+
+    def counted(self, rhs):
+        count[0] += 1
+        return solve(self, rhs)
+
+    monkeypatch.setattr(system.TangentSolver, "solve", counted)
+    p, _, _ = _disk_at_45_degrees()
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1)
+    stages = [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=_supports(2), law="linear", release=1),
+              Stage(1, supports=_supports(2))]
+    with pytest.warns(gp.stepping.MechanismWarning, match=f"rows {p.n - 1}"):
+        res = solve_steps(p, gp.detect_contacts(p, 0.01), law, stages, rtol=1e-8, min_contacts=1)
+    assert res.stopped is None and res.detached.tolist() == [p.n - 1]
+    assert count[0] <= 20
+
+
 def _disk_at_45_degrees():
     """The lattice of the test above with its disk at 45 degrees on row[4] of the top row (no equilibrium)."""
     base = _hex_lattice(12, 12)

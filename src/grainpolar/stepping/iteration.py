@@ -394,6 +394,8 @@ class StepSystem:
             # measured on lattice footings (benchmarks/stepping_iterations.py): x1000 up to 1e-2 beats x10 and x100
             reg = min(1e3 * reg, 1e-2) if (capped or alpha < 1.0) else max(self.floor, 0.1 * reg)
             U = trial
+            if capped:  # still moving at the cap: a particle already past half its radius is falling (a mechanism),
+                self._runaway(U, start.U)  # said now, not after max_iter solves (1e4 disks: 80 solves a fall)
 
     # --- schemes "newton" and "modified" -------------------------------------------------------------------------
     def _factor(self, new, Kl, cm, r, du_c=None, floor=None):
