@@ -470,3 +470,22 @@ def test_3d_settlement_profile_is_the_band_mean_per_diameter_bin(out3d):
     assert first.any()
     np.testing.assert_allclose(prof["dem"][0], s[first].mean(), rtol=1e-12)
     np.testing.assert_allclose(prof["t"][0], t[first].mean(), rtol=1e-12)
+
+
+def test_report_data_leaves_out_what_the_centres_give(out2d, out3d):
+    """The contacts' normals and gaps are not stored (the centres give them) and their indices are int32."""
+    from grainpolar.case import load_case
+    from grainpolar.contacts import detect_contacts
+
+    for out in (out2d, out3d):
+        z = np.load(out / DATA_FILE)
+        assert "contacts__normal" not in z.files and "contacts__gap" not in z.files
+        assert z["contacts__i"].dtype == np.int32 and z["contacts__j"].dtype == np.int32
+        data = ReportData.load(out)
+        case = load_case(out.parent / "case.toml")
+        c = detect_contacts(case.packing(), case.spec.packing.contact_tolerance)
+        order = np.lexsort((c.j, c.i))
+        got = np.lexsort((data.contacts.j, data.contacts.i))
+        np.testing.assert_array_equal(data.contacts.i[got], c.i[order])
+        np.testing.assert_allclose(data.contacts.normal[got], c.normal[order], rtol=0, atol=1e-14)
+        np.testing.assert_allclose(data.contacts.gap[got], c.gap[order], rtol=0, atol=1e-14)

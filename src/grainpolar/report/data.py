@@ -74,6 +74,18 @@ class MethodData:
     particles_per_element: np.ndarray | None = None
 
 
+def contact_geometry(packing, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals ``(C, d)`` from ``i`` to ``j`` and gaps ``(C,)`` [length] from the centres and radii.
+
+    As :func:`grainpolar.contacts.detect_contacts` defines them (to the nearest image in a periodic cell).
+    """
+    x = packing.centres
+    l = packing.minimum_image(x[j] - x[i])
+    dist = np.sqrt(np.einsum("cd,cd->c", l, l))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return l / dist[:, None], dist - packing.radii[i] - packing.radii[j]
+
+
 @dataclass
 class ReportData:
     """Everything a case report is drawn from.
@@ -212,11 +224,16 @@ class ReportData:
             The file cannot be written.
         """
         p, c = self.packing, self.contacts
+        index = np.int32 if p.n < 2**31 else np.int64
         arrays = {
             "packing__centres": p.centres, "packing__radii": p.radii, "packing__ids": np.asarray(p.ids),
-            "packing__box": p.extent, "contacts__i": c.i, "contacts__j": c.j, "contacts__normal": c.normal,
-            "contacts__gap": c.gap, "tensor": self.tensor,
+            "packing__box": p.extent, "contacts__i": np.asarray(c.i, index), "contacts__j": np.asarray(c.j, index),
+            "tensor": self.tensor,
         }
+        normal, gap = contact_geometry(p, c.i, c.j)
+        if not (np.allclose(normal, c.normal, rtol=0.0, atol=1e-12) and np.allclose(gap, c.gap, rtol=1e-12,
+                                                                                     atol=1e-12 * p.radii.max())):
+            arrays |= {"contacts__normal": c.normal, "contacts__gap": c.gap}  # not the centres' (e.g. a contact file)
         methods = {}
         for k, (name, m) in enumerate(self.results.items()):
             key = f"m{k}"
@@ -278,9 +295,12 @@ class ReportData:
             msg = f"report data format {meta.get('format')!r}, this version reads {FORMAT_VERSION}; rerun the case"
             raise InputFileError(path, msg)
         packing = Packing(z["packing__centres"], z["packing__radii"], box=z["packing__box"], ids=z["packing__ids"])
-        i = z["contacts__i"]
-        contacts = SimpleNamespace(i=i, j=z["contacts__j"], normal=z["contacts__normal"], gap=z["contacts__gap"],
-                                   n=int(i.size))
+        i, j = z["contacts__i"].astype(np.int64), z["contacts__j"].astype(np.int64)
+        if "contacts__normal" in z.files:
+            normal, gap = z["contacts__normal"], z["contacts__gap"]
+        else:  # left out as the centres give them (at 1e6 disks 72 MB of the file)
+            normal, gap = contact_geometry(packing, i, j)
+        contacts = SimpleNamespace(i=i, j=j, normal=normal, gap=gap, n=int(i.size))
         results = {}
         for key, info in meta["methods"].items():
             m = MethodData(**{a: z[f"{key}__{a}"] for a in _METHOD_ARRAYS}, residual=info["residual"],
