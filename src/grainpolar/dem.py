@@ -23,7 +23,7 @@ from .errors import ParameterError, SingularSystemError
 from .kinematics import contact_forces, dofs_per_particle, relative_movements, rigid_body_modes
 from .micropolar import particle_stresses
 from .packing import Packing
-from .solvers import PreparedSolver, SolveInfo
+from .solvers import DEFAULT_RTOL, PreparedSolver, SolveInfo
 from .springs import Springs, contact_stiffness
 
 __all__ = ["RattlerWarning", "SolveWarning", "DemResult", "assemble_stiffness", "solve_dem", "solve_dem_cases", "contact_results", "out_of_balance", "Boundary", "boundary_stage"]
@@ -313,7 +313,7 @@ def solve_dem(
     side_tolerance: float = 0.05,
     solver: str = "auto",
     rattlers: str = "remove",
-    rtol: float = 1e-10,
+    rtol: float = DEFAULT_RTOL,
     progress=None,
 ) -> DemResult:
     """Solve the exact linear static DEM problem.
@@ -355,7 +355,7 @@ def solve_dem_cases(
     side_tolerance: float = 0.05,
     solver: str = "auto",
     rattlers: str = "remove",
-    rtol: float = 1e-10,
+    rtol: float = DEFAULT_RTOL,
 ) -> list[DemResult]:
     """:func:`solve_dem` for several load cases on the same packing and supports.
 

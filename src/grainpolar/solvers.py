@@ -42,6 +42,12 @@ class SolveInfo:
     extra: dict = field(default_factory=dict)
 
 
+#: Relative residual target of the iterative back ends when a case or call gives none.  Measured
+#: (benchmarks/rtol_accuracy.py, against CHOLMOD): 1e-8 leaves displacement, rotation and particle-stress
+#: errors of at most 1e-8 of their largest value (2D 1e5 and deposited 2e4 disks, 3D 8788 spheres), a hundred
+#: times below the DEM's agreement with YADE, in 18-21 % fewer CG iterations than 1e-10 (2D 1e5: 15 against 19).
+DEFAULT_RTOL = 1e-8
+
 _SOLVERS: dict[str, Callable] = {}
 
 
@@ -571,7 +577,7 @@ class PreparedSolver:
     setup_seconds : float
     """
 
-    def __init__(self, K, method: str = "auto", dim: int = 2, near_null=None, rtol: float = 1e-10):
+    def __init__(self, K, method: str = "auto", dim: int = 2, near_null=None, rtol: float = DEFAULT_RTOL):
         self.auto = method == "auto"
         if self.auto:
             method, reason = choose_solver(K.shape[0], dim)
@@ -616,7 +622,7 @@ class PreparedSolver:
         return x, SolveInfo(method=self.method, reason=self.reason, seconds=seconds, iterations=its, extra=extra)
 
 
-def solve(K, f, method: str = "auto", dim: int = 2, near_null=None, rtol: float = 1e-10):
+def solve(K, f, method: str = "auto", dim: int = 2, near_null=None, rtol: float = DEFAULT_RTOL):
     """Solve ``K x = f`` for a symmetric positive definite sparse K.
 
     One :class:`PreparedSolver` used once; see it for the parameters.

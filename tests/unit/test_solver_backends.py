@@ -62,3 +62,39 @@ def test_cholmod_bindings_solve_and_refuse_singular_matrices(binding, monkeypatc
 
 def test_cholmod_binding_names_an_installed_one():
     assert cholmod_binding() in ("scikit-sparse", "cholespy")
+
+
+def test_the_default_rtol_is_one_number_and_as_accurate_as_measured():
+    """Case files, solve_dem and solve_mfem default to solvers.DEFAULT_RTOL; AMG at it is within 1e-7 of CHOLMOD.
+
+    benchmarks/rtol_accuracy.py measured errors of at most 1e-8 of the largest value at 1e-8; the bound
+    here leaves a factor 10 (a default of 1e-6 gives up to 1.2e-6 on a deposited packing's rotations).
+    """
+    import inspect
+
+    from grainpolar import generate
+    from grainpolar.boundary import PressureLoad, Support
+    from grainpolar.cases.schema import SolveSpec
+    from grainpolar.contacts import detect_contacts
+    from grainpolar.dem import solve_dem
+    from grainpolar.mfem.method import solve_mfem
+    from grainpolar.springs import Springs
+
+    assert solvers.DEFAULT_RTOL == 1e-8
+    assert SolveSpec().rtol == solvers.DEFAULT_RTOL
+    for fn in (solve_dem, solve_mfem):
+        assert inspect.signature(fn).parameters["rtol"].default == solvers.DEFAULT_RTOL
+    p = generate.deposited_disks(20000, 1.2 * np.sqrt(20000), seed=1)  # AMG needs more than 2 levels
+    c = detect_contacts(p, 0.01)
+    e = p.extent
+    sup = [Support({"ux": 0.0, "uy": 0.0}, side="bottom"), Support({"ux": 0.0}, side="left"),
+           Support({"ux": 0.0}, side="right")]
+    load = [PressureLoad("top", 10.0, start=e[0] + 0.4 * (e[2] - e[0]), stop=e[0] + 0.6 * (e[2] - e[0]))]
+    springs = Springs(1000.0, 400.0, 25.0)
+    ref = solve_dem(p, c, springs, sup, load, solver="cholmod")
+    amg = solve_dem(p, c, springs, sup, load, solver="amg")
+    assert amg.solve_info.iterations > 5  # an iterative solve, stopped by the default
+    for part in (slice(0, 2), slice(2, 3)):
+        err = np.abs(amg.movements[:, part] - ref.movements[:, part]).max()
+        assert err <= 1e-7 * np.abs(ref.movements[:, part]).max()
+    assert np.abs(amg.stresses - ref.stresses).max() <= 1e-7 * np.abs(ref.stresses).max()

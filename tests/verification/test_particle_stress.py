@@ -59,7 +59,8 @@ def test_particle_stresses_equal_the_independent_sum_on_a_solved_packing(dim):
     P, C, supports, loads, f_ext = _random_problem(dim)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RattlerWarning)  # the random packings have a few
-        R = solve_dem(P, C, Springs(**SPRINGS[dim]), supports, loads)
+        # solved to 1e-10 (the default is 1e-8): the balance below is checked to 1e-9 of the loads
+        R = solve_dem(P, C, Springs(**SPRINGS[dim]), supports, loads, rtol=1e-10)
     assert R.removed.sum() >= 1  # rattlers and floating clusters are part of the case
 
     g = hc.geometry(P, C)

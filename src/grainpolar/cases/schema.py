@@ -152,7 +152,7 @@ class SolveSpec(_Model):
 
     methods: list[str] = ["dem"]
     solver: Literal["auto", "cholmod", "amg", "superlu", "pardiso", "petsc"] = "auto"
-    rtol: Annotated[float, Field(allow_inf_nan=False, gt=0.0)] = 1e-10
+    rtol: Annotated[float, Field(allow_inf_nan=False, gt=0.0)] = 1e-8  # solvers.DEFAULT_RTOL (no scipy here)
     # stepping (a nonlinear case): steps of the one stage made of [[load]] when there is no [[stage]],
     # linear solves a step may take before it is cut, the iteration scheme (and its Newton variant), and
     # what to do with particles that have no static equilibrium (see grainpolar.stepping.solve_steps)

@@ -31,7 +31,7 @@ from ..errors import MeshError, ParameterError, SingularSystemError
 from ..kinematics import dofs_per_particle, rigid_body_modes
 from ..micropolar import constitutive_tensors, tensor_factors
 from ..packing import Packing
-from ..solvers import solve
+from ..solvers import DEFAULT_RTOL, solve
 from ..springs import Springs
 from .loads import pressure_load_vector
 from .locate import locate
@@ -109,7 +109,7 @@ def solve_mfem(
     rotation: bool = True,
     support_mode: str = "nodes",
     solver: str = "auto",
-    rtol: float = 1e-10,
+    rtol: float = DEFAULT_RTOL,
     post: bool = True,
     progress=None,
     elements=None,

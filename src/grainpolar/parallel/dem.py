@@ -21,7 +21,7 @@ from ..dem import _post_case, boundary_stage
 from ..errors import ParameterError
 from ..kinematics import dofs_per_particle, rigid_body_modes
 from ..packing import Packing
-from ..solvers import SolveInfo
+from ..solvers import DEFAULT_RTOL, SolveInfo
 from ..springs import Springs
 from .mpi import agree, comm_world, on_root, petsc
 from .partition import Partition, ghost_rows, partition
@@ -137,7 +137,7 @@ def solve_dem_distributed(
     tol: float = 0.01,
     side_tolerance: float = 0.05,
     rattlers: str = "remove",
-    rtol: float = 1e-10,
+    rtol: float = DEFAULT_RTOL,
     comm=None,
     progress=None,
     local=None,
