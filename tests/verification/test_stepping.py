@@ -351,6 +351,31 @@ def test_a_falling_disk_is_detached_within_a_few_solves(monkeypatch):
     assert count[0] <= 20
 
 
+def test_a_stall_held_by_a_few_particles_is_a_local_mechanism(monkeypatch):
+    """Iterations that make no progress while the out-of-balance sits on a few particles detach them.
+
+    The stall is forced (no line search succeeds, the iterate stays) with the whole out-of-balance on one
+    loaded disk; at 1e4 deposited disks three surface particles, whose contacts flipped between states at
+    a kink of the law, stalled a footing step through 300 solves this way.  Before, such a step ran its
+    max_iter solves and was cut, down to the smallest step, and the run stopped.
+    """
+    from grainpolar.stepping import iteration as it
+
+    base = _hex_lattice(6, 6)
+    y = base.centres[:, 1]
+    top = int(np.flatnonzero(y > y.max() - 1e-9)[2])
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1)
+    stages = [Stage(1, loads=[PointLoad([top], {"fy": -1.0})], supports=_supports(2))]
+    c = gp.detect_contacts(base, 0.01)
+    monkeypatch.setattr(it.StepSystem, "_search", lambda self, *a, **k: (None, 0.0))  # the iterate never moves
+    with pytest.warns(gp.stepping.MechanismWarning, match=rf"1 particle\(s\) hold the whole out-of-balance .*rows {top}\)"):
+        res = solve_steps(base, c, law, stages, rtol=1e-8, max_detached=0.05)
+    assert res.stopped is None and res.detached.tolist() == [top]
+    monkeypatch.setattr(it, "STALL_PARTICLES", 0)  # a stall on more particles than that: cut, then stopped
+    stopped = solve_steps(base, c, law, stages, rtol=1e-8, max_detached=0.05)
+    assert stopped.stopped is not None and stopped.detached.size == 0
+
+
 def _disk_at_45_degrees():
     """The lattice of the test above with its disk at 45 degrees on row[4] of the top row (no equilibrium)."""
     base = _hex_lattice(12, 12)

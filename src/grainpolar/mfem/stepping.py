@@ -233,6 +233,9 @@ class MfemStepSystem(StepSystem):
     def _runaway(self, U, start_U):
         """Nodes have no mechanism to detach: a step that does not converge is cut."""
 
+    def _stalled(self, r, rel, solves):
+        """Nor a stall: the iterations go on to max_iter, then the step is cut."""
+
     def soft_elements(self, state) -> np.ndarray:
         """Elements (affine kinematics) whose stiffness from the contacts that still carry it has zero modes
         beyond the rigid ones: each incidence's springs less the open ones (all), the sliding (shear), rolling

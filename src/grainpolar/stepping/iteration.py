@@ -52,6 +52,12 @@ from .system import TangentSolver
 
 __all__ = ["Converged", "StepFailed", "Runaway", "StepSystem", "ITERATIONS", "contact_frame_operator"]
 
+#: a merit iteration whose best out-of-balance has not fallen by 1 % for this many solves has stalled
+STALL_SOLVES = 10
+#: particles holding more than this share of the largest out-of-balance force: at most
+#: STALL_PARTICLES of them make a stall a local mechanism (:meth:`StepSystem._stalled`)
+STALL_SHARE, STALL_PARTICLES = 1e-3, 8
+
 #: the iteration schemes of a step
 ITERATIONS = ("merit", "newton", "modified")
 
@@ -247,6 +253,27 @@ class StepSystem:
                    "static equilibrium holds them on their contacts (a mechanism)")
             raise Runaway(msg, rows, np.flatnonzero(far))
 
+    def _stalled(self, r, rel, solves):
+        """Raise Runaway for the few particles that hold all of a stalled iteration's out-of-balance force.
+
+        A particle at the free surface whose contacts sit at a kink of the law (a normal force of almost
+        nothing, rolling on its limit) can make Newton's trial points flip those contacts back and forth
+        while the iterate stays where it is: measured at 1e4 deposited disks, three surface particles far
+        from the footing held the whole out-of-balance (3.4e-6) through 300 solves.  They are taken as a
+        local mechanism (detached like a falling particle); a stall spread over many particles is left to
+        the step cutting.
+        """
+        size = np.abs(r).reshape(-1, self.ndof).max(axis=1)
+        hot = np.flatnonzero(size > STALL_SHARE * size.max()) if size.size else size
+        if not 0 < hot.size <= STALL_PARTICLES:
+            return
+        rows = self.keep_rows[hot]
+        listed = ", ".join(str(int(k)) for k in rows)
+        msg = (f"{hot.size} particle(s) hold the whole out-of-balance force ({rel:.1e}) and the iterations made no "
+               f"progress for {STALL_SOLVES} solves (rows {listed}): their contacts cycle between states at a kink "
+               "of the contact law, no static equilibrium is found for them (a local mechanism)")
+        raise Runaway(msg, rows, hot)
+
     def detach(self, kept: np.ndarray) -> np.ndarray:
         """Take particles (kept indices) out of the model: their contacts carry nothing from now on.
 
@@ -350,6 +377,7 @@ class StepSystem:
         solves = 0
         reg = self.floor
         refresh = True
+        best, best_at = np.inf, 0
         while True:
             new, F, Kl, P = self.evaluate(start.state, U)
             r = np.where(free, f_ext - P, 0.0)
@@ -362,6 +390,10 @@ class StepSystem:
                 self._runaway(U, start.U)
                 msg = f"the iterations did not converge (relative out-of-balance {rel:.2e} after {solves} solves)"
                 raise StepFailed(msg)
+            if rel < 0.99 * best:
+                best, best_at = rel, solves
+            elif solves - best_at >= STALL_SOLVES:
+                self._stalled(r, rel, solves)
             g = caps(self.active, new.forces[:, 0], ~new.open)
             pi, Pt, H, flags = self._frozen(start.state, U, g, f_ext, free, reg)
             krylov = self.solver.krylov
