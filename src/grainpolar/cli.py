@@ -556,6 +556,11 @@ def cmd_cg(args) -> int:
 
 
 # ================================================================= parser
+_PERIODIC_HELP = ("periodic cell: 'file' (default: the axes the file declares, LAMMPS BOX BOUNDS pp; none for formats "
+                  "that declare none), 'none' (the box's sides are walls) or the axes, e.g. xy, xyz; contacts across "
+                  "the cell by minimum image")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (subcommands run, tensor, pack, info)."""
     common = argparse.ArgumentParser(add_help=False)
@@ -597,10 +602,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1]")
     t.add_argument("--format", help="packing file format (default: from the suffix)")
     t.add_argument("--json", action="store_true", help="print JSON {dim, components, A}")
-    t.add_argument("--periodic", metavar="AXES", default="file",
-                   help="periodic cell: 'file' (default: the axes the file declares, LAMMPS BOX BOUNDS pp; none for "
-                        "formats that declare none), 'none' (the box's sides are walls) or the axes, e.g. xy, xyz; "
-                        "contacts across the cell by minimum image")
+    t.add_argument("--periodic", metavar="AXES", default="file", help=_PERIODIC_HELP)
     t.add_argument("--relaxed", action="store_true",
                    help="also the relaxed tensor A_relaxed of a periodic cell (DEM fluctuations; needs --periodic "
                         "along every axis) and A_relaxed / A; JSON adds A_relaxed, ratio, moduli")
@@ -659,9 +661,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--volume", choices=["cell", "solid"], default="cell",
                     help="divide by V^a = v^a / n (the paper, default) or 4/3 pi R^3 (YADE, also for disks)")
     st.add_argument("--periodic", metavar="AXES", default="file",
-                   help="periodic cell: 'file' (default: the axes the file declares, LAMMPS BOX BOUNDS pp; none for "
-                        "formats that declare none), 'none' (the box's sides are walls) or the axes, e.g. xy, xyz; "
-                        "contacts across the cell by minimum image; contacts through a side (LIGGGHTS id flag 1) kept")
+                    help=_PERIODIC_HELP + "; contacts through a side (LIGGGHTS id flag 1) kept")
     st.add_argument("--packing-format", help="format of PACKING (default: from its suffix)")
     st.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1] of PACKING")
     st.add_argument("--out", required=True, metavar="DIR", help="output folder: particle_stresses.csv, summary.json")
@@ -692,10 +692,8 @@ def build_parser() -> argparse.ArgumentParser:
     cg.add_argument("--clip", action="store_true", help="Gauss points on the part of each branch vector inside the "
                     "kernel's support: more accurate node values, the stress integral no longer exact")
     cg.add_argument("--periodic", metavar="AXES", default="file",
-                   help="periodic cell: 'file' (default: the axes the file declares, LAMMPS BOX BOUNDS pp; none for "
-                        "formats that declare none), 'none' (the box's sides are walls) or the axes, e.g. xy, xyz; "
-                        "contacts across the cell by minimum image; the kernel mass beyond a side counted on the opposite one (the grid "
-                        "must span the cell); movements from --reference to the nearest image")
+                    help=_PERIODIC_HELP + "; the kernel mass beyond a side counted on the opposite one (the grid "
+                         "must span the cell); movements from --reference to the nearest image")
     cg.add_argument("--packing-format", help="format of SNAPSHOT and --reference (default: from the suffix)")
     cg.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1]: the packing's "
                     "and the grid's (default: the particles' bounding box)")
