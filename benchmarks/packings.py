@@ -76,3 +76,17 @@ def strip_problem(p: Packing):
         sup += [Support({"uz": 0.0}, side="back"), Support({"uz": 0.0}, side="front")]
     loads = [PressureLoad("top", 10.0, start=e[0] + 0.4 * w, stop=e[0] + 0.6 * w)]
     return sup, loads
+
+
+def footing_stages(width: float, steps: int, settlement: float = 0.02):
+    """The deposited footing's stages: gravity (density 1, g = 10) as a linear prestress with the law switched on,
+    then a rough rigid footing on the top's first eighth pushed down ``settlement`` x ``width`` in ``steps`` steps.
+
+    Bottom fixed (rotations too), left u_x = rot = 0, right u_x = 0.
+    """
+    from grainpolar.stepping import GravityLoad, RigidFooting, Stage
+
+    sup = [Support({"ux": 0.0, "uy": 0.0, "rot": 0.0}, side="bottom"), Support({"ux": 0.0, "rot": 0.0}, side="left"),
+           Support({"ux": 0.0}, side="right")]
+    return [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=sup, law="linear", release=1),
+            Stage(steps, supports=sup, footing=RigidFooting(settlement * width, side="top", start=0, stop=width / 8))]

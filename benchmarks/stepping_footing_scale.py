@@ -17,13 +17,18 @@ import sys
 import time
 import warnings
 
+from pathlib import Path
+
 import numpy as np
 
-import grainpolar as gp
-from grainpolar.boundary import Support
-from grainpolar.generate import deposited_disks
-from grainpolar.laws import ContactLaw
-from grainpolar.stepping import GravityLoad, RigidFooting, Stage, solve_steps
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import packings  # noqa: E402
+
+import grainpolar as gp  # noqa: E402
+from grainpolar.generate import deposited_disks  # noqa: E402
+from grainpolar.laws import ContactLaw  # noqa: E402
+from grainpolar.stepping import solve_steps  # noqa: E402
 
 n = int(sys.argv[1])
 steps = int(sys.argv[2]) if len(sys.argv) > 2 else 20
@@ -33,10 +38,7 @@ t0 = time.perf_counter()
 p = deposited_disks(n, width, seed=1)
 c = gp.detect_contacts(p, 0.01)
 t_pack = time.perf_counter() - t0
-sup = [Support({"ux": 0.0, "uy": 0.0, "rot": 0.0}, side="bottom"), Support({"ux": 0.0, "rot": 0.0}, side="left"),
-       Support({"ux": 0.0}, side="right")]
-stages = [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=sup, law="linear", release=1),
-          Stage(steps, supports=sup, footing=RigidFooting(0.02 * width, side="top", start=0, stop=width / 8))]
+stages = packings.footing_stages(width, steps)
 warnings.simplefilter("ignore")
 t0 = time.perf_counter()
 res = solve_steps(p, c, ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=rolling), stages,

@@ -17,17 +17,21 @@ import pickle
 import sys
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
 
 def capture(n: int, steps: int, path: str) -> None:
+    import packings
+
     import grainpolar as gp
-    from grainpolar.boundary import Support
     from grainpolar.generate import deposited_disks
     from grainpolar.laws import ContactLaw
-    from grainpolar.stepping import GravityLoad, RigidFooting, Stage, solve_steps
     from grainpolar.stepping import iteration as it
+    from grainpolar.stepping import solve_steps
 
     width = 1.2 * np.sqrt(n)
     p = deposited_disks(n, width, seed=1)
@@ -48,10 +52,7 @@ def capture(n: int, steps: int, path: str) -> None:
             raise
 
     it.StepSystem.step = kept
-    sup = [Support({"ux": 0.0, "uy": 0.0, "rot": 0.0}, side="bottom"), Support({"ux": 0.0, "rot": 0.0}, side="left"),
-           Support({"ux": 0.0}, side="right")]
-    stages = [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=sup, law="linear", release=1),
-              Stage(steps, supports=sup, footing=RigidFooting(0.02 * width, side="top", start=0, stop=width / 8))]
+    stages = packings.footing_stages(width, steps)
     warnings.simplefilter("ignore")
     t0 = time.perf_counter()
     res = solve_steps(p, c, ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1), stages,
