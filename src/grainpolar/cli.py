@@ -110,10 +110,16 @@ def _box(values):
 def _read(path, fmt=None, box=None, periodic=None):
     from .io import read_packing
 
-    return read_packing(path, format=fmt, box=box, periodic=_periodic(periodic, path, fmt))
+    axes = _periodic(periodic)
+    packing = read_packing(path, format=fmt, box=box, periodic=axes)
+    if isinstance(axes, tuple) and axes[2] and packing.dim == 2:
+        from .periodic import parse_periodic
+
+        parse_periodic(periodic, 2)  # z given for a 2D packing: the message names the axes it has
+    return packing
 
 
-def _periodic(arg, path, fmt):
+def _periodic(arg):
     """``read_packing``'s ``periodic`` from ``--periodic``: 'file' (the file's own cell), 'none' (walls) or axes."""
     if arg is None:
         return None
@@ -123,12 +129,7 @@ def _periodic(arg, path, fmt):
         return "file"
     from .periodic import parse_periodic
 
-    flags = parse_periodic(arg, 3)
-    if flags[2]:  # z: only for a 3D packing (the message names the axes a 2D one has)
-        from .io import read_packing
-
-        parse_periodic(arg, read_packing(path, format=fmt).dim)
-    return flags
+    return parse_periodic(arg, 3)
 
 
 # ============================================================ subcommands

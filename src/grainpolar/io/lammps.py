@@ -31,7 +31,7 @@ from itertools import chain
 
 import numpy as np
 
-from ..errors import InputFileError, ParameterError
+from ..errors import InputFileError
 from ..packing import Packing
 from .registry import (
     Table,
@@ -43,6 +43,7 @@ from .registry import (
     os_error,
     parse_table,
     register_format,
+    requested_axes,
     write_text,
 )
 
@@ -262,15 +263,8 @@ def read_lammps(path, dim: int | None = None, box=None, overlap_threshold: float
         z_optional=True,
     )
     declared = [a in head.get("periodic", []) for a in _AXES]
-    if isinstance(periodic, str):
-        if periodic != "file":
-            raise ParameterError(f"periodic: expected None, 'file', True/False or one flag per axis, got {periodic!r}")
-        flags = declared
-    elif periodic is None or isinstance(periodic, bool):
-        flags = None if not periodic else [True] * 3
-    else:
-        flags = [bool(f) for f in periodic]
-    packing = build_packing(table, dim=dim, box=box, overlap_threshold=overlap_threshold, periodic=flags)
+    packing = build_packing(table, dim=dim, box=box, overlap_threshold=overlap_threshold,
+                            periodic=requested_axes(periodic, declared))
     walls = [a for a, on in zip(_AXES, declared) if on and _AXES.index(a) < packing.dim]
     if walls and periodic is None:  # periodic=False: walls asked for, nothing to say
         msg = (

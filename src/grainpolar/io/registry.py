@@ -188,15 +188,35 @@ def read_packing(
         return fmt.reader(path, dim=dim, box=box, overlap_threshold=overlap_threshold)
     if fmt.name == "lammps":  # the one format that declares its periodic axes (and may hold unwrapped atoms)
         return fmt.reader(path, dim=dim, box=box, overlap_threshold=overlap_threshold, periodic=periodic)
+    axes = requested_axes(periodic)  # other formats declare none: "file" asks for nothing
     packing = fmt.reader(path, dim=dim, box=box, overlap_threshold=overlap_threshold)
-    if isinstance(periodic, str):
-        if periodic != "file":
-            raise ParameterError(f"periodic: expected None, 'file', True/False or one flag per axis, got {periodic!r}")
+    if axes is None or not any(axes[: packing.dim]):
         return packing
     from ..periodic import make_periodic
 
-    flags = periodic if isinstance(periodic, bool) else tuple(bool(f) for f in periodic)[: packing.dim]
-    return make_periodic(packing, flags) if np.any(flags) else packing
+    return make_periodic(packing, axes[: packing.dim])
+
+
+def requested_axes(periodic, declared=(False, False, False)) -> tuple | None:
+    """The flags (x, y, z) a reader's ``periodic`` asks for, or None for walls.
+
+    ``periodic``: None or False (walls), ``"file"`` (the ``declared`` axes), True (all) or flags per axis.
+
+    Raises
+    ------
+    ParameterError
+        Any other string.
+    """
+    if periodic is None or periodic is False:
+        return None
+    if isinstance(periodic, str):
+        if periodic != "file":
+            raise ParameterError(f"periodic: expected None, 'file', True/False or one flag per axis, got {periodic!r}")
+        return tuple(bool(f) for f in declared)
+    if periodic is True:
+        return (True, True, True)
+    flags = tuple(bool(f) for f in periodic)
+    return flags + (False,) * (3 - len(flags))
 
 
 def write_packing(path, packing: Packing, format: str | None = None) -> None:
