@@ -12,7 +12,8 @@ from .errors import ParameterError
 from .neighbours import SEARCH_BYTES_PER_PAIR, close_pairs, coincident_pair
 from .packing import Packing
 
-__all__ = ["Contacts", "ContactWarning", "PLAUSIBLE_COORDINATION", "detect_contacts", "contacts_from_pairs", "contact_frames"]
+__all__ = ["Contacts", "ContactWarning", "PLAUSIBLE_COORDINATION", "detect_contacts", "contacts_from_pairs", "contact_frames",
+           "pair_geometry"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,6 +109,26 @@ def contact_frames(normal: np.ndarray) -> np.ndarray:
     return np.stack([s, t], axis=1)
 
 
+def pair_geometry(packing: Packing, i: np.ndarray, j: np.ndarray):
+    """Branch vectors, distances, unit normals from ``i`` to ``j`` and gaps of particle pairs.
+
+    Returns
+    -------
+    branch : ndarray, shape (C, d)
+        ``x_j - x_i`` (to the nearest image in a periodic cell) [length].
+    distance : ndarray, shape (C,)
+    normal : ndarray, shape (C, d)
+    gap : ndarray, shape (C,)
+        ``|l| - r_i - r_j`` [length], negative for an overlap.
+    """
+    x, r = packing.centres, packing.radii
+    branch = x[j] - x[i]
+    if packing.is_periodic:
+        branch = packing.minimum_image(branch)
+    dist = np.sqrt(np.einsum("ij,ij->i", branch, branch))
+    return branch, dist, branch / dist[:, None], dist - r[i] - r[j]
+
+
 def contacts_from_pairs(packing: Packing, i, j) -> Contacts:
     """Build contact geometry for given particle pairs.
 
@@ -149,20 +170,14 @@ def contacts_from_pairs(packing: Packing, i, j) -> Contacts:
     key = key[np.r_[True, key[1:] != key[:-1]]] if key.size else key
     lo = key // packing.n
     hi = key - lo * packing.n
-    x, r = packing.centres, packing.radii
-    x_lo, r_lo = x[lo], r[lo]
-    branch = x[hi] - x_lo
-    if packing.is_periodic:
-        branch = packing.minimum_image(branch)
-    dist = np.sqrt(np.einsum("ij,ij->i", branch, branch))
+    with np.errstate(invalid="ignore", divide="ignore"):  # coincident centres: named below
+        branch, dist, normal, gap = pair_geometry(packing, lo, hi)
     if np.any(dist == 0):
         k = int(np.flatnonzero(dist == 0)[0])
         msg = f"particles {packing.ids[lo[k]]} and {packing.ids[hi[k]]} have coincident centres"
         raise ParameterError(msg)
-    normal = branch / dist[:, None]
-    gap = dist - r_lo - r[hi]
-    arm_i = (r_lo + 0.5 * gap)[:, None] * normal
-    point = x_lo + arm_i
+    arm_i = (packing.radii[lo] + 0.5 * gap)[:, None] * normal
+    point = packing.centres[lo] + arm_i
     return Contacts(
         i=lo,
         j=hi,

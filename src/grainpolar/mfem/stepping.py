@@ -233,7 +233,7 @@ class MfemStepSystem(StepSystem):
     def _runaway(self, U, start_U):
         """Nodes have no mechanism to detach: a step that does not converge is cut."""
 
-    def _stalled(self, r, rel, solves):
+    def _stalled(self, r, rel):
         """Nor a stall: the iterations go on to max_iter, then the step is cut."""
 
     def soft_elements(self, state) -> np.ndarray:

@@ -74,18 +74,6 @@ class MethodData:
     particles_per_element: np.ndarray | None = None
 
 
-def contact_geometry(packing, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit normals ``(C, d)`` from ``i`` to ``j`` and gaps ``(C,)`` [length] from the centres and radii.
-
-    As :func:`grainpolar.contacts.detect_contacts` defines them (to the nearest image in a periodic cell).
-    """
-    x = packing.centres
-    l = packing.minimum_image(x[j] - x[i])
-    dist = np.sqrt(np.einsum("cd,cd->c", l, l))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return l / dist[:, None], dist - packing.radii[i] - packing.radii[j]
-
-
 @dataclass
 class ReportData:
     """Everything a case report is drawn from.
@@ -230,10 +218,13 @@ class ReportData:
             "packing__box": p.extent, "contacts__i": np.asarray(c.i, index), "contacts__j": np.asarray(c.j, index),
             "tensor": self.tensor,
         }
-        normal, gap = contact_geometry(p, c.i, c.j)
-        if not (np.allclose(normal, c.normal, rtol=0.0, atol=1e-12) and np.allclose(gap, c.gap, rtol=1e-12,
-                                                                                     atol=1e-12 * p.radii.max())):
-            arrays |= {"contacts__normal": c.normal, "contacts__gap": c.gap}  # not the centres' (e.g. a contact file)
+        from ..contacts import pair_geometry
+
+        normal, gap = pair_geometry(p, c.i, c.j)[2:]
+        same = np.allclose(normal, c.normal, rtol=0.0, atol=1e-12) and np.allclose(
+            gap, c.gap, rtol=1e-12, atol=1e-12 * p.radii.max())
+        if p.is_periodic or not same:  # not the centres' (e.g. a contact file); the file keeps no cell
+            arrays |= {"contacts__normal": c.normal, "contacts__gap": c.gap}
         methods = {}
         for k, (name, m) in enumerate(self.results.items()):
             key = f"m{k}"
@@ -299,7 +290,9 @@ class ReportData:
         if "contacts__normal" in z.files:
             normal, gap = z["contacts__normal"], z["contacts__gap"]
         else:  # left out as the centres give them (at 1e6 disks 72 MB of the file)
-            normal, gap = contact_geometry(packing, i, j)
+            from ..contacts import pair_geometry
+
+            normal, gap = pair_geometry(packing, i, j)[2:]
         contacts = SimpleNamespace(i=i, j=j, normal=normal, gap=gap, n=int(i.size))
         results = {}
         for key, info in meta["methods"].items():

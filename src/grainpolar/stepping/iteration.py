@@ -253,7 +253,7 @@ class StepSystem:
                    "static equilibrium holds them on their contacts (a mechanism)")
             raise Runaway(msg, rows, np.flatnonzero(far))
 
-    def _stalled(self, r, rel, solves):
+    def _stalled(self, r, rel):
         """Raise Runaway for the few particles that hold all of a stalled iteration's out-of-balance force.
 
         A particle at the free surface whose contacts sit at a kink of the law (a normal force of almost
@@ -393,7 +393,7 @@ class StepSystem:
             if rel < 0.99 * best:
                 best, best_at = rel, solves
             elif solves - best_at >= STALL_SOLVES:
-                self._stalled(r, rel, solves)
+                self._stalled(r, rel)
             g = caps(self.active, new.forces[:, 0], ~new.open)
             pi, Pt, H, flags = self._frozen(start.state, U, g, f_ext, free, reg)
             krylov = self.solver.krylov
