@@ -168,7 +168,9 @@ def cmd_run(args) -> int:
             bar.refresh()
 
     try:
-        result = run_case(case, methods=methods, progress=progress)
+        # the report's tensor beside the solve, in a forked process (never under MPI: no fork there)
+        extra = {"tensor": True} if report and not distributed else {}
+        result = run_case(case, methods=methods, progress=progress, **extra)
         if result is None:  # a rank other than 0 of a distributed run: rank 0 writes
             return 0
         out = write_results(result, out_dir, force=args.force, report=report,

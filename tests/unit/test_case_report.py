@@ -489,3 +489,82 @@ def test_report_data_leaves_out_what_the_centres_give(out2d, out3d):
         np.testing.assert_array_equal(data.contacts.i[got], c.i[order])
         np.testing.assert_allclose(data.contacts.normal[got], c.normal[order], rtol=0, atol=1e-14)
         np.testing.assert_allclose(data.contacts.gap[got], c.gap[order], rtol=0, atol=1e-14)
+
+
+def test_run_case_computes_the_report_tensor_beside_the_solve(tmp_path, monkeypatch):
+    """run_case(tensor=True) hands the assembly tensor to a forked process while the methods solve (the solve
+    keeps one core busy); the report takes it from the result instead of computing it after the solve."""
+    from grainpolar import forked, micropolar
+    from grainpolar.case import load_case, run_case
+
+    shutil.copy(DATA / "packing.csv", tmp_path / "packing.csv")
+    (tmp_path / "case.toml").write_text(CASE_2D.replace('["dem", "mfem"]', '["dem"]'))
+    case = load_case(tmp_path / "case.toml")
+    started = []
+    real = forked.start
+    monkeypatch.setattr(forked, "start", lambda fn, *a: started.append(fn) or real(fn, *a))
+    res = run_case(case, tensor=True)
+    assert len(started) == 1
+    expected = micropolar.assembly_tensor(res.packing, res.contacts, case.springs(res.packing))
+    np.testing.assert_allclose(res.tensor, expected, rtol=1e-13, atol=1e-13 * np.abs(expected).max())
+    assert run_case(case).tensor is None and len(started) == 1
+    monkeypatch.setattr(micropolar, "assembly_tensor", lambda *a: pytest.fail("the tensor was computed again"))
+    assert np.array_equal(ReportData.from_case_result(res).tensor, res.tensor)
+
+
+def test_report_data_holds_the_fields_in_single_precision_and_the_run_draws_from_them(tmp_path, monkeypatch):
+    """report_data.npz stores the methods' fields as float32 (at 1e6 disks 80 MB less to write beside the
+    figures); the run's figures are drawn from those rounded numbers, so a redraw draws the same."""
+    from grainpolar.case import load_case, run_case
+    from grainpolar.report.case import write_case_report
+
+    shutil.copy(DATA / "packing.csv", tmp_path / "packing.csv")
+    (tmp_path / "case.toml").write_text(CASE_2D)
+    res = run_case(load_case(tmp_path / "case.toml"))
+    data = ReportData.from_case_result(res)
+    drawn = tmp_path / "drawn.npz"
+
+    def spy(d):  # runs in a forked worker: it says what it was given through a file
+        np.savez(drawn, **{f"{k}_{a}": getattr(m, a) for k, m in d.results.items()
+                           for a in ("movements", "stresses", "forces", "out_of_balance", "nodal")
+                           if getattr(m, a) is not None})
+        return []
+
+    monkeypatch.setattr(F, "FIGURES", [F.fig_settlement_profile])
+    write_case_report(tmp_path / "o", data, formats=("png",), save_data=True, figure_builders=[spy])
+    z = np.load(tmp_path / "o" / DATA_FILE)
+    for key in ("m0", "m1"):
+        for a in ("movements", "stresses", "forces", "out_of_balance"):
+            assert z[f"{key}__{a}"].dtype == np.float32
+    assert z["m1__nodal"].dtype == np.float32
+    assert z["packing__centres"].dtype == np.float64 and z["tensor"].dtype == np.float64
+    again = ReportData.load(tmp_path / "o")
+    got = np.load(drawn)
+    for name, m in again.results.items():
+        assert m.movements.dtype == np.float64
+        for a in ("movements", "stresses", "forces", "out_of_balance", "nodal"):
+            if getattr(m, a) is not None:
+                assert np.array_equal(got[f"{name}_{a}"], getattr(m, a)), (name, a)
+        exact = res.results[name].movements
+        np.testing.assert_allclose(m.movements, exact, rtol=0, atol=1e-7 * np.abs(exact).max())
+    assert data.results["dem"].movements is not again.results["dem"].movements  # the caller's data untouched
+    assert np.array_equal(data.results["dem"].movements, res.results["dem"].movements)
+
+
+def test_binning_with_a_precomputed_cell_index_is_the_same():
+    rng = np.random.default_rng(4)
+    xy = rng.uniform(0, 10, (500, 2))
+    v = rng.normal(size=(500, 3))
+    v[7, 1] = np.nan
+    g = fields.grid_for((0, 0, 10, 10), 36)
+    idx = g.index(xy)
+    w = rng.uniform(0.5, 2.0, 500)
+    for mode, weights in (("mean", None), ("mean", w), ("sum", None)):
+        a = fields.bin_particles(xy, v, g, mode, weights)
+        b = fields.bin_particles(xy, v, g, mode, weights, index=idx)
+        assert np.array_equal(a, b, equal_nan=True)
+    # the mean by hand in one cell
+    cell = idx[0]
+    members = (idx == cell) & np.isfinite(v).all(axis=1)
+    np.testing.assert_allclose(fields.bin_particles(xy, v, g, index=idx).reshape(-1, 3)[cell],
+                               v[members].mean(axis=0), rtol=1e-14)

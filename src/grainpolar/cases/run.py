@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import forked
 from ..boundary import PointLoad, PressureLoad, load_names, pressure_forces, side_axis
 from ..contacts import Contacts
 from ..packing import Packing
@@ -62,6 +63,9 @@ class CaseResult:
     settlements : dict of str -> Settlement
     seconds : dict of str -> float
         Wall time of each step (``read``, ``contacts``, each method).
+    tensor : ndarray or None
+        The assembly-average constitutive tensor, shape (6, 6) or (18, 18),
+        when :func:`run_case` was asked for it (the report's); else None.
     """
 
     case: Case
@@ -70,6 +74,7 @@ class CaseResult:
     results: dict = field(default_factory=dict)
     settlements: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
+    tensor: np.ndarray | None = None
 
     def settlement(self, method: str) -> float | None:
         """The settlement of a method's result."""
@@ -181,7 +186,13 @@ def _dem(case: Case, packing: Packing, contacts: Contacts, progress=None):
 register_method("dem", _dem)
 
 
-def run_case(case: Case, methods=None, progress=None) -> CaseResult:
+def _assembly_tensor(case: Case, packing, contacts) -> np.ndarray:
+    from ..micropolar import assembly_tensor
+
+    return assembly_tensor(packing, contacts, case.springs(packing))
+
+
+def run_case(case: Case, methods=None, progress=None, tensor: bool = False) -> CaseResult:
     """Solve a case by each of its methods.
 
     Parameters
@@ -196,6 +207,11 @@ def run_case(case: Case, methods=None, progress=None) -> CaseResult:
         ``("done", total, total)`` at the end; a method that reports its
         stages (the DEM: boundary, assembly, constraints, solve, post) calls
         it again with the same index and the label ``"solve dem: assembly"``.
+    tensor : bool
+        Also compute the assembly-average tensor (``CaseResult.tensor``, what
+        the report tabulates), in a forked process while the methods solve:
+        the solves keep one core busy, the tensor takes the other (at 1e6
+        disks 0.6-0.9 s that the report would otherwise add).
 
     Returns
     -------
@@ -239,6 +255,22 @@ def run_case(case: Case, methods=None, progress=None) -> CaseResult:
 
         case._cache[("mfem-mesh",)] = case_mesh(case, packing)
     out = CaseResult(case=case, packing=packing, contacts=contacts, seconds=seconds)
+    pending = forked.start(_assembly_tensor, case, packing, contacts) if tensor else None
+    try:
+        _solve_methods(case, packing, contacts, methods, out, steps, report, progress)
+        if pending is not None:
+            out.tensor = pending.result()
+            pending = None
+    finally:
+        if pending is not None:  # a method failed: the tensor is not wanted
+            pending.cancel()
+    report("done", total, total)
+    return out
+
+
+def _solve_methods(case, packing, contacts, methods, out, steps, report, progress) -> None:
+    """Each method's result and settlement into ``out`` (:func:`run_case`)."""
+    total = len(steps)
     loads = case.loads(packing)
     first_pressure = next((ld for ld in loads if isinstance(ld, PressureLoad)), None)
     loaded = {}  # the first pressure's particles, by the set of removed particles (one envelope each)
@@ -250,7 +282,7 @@ def run_case(case: Case, methods=None, progress=None) -> CaseResult:
         if progress is not None and "progress" in inspect.signature(METHODS[m]).parameters:
             stages["progress"] = (lambda label, k=k: report(f"{steps[2 + k]}: {label}", 2 + k, total))
         res = METHODS[m](case, packing, contacts, **stages)
-        seconds[m] = time.perf_counter() - t0
+        out.seconds[m] = time.perf_counter() - t0
         out.results[m] = res
         key = np.packbits(np.asarray(res.removed, dtype=bool)).tobytes()
         if first_pressure is not None and key not in loaded:
@@ -260,9 +292,6 @@ def run_case(case: Case, methods=None, progress=None) -> CaseResult:
         else:
             out.settlements[m] = settlement(case, packing, res.movements, loads, res.removed, loaded.get(key))
         res.settlement = out.settlements[m]
-    report("done", total, total)
-    return out
-
 
 
 from ..mfem import methods as _mfem_methods  # noqa: E402,F401  registers "mfem" and "mfem-no-rotation"

@@ -204,6 +204,9 @@ def start_figures(fig_dir, data: ReportData, *, formats=FIGURE_FORMATS, workers:
     workers = min(n, os.cpu_count() or 1) if workers is None else max(1, min(workers, n))
     if workers == 1 or "fork" not in mp.get_all_start_methods() or _FORKED:
         return FigureJob(fig_dir, data, formats, builders)  # drawn here, in collect
+    from ..plots import _pyplot
+
+    _pyplot()  # imported once, here, not in each worker (0.5 s of CPU apiece)
     # the children read it, nothing is pickled
     _FORKED.update(data=data, fig_dir=fig_dir, formats=formats, builders=builders)
     pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"))
@@ -304,7 +307,9 @@ def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: boo
         of :class:`grainpolar.report.figures.Figure`; drawn with the case
         figures in the same forked workers, and placed before them.
     save_data : bool
-        Also write ``report_data.npz`` (what ``grainpolar report`` redraws from).
+        Also write ``report_data.npz`` (what ``grainpolar report`` redraws
+        from); the report is then drawn from its single-precision fields
+        (:meth:`ReportData.single_precision`), as a redraw will be.
 
     The figures are drawn by forked workers while this process writes the
     ParaView files and the report data (at a million disks about 1.2 GB
@@ -323,6 +328,8 @@ def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: boo
     builders = list(figure_builders) + list(FIGURES)
     total = len(builders) + 2 + (1 if paraview else 0)
     pv = []
+    if save_data:
+        data = data.single_precision()
     job = start_figures(out_dir / "figures", data, formats=formats, builders=builders)
     try:
         if save_data:

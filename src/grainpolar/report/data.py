@@ -11,8 +11,13 @@ and draws the report from it; ``grainpolar report OUTDIR`` loads it
 The file is a plain (uncompressed) numpy ``.npz``: arrays named
 ``packing__centres``, ``contacts__i``, ``<method>__movements``, ... and one
 JSON string ``meta`` (title, units, methods, loads, supports, settlements,
-timings).  Arrays are float64, so a reloaded report is drawn from the very
-numbers of the run.
+timings).  The packing and the tensor are float64; the methods' fields
+(movements, stresses, contact forces, out-of-balance forces, MFEM nodal
+fields) are stored as float32, seven significant digits, more than a figure
+or a table of the report shows.  ``grainpolar run`` draws its report from
+those rounded numbers too (:meth:`ReportData.single_precision`), so a
+reloaded report is drawn from the very numbers of the run.  The exact results
+are in the run's result tables.
 """
 
 from __future__ import annotations
@@ -31,9 +36,13 @@ __all__ = ["ReportData", "MethodData", "DATA_FILE", "FORMAT_VERSION"]
 #: The file name inside an output folder.
 DATA_FILE = "report_data.npz"
 #: Bumped when the layout of the file changes.
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Versions :meth:`ReportData.load` reads (1: the fields in float64).
+READ_VERSIONS = (1, 2)
 
 _METHOD_ARRAYS = ("movements", "stresses", "forces", "out_of_balance", "removed")
+#: the fields stored in single precision
+_SINGLE = ("movements", "stresses", "forces", "out_of_balance", "nodal", "nodal_stresses")
 _MESH_ARRAYS = ("mesh_nodes", "mesh_cells", "nodal", "nodal_stresses", "particles_per_element")
 
 
@@ -125,12 +134,15 @@ class ReportData:
     def from_case_result(cls, case_result, tensor=None, length: str = "length", force: str = "force") -> "ReportData":
         """The report data of a solved case (:class:`grainpolar.case.CaseResult`).
 
-        ``tensor`` is the assembly-average ``A``; computed when not given.
+        ``tensor`` is the assembly-average ``A``; when not given, the case
+        result's (``run_case(..., tensor=True)``) or computed here.
         """
         from ..boundary import PointLoad, PressureLoad
 
         cr = case_result
         case, p = cr.case, cr.packing
+        if tensor is None:
+            tensor = getattr(cr, "tensor", None)
         if tensor is None:
             from ..micropolar import assembly_tensor
 
@@ -181,6 +193,20 @@ class ReportData:
                    side_tolerance=float(case.side_tolerance), settlements=settlements,
                    seconds={k: float(v) for k, v in cr.seconds.items()}, case_text=text, springs=springs)
 
+    def single_precision(self) -> "ReportData":
+        """A copy whose methods' fields are rounded to float32 (held as float64): what :meth:`save` stores.
+
+        At 1e6 disks this halves the 160 MB of fields the file holds, and the
+        0.5 s of writing them, beside the figures being drawn.
+        """
+        from dataclasses import replace
+
+        def rounded(m: MethodData) -> MethodData:
+            return replace(m, **{a: np.asarray(getattr(m, a), np.float32).astype(np.float64) for a in _SINGLE
+                                 if getattr(m, a) is not None})
+
+        return replace(self, results={name: rounded(m) for name, m in self.results.items()})
+
     # ---------------------------------------------------------- derived
     def pressure_loads(self):
         """The pressure loads as :class:`~grainpolar.boundary.PressureLoad`."""
@@ -229,15 +255,15 @@ class ReportData:
         for k, (name, m) in enumerate(self.results.items()):
             key = f"m{k}"
             for a in _METHOD_ARRAYS:
-                arrays[f"{key}__{a}"] = getattr(m, a)
+                arrays[f"{key}__{a}"] = _stored(a, getattr(m, a))
             info = {"name": name, "residual": m.residual, "energy": m.energy, "seconds": m.seconds, "dofs": m.dofs,
                     "timings": m.timings, "mesh": None}
             if m.mesh is not None:
                 arrays[f"{key}__mesh_nodes"], arrays[f"{key}__mesh_cells"] = m.mesh.nodes, m.mesh.cells
-                arrays[f"{key}__nodal"] = m.nodal
+                arrays[f"{key}__nodal"] = _stored("nodal", m.nodal)
                 for a in ("nodal_stresses", "particles_per_element"):
                     if getattr(m, a) is not None:
-                        arrays[f"{key}__{a}"] = getattr(m, a)
+                        arrays[f"{key}__{a}"] = _stored(a, getattr(m, a))
                 info["mesh"] = {"dim": int(m.mesh.element.dim), "order": int(m.mesh.element.order),
                                 "structured": m.mesh.structured is not None}
             methods[key] = info
@@ -282,7 +308,7 @@ class ReportData:
             meta = json.loads(str(z["meta"]))
         except (OSError, ValueError, KeyError) as exc:
             raise InputFileError(path, f"not a grainpolar report data file ({exc})") from None
-        if meta.get("format") != FORMAT_VERSION:
+        if meta.get("format") not in READ_VERSIONS:
             msg = f"report data format {meta.get('format')!r}, this version reads {FORMAT_VERSION}; rerun the case"
             raise InputFileError(path, msg)
         packing = Packing(z["packing__centres"], z["packing__radii"], box=z["packing__box"], ids=z["packing__ids"])
@@ -296,17 +322,27 @@ class ReportData:
         contacts = SimpleNamespace(i=i, j=j, normal=normal, gap=gap, n=int(i.size))
         results = {}
         for key, info in meta["methods"].items():
-            m = MethodData(**{a: z[f"{key}__{a}"] for a in _METHOD_ARRAYS}, residual=info["residual"],
+            m = MethodData(**{a: _loaded(a, z[f"{key}__{a}"]) for a in _METHOD_ARRAYS}, residual=info["residual"],
                            energy=info["energy"], seconds=info["seconds"], dofs=info["dofs"], timings=info["timings"])
             if info["mesh"] is not None:
                 el = element_for(info["mesh"]["dim"], info["mesh"]["order"])
                 m.mesh = Mesh(z[f"{key}__mesh_nodes"], z[f"{key}__mesh_cells"], el)
-                m.nodal = z[f"{key}__nodal"]
+                m.nodal = _loaded("nodal", z[f"{key}__nodal"])
                 for a in ("nodal_stresses", "particles_per_element"):
                     if f"{key}__{a}" in z.files:
-                        setattr(m, a, z[f"{key}__{a}"])
+                        setattr(m, a, _loaded(a, z[f"{key}__{a}"]))
             results[info["name"]] = m
         return cls(packing=packing, contacts=contacts, results=results, tensor=z["tensor"], title=meta["title"],
                    length=meta["length"], force=meta["force"], loads=meta["loads"], supports=meta["supports"],
                    side_tolerance=meta["side_tolerance"], settlements=meta["settlements"], seconds=meta["seconds"],
                    case_text=meta["case_text"], springs=meta["springs"])
+
+
+def _stored(name: str, a):
+    """An array as the file holds it: the fields of :data:`_SINGLE` in float32."""
+    return np.asarray(a, np.float32) if name in _SINGLE else a
+
+
+def _loaded(name: str, a):
+    """An array as the report draws it: the single-precision fields back in float64 (exactly)."""
+    return np.asarray(a, np.float64) if name in _SINGLE else a

@@ -130,7 +130,7 @@ def grid_for(extent, cells: int = 10_000, min_size: float = 0.0) -> Grid:
     return Grid((x0, y0, x1, y1), (max(1, int(round(w / size))), max(1, int(round(h / size)))))
 
 
-def bin_particles(xy, values, grid: Grid, mode: str = "mean", weights=None) -> np.ndarray:
+def bin_particles(xy, values, grid: Grid, mode: str = "mean", weights=None, index=None) -> np.ndarray:
     """A per-particle value gathered in the cells of a grid.
 
     Parameters
@@ -145,6 +145,9 @@ def bin_particles(xy, values, grid: Grid, mode: str = "mean", weights=None) -> n
         particle total exactly: use it for forces); ``"mean"`` is the
         ``weights``-weighted mean (default weights 1).
     weights : array_like, shape (K,), optional
+    index : ndarray of int, shape (K,), optional
+        ``grid.index(xy)``, when the caller bins several fields of the same
+        points (at 1e6 particles 30 ms a field).
 
     Returns
     -------
@@ -161,20 +164,24 @@ def bin_particles(xy, values, grid: Grid, mode: str = "mean", weights=None) -> n
     vec = v.ndim == 2
     v2 = v if vec else v[:, None]
     ok = np.all(np.isfinite(v2), axis=1)
-    idx = grid.index(xy[ok])
+    every = bool(ok.all())  # no NaN: no masked copies
+    if index is None:
+        idx = grid.index(xy if every else xy[ok])
+    else:
+        idx = np.asarray(index) if every else np.asarray(index)[ok]
     nx, ny = grid.shape
     ncell = nx * ny
-    w = np.ones(idx.size) if weights is None else np.asarray(weights, dtype=float)[ok]
+    w = None if weights is None else np.asarray(weights, dtype=float)[ok]
+    count = np.bincount(idx, w, minlength=ncell) if mode == "mean" else None
     out = np.empty((ncell, v2.shape[1]))
     for k in range(v2.shape[1]):  # components, not particles
-        vk = v2[ok, k]
+        vk = v2[:, k] if every else v2[ok, k]
         if mode == "sum":
             out[:, k] = np.bincount(idx, vk, minlength=ncell)
         else:
-            s = np.bincount(idx, vk * w, minlength=ncell)
-            n = np.bincount(idx, w, minlength=ncell)
+            s = np.bincount(idx, vk if w is None else vk * w, minlength=ncell)
             with np.errstate(invalid="ignore", divide="ignore"):
-                out[:, k] = np.where(n > 0, s / np.where(n > 0, n, 1.0), np.nan)
+                out[:, k] = np.where(count > 0, s / np.where(count > 0, count, 1.0), np.nan)
     out = out.reshape(ny, nx, v2.shape[1])
     return out if vec else out[:, :, 0]
 

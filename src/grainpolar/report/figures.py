@@ -191,6 +191,14 @@ class View:
     axes: tuple
     title: str = ""
     disks: bool = True
+    _index: np.ndarray | None = field(default=None, repr=False)
+
+    def binned(self, values) -> np.ndarray:
+        """Mean of per-particle values in the cells of :meth:`grid` (image order), the cells found once a view."""
+        g = self.grid()
+        if self._index is None:
+            self._index = g.index(self.xy)
+        return bin_particles(self.xy, values, g, "mean", index=self._index)
 
     def grid(self, cells=None):
         n = self.rows.size
@@ -265,7 +273,7 @@ def draw_values(ax, view, values, scale, length):
         drawn = np.asarray(values, float)
     else:
         g = view.grid()
-        img = bin_particles(view.xy, values, g, "mean")
+        img = view.binned(values)
         x0, y0, x1, y1 = g.extent
         m = ax.imshow(np.ma.masked_invalid(img), origin="lower", extent=(x0, x1, y0, y1), cmap=cmap, norm=norm,
                       interpolation="nearest", rasterized=True, aspect="equal")
