@@ -1,14 +1,16 @@
 """Cost of the stepping DEM on a deposited strip footing: time, memory, solves per step.
 
-python benchmarks/stepping_footing_scale.py N [STEPS] [ROLLING]
+python benchmarks/stepping_footing_scale.py N [STEPS] [ROLLING] [RTOL] [MAX_ITER] [CSV]
 
 A packing of N disks deposited under gravity (``deposited_disks``, width sqrt(N) * 1.2, seed 1),
 springs k_n = 1e5, k_s = 4e4, g_t = 1e3, no tension, friction 0.5, rolling ROLLING (default 0.1);
 gravity (density 1, g = 10) as a linear prestress stage with the law switched on, then a rough
 rigid footing on the top's first eighth pushed down by 2 % of the width in STEPS steps (default
-20).  Prints JSON: particles, contacts, DOFs, steps done, solves (total, per step: mean and
+20); equilibrium to RTOL (default 1e-8) in at most MAX_ITER solves a step (default: the
+solver's).  Prints JSON: particles, contacts, DOFs, steps done, solves (total, per step: mean and
 largest), cuts, detached particles, why it stopped (null: it did not), the seconds of the
-gravity stage and of the footing, seconds per footing step, peak RSS [MB], the final footing load.
+gravity stage and of the footing, seconds per footing step, peak RSS [MB], the final footing load,
+the largest footing load and its settlement; CSV: a folder, where ``dem_steps.csv`` (one row per step) goes.
 The issue's target: 1e5 disks, 100 steps, under 10 minutes on two cores.
 """
 import json
@@ -33,6 +35,9 @@ from grainpolar.stepping import solve_steps  # noqa: E402
 n = int(sys.argv[1])
 steps = int(sys.argv[2]) if len(sys.argv) > 2 else 20
 rolling = float(sys.argv[3]) if len(sys.argv) > 3 else 0.1
+rtol = float(sys.argv[4]) if len(sys.argv) > 4 else 1e-8
+options = {"max_iter": int(sys.argv[5])} if len(sys.argv) > 5 else {}
+csv = sys.argv[6] if len(sys.argv) > 6 else None
 width = 1.2 * np.sqrt(n)
 t0 = time.perf_counter()
 p = deposited_disks(n, width, seed=1)
@@ -42,7 +47,7 @@ stages = packings.footing_stages(width, steps)
 warnings.simplefilter("ignore")
 t0 = time.perf_counter()
 res = solve_steps(p, c, ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=rolling), stages,
-                  rtol=1e-8)
+                  rtol=rtol, **options)
 total = time.perf_counter() - t0
 T = res.table
 on = T["stage"] == 1
@@ -58,4 +63,13 @@ print(json.dumps({
     "seconds_per_footing_step": round(float(sec[on].mean()), 3) if on.any() else None,
     "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
     "final_load": float(T["load"][-1]) if len(T) else None,
+    "rtol": rtol, **options,
+    "peak_load": float(T["load"][on].max()) if on.any() else None,
+    "settlement_at_peak": float(T["settlement"][on][np.argmax(T["load"][on])]) if on.any() else None,
+    "load_factor_reached": float(T["load_factor"][on][-1]) if on.any() else None,
 }, indent=1))
+if csv:
+    from grainpolar.stepping.table import write_steps_csv
+
+    Path(csv).mkdir(parents=True, exist_ok=True)
+    write_steps_csv(csv, T)
