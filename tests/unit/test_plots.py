@@ -9,7 +9,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-from matplotlib.collections import LineCollection, PatchCollection  # noqa: E402
+from matplotlib.collections import EllipseCollection, LineCollection  # noqa: E402
 from matplotlib.quiver import Quiver, QuiverKey  # noqa: E402
 
 from grainpolar import plots  # noqa: E402
@@ -51,7 +51,7 @@ def _close():
 
 
 def disks(ax):
-    return [c for c in ax.collections if isinstance(c, PatchCollection)]
+    return [c for c in ax.collections if isinstance(c, EllipseCollection)]
 
 
 def colorbar_of(ax):
@@ -70,7 +70,10 @@ def test_packing_disks_and_contacts(case):
     P, C = case["P"], case["C"]
     ax = plots.plot_packing(P, C)
     (coll,) = disks(ax)
-    assert len(coll.get_paths()) == P.n
+    # one circle per particle, at its centre with its diameter, in data units
+    np.testing.assert_array_equal(coll.get_offsets(), P.centres)
+    np.testing.assert_allclose(coll.get_widths(), 2 * P.radii, rtol=1e-15)
+    np.testing.assert_allclose(coll.get_heights(), 2 * P.radii, rtol=1e-15)
     (lines,) = [c for c in ax.collections if isinstance(c, LineCollection)]
     assert len(lines.get_segments()) == C.n
     assert ax.get_aspect() == 1.0
@@ -292,14 +295,13 @@ def test_slice_circles_of_intersection():
     v = P.centres[:, 2] - 2.0
     ax = plots.plot_slice(P, v, "x", 1.3, label="s33", units="lb/in$^2$")
     (coll,) = disks(ax)
-    assert len(coll.get_paths()) == 16  # one layer of the 4 x 4 x 4 lattice
+    assert len(coll.get_offsets()) == 16  # one layer of the 4 x 4 x 4 lattice
     rho = np.sqrt(0.25 - 0.2**2)
-    ext = coll.get_paths()[0].get_extents(coll.get_transforms()[0] if len(coll.get_transforms()) else None)
-    assert ext.width == pytest.approx(2 * rho, rel=1e-6)
+    assert coll.get_widths() == pytest.approx(np.full(16, 2 * rho), rel=1e-12)
     assert symmetric(coll) and ax.get_xlabel() == "y [in]" and ax.get_ylabel() == "z [in]"
     assert "[lb/in$^2$]" in colorbar_of(ax).ax.get_ylabel()
     ax = plots.plot_slice(P, v, 2, 0.0)  # the boundary plane: no sphere reaches it
-    assert len(disks(ax)[0].get_paths()) == 0
+    assert len(disks(ax)[0].get_offsets()) == 0
 
 
 def test_slice_and_2d_functions_check_dimension(case):
