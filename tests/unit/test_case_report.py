@@ -568,3 +568,23 @@ def test_binning_with_a_precomputed_cell_index_is_the_same():
     members = (idx == cell) & np.isfinite(v).all(axis=1)
     np.testing.assert_allclose(fields.bin_particles(xy, v, g, index=idx).reshape(-1, 3)[cell],
                                v[members].mean(axis=0), rtol=1e-14)
+
+
+def test_the_arrow_key_of_the_displacements_does_not_cover_an_axis_label(out2d, out3d):
+    """The key ("0.05 length (arrows drawn x20)") sat at the figure's bottom edge, over the x label."""
+    for out in (out2d, out3d):
+        data = ReportData.load(out)
+        (f,) = F.fig_displacements(data)
+        try:
+            f.fig.canvas.draw()
+            r = f.fig.canvas.get_renderer()
+            (key,) = [a for a in f.fig.axes[0].get_children() if type(a).__name__ == "QuiverKey"]
+            box = key.text.get_window_extent(r)
+            W, H = f.fig.bbox.width, f.fig.bbox.height
+            assert box.x0 >= 0 and box.y0 >= 0 and box.x1 <= W and box.y1 <= H
+            for ax in f.fig.axes:
+                for label in (ax.xaxis.label, *ax.get_xticklabels()):
+                    if label.get_text():
+                        assert not box.overlaps(label.get_window_extent(r)), (out.name, label.get_text())
+        finally:
+            F._plt().close(f.fig)

@@ -282,16 +282,17 @@ def draw_values(ax, view, values, scale, length):
     return m, drawn
 
 
-def _panels(n, view, extra_w=1.4, height=3.6):
+def _panels(n, view, extra_w=1.4, height=3.6, extra_bottom=0.0):
     """A row of ``n`` equal-aspect panels placed by hand (no layout engine: cheap at any size).
 
     Returns the figure and the panel axes; ``fig._gp_cbar`` is the rectangle
-    left for a colour bar right of the panels.
+    left for a colour bar right of the panels.  ``extra_bottom`` [inches]
+    leaves a strip under the axis labels (for a key).
     """
     plt = _plt()
     x0, y0, x1, y1 = view.extent
     aspect = min(max((x1 - x0) / (y1 - y0), 0.4), 2.5)
-    left, gap, bottom, top = 0.75, 0.3, 0.55, 0.65
+    left, gap, bottom, top = 0.75, 0.3, 0.55 + extra_bottom, 0.65
     pw = height * aspect
     W = left + n * pw + (n - 1) * gap + extra_w
     H = bottom + height + top
@@ -357,6 +358,10 @@ def fig_fields(data) -> list[Figure]:
     return out
 
 
+#: inches under the displacement panels' x labels for the arrow key
+_KEY_STRIP = 0.3
+
+
 def fig_displacements(data) -> list[Figure]:
     """Mean in-plane movement per coarse cell as arrows, one panel per method, one arrow scale."""
     view = plane_view(data)
@@ -376,7 +381,7 @@ def fig_displacements(data) -> list[Figure]:
 
     scale = _nice(0.9 * cell / umax) if umax > 0 else 1.0
     ref = _nice(umax, below=True) if umax > 0 else 1.0
-    fig, axes = _panels(len(arrows), view, extra_w=0.4)
+    fig, axes = _panels(len(arrows), view, extra_w=0.4, extra_bottom=_KEY_STRIP)
     keyed = None
     for ax, (title, (X, Y, U, V)) in zip(axes, arrows.items()):
         q = ax.quiver(X, Y, U, V, angles="xy", scale_units="xy", scale=1.0 / scale, color="tab:blue", width=0.004,
@@ -385,9 +390,11 @@ def fig_displacements(data) -> list[Figure]:
         ax.set_title(f"{title}\nmax {float(np.max(np.hypot(U, V))) if len(U) else 0.0:.3g} {data.length}",
                      fontsize="medium")
         keyed = q if keyed is None else keyed
-    # the key arrow is centred on X: under the first panel's left edge it stays inside the figure
+    # the key arrow is centred on X: under the first panel's left edge it stays inside the figure; it sits in
+    # its own strip under the x labels (at the figure's bottom edge it covered the label)
     x_key = axes[0].get_position().x0
-    axes[0].quiverkey(keyed, x_key, 0.03, ref, f"{ref:g} {data.length} (arrows drawn ×{scale:g})", labelpos="E",
+    y_key = 0.5 * _KEY_STRIP / fig.get_figheight()
+    axes[0].quiverkey(keyed, x_key, y_key, ref, f"{ref:g} {data.length} (arrows drawn ×{scale:g})", labelpos="E",
                       coordinates="figure", fontproperties={"size": "small"})
     how = (f"mean movement of the particles in each of {g.shape[0]} x {g.shape[1]} cells" if g is not None
            else "one arrow per particle")
