@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -369,11 +369,33 @@ def _top_at(packing, axis, sign, tang, cand, pts, budget=4_000_000):
         s = e
         if sub.size == 0:  # no candidate within reach of these points
             continue
-        H = _heights(packing, axis, sign, tang, pts[idx], cand[sub])
-        best = np.argmax(H, axis=1)
-        covered = np.isfinite(H[np.arange(idx.size), best])
-        out[idx] = np.where(covered, sub[best], -1)
+        if len(tang) == 1:
+            out[idx] = _highest(packing, axis, sign, tang, cand, pts[idx], sub)
+            continue
+        # 3D: a chunk is a strip across the whole side; blocks of it along the second axis meet only the
+        # strip's candidates within reach there (3D 1e5 spheres: 1.8 s -> 0.4 s), kept in their order so that
+        # a tie goes to the same particle
+        y = pts[idx, 1]
+        by_y = np.argsort(y, kind="stable")
+        for b in range(0, idx.size, _BLOCK):
+            blk = by_y[b:b + _BLOCK]
+            y0, y1 = y[blk[0]], y[blk[-1]]
+            mine = sub[(c_t[sub, 1] + r[sub] >= y0) & (c_t[sub, 1] - r[sub] <= y1)]
+            if mine.size:
+                out[idx[blk]] = _highest(packing, axis, sign, tang, cand, pts[idx[blk]], mine)
     return out
+
+
+#: points of a block of :func:`_top_at` in 3D
+_BLOCK = 512
+
+
+def _highest(packing, axis, sign, tang, cand, pts, sub) -> np.ndarray:
+    """Index into ``cand`` of the highest of the candidates ``sub`` at each point; -1 where none covers it."""
+    H = _heights(packing, axis, sign, tang, pts, cand[sub])
+    best = np.argmax(H, axis=1)
+    covered = np.isfinite(H[np.arange(pts.shape[0]), best])
+    return np.where(covered, sub[best], -1)
 
 
 def side_of(axis: int) -> str:
@@ -587,12 +609,29 @@ def pressure_forces(packing: Packing, load: PressureLoad, exclude=None) -> tuple
     exclude : ndarray of bool, shape (N,), optional
         Particles left out of the system (e.g. rattlers): the pressure acts
         on the envelope of the others.
+
+    Notes
+    -----
+    The envelope is kept on the packing, by the load's side and interval and
+    the excluded particles: the DEM's load vector and the case's settlement
+    ask for the same one (3D 1e5 spheres: 1.2 s each time).  The value only
+    scales the forces.
     """
-    if exclude is None or not np.any(exclude):
-        return load.forces(packing)
-    kept = np.flatnonzero(~np.asarray(exclude))
-    rows, force = load.forces(packing.subset(kept))
-    return kept[rows], force
+    mask = None if exclude is None or not np.any(exclude) else np.asarray(exclude, dtype=bool)
+    key = (load.side, load.start, load.stop, load.start2, load.stop2,
+           None if mask is None else np.packbits(mask).tobytes())
+    kept_envelopes = packing.__dict__.setdefault("_envelopes", {})  # a frozen dataclass: its own dict
+    if key not in kept_envelopes:
+        unit = replace(load, value=1.0)
+        if mask is None:
+            rows, f = unit.forces(packing)
+        else:
+            kept = np.flatnonzero(~mask)
+            rows, f = unit.forces(packing.subset(kept))
+            rows = kept[rows]
+        kept_envelopes[key] = (rows, f)
+    rows, f = kept_envelopes[key]
+    return rows.copy(), f * load.value
 
 
 @dataclass

@@ -496,3 +496,58 @@ def test_envelope_3d_skips_spheres_seen_through_holes():
     rows, area = surface_envelope(pk, "top", interval=(0.0, 4.3), interval2=(0.0, 4.3), resolution=8)
     assert pk.n - 1 not in rows
     np.testing.assert_allclose(area.sum(), 4.3 * 4.3, rtol=1e-12)
+
+
+def test_a_pressure_envelope_is_found_once_per_packing_load_and_removed_set(monkeypatch):
+    """The DEM's load vector and the case's settlement ask for the same envelope (3D 1e5 spheres: 1.2 s
+    each); it is kept on the packing, and the forces scale with the value."""
+    import grainpolar.boundary as b
+    from grainpolar.generate import RadiusDistribution, random_disks
+
+    p = random_disks(200, (0, 0, 14, 14), radii=RadiusDistribution.uniform(0.45, 0.55), seed=2)
+    calls = []
+    real = b.surface_envelope
+    monkeypatch.setattr(b, "surface_envelope", lambda *a, **k: calls.append(a[1]) or real(*a, **k))
+    load = b.PressureLoad("top", 3.0, 2.0, 9.0)
+    rows, f = b.pressure_forces(p, load)
+    rows2, f2 = b.pressure_forces(p, b.PressureLoad("top", -1.5, 2.0, 9.0))
+    assert len(calls) == 1
+    np.testing.assert_array_equal(rows2, rows)
+    np.testing.assert_array_equal(f2, -0.5 * f)
+    # against the envelope computed afresh
+    r0, m0 = real(p, "top", (2.0, 9.0))
+    np.testing.assert_array_equal(rows, r0)
+    np.testing.assert_array_equal(f[:, 1], -3.0 * m0)
+    drop = np.zeros(p.n, dtype=bool)
+    drop[rows[0]] = True  # a removed surface particle: another envelope, under it
+    rows3, _ = b.pressure_forces(p, load, drop)
+    assert len(calls) == 2 and rows[0] not in rows3
+    b.pressure_forces(p, load, drop.copy())
+    assert len(calls) == 2
+    rows3[:] = -1  # the caller's copy: the kept envelope is untouched
+    assert b.pressure_forces(p, load, drop)[0].min() >= 0
+
+
+@pytest.mark.parametrize("kind", ["random", "lattice"])
+def test_the_chunked_search_of_the_highest_particle_equals_the_brute_force_one(kind, monkeypatch):
+    """_top_at works in strips, and in 3D in blocks of a strip, each against the candidates within reach; at
+    every sample point it must pick the particle that the search over all candidates picks, ties (a lattice)
+    included."""
+    import grainpolar.boundary as b
+    from grainpolar.generate import RadiusDistribution, random_spheres
+
+    if kind == "random":
+        p = random_spheres(600, (0, 0, 0, 7, 7, 7), radii=RadiusDistribution.uniform(0.3, 0.7), seed=8)
+    else:
+        g = np.stack(np.meshgrid(*[np.arange(6)] * 3, indexing="ij"), -1).reshape(-1, 3) + 0.5
+        p = Packing(g, np.full(len(g), 0.5), box=[0, 0, 0, 6, 6, 6])
+    axis, sign, tang = b.side_axis("top", 3)
+    cand = b._candidates(p, axis, sign, tang)
+    rng = np.random.default_rng(1)
+    pts = np.concatenate([rng.uniform(0, 7, (3000, 2)), np.stack(np.meshgrid(np.arange(0, 6.01, 0.25),
+                                                                             np.arange(0, 6.01, 0.25)), -1).reshape(-1, 2)])
+    monkeypatch.setattr(b, "_BLOCK", 64)  # many blocks
+    got = b._top_at(p, axis, sign, tang, cand, pts, budget=20_000)  # many strips
+    want = b._highest(p, axis, sign, tang, cand, pts, np.arange(cand.size))
+    np.testing.assert_array_equal(got, want)
+    assert (want >= 0).any() and (want < 0).any()
