@@ -168,8 +168,8 @@ def cmd_run(args) -> int:
             bar.refresh()
 
     try:
-        # the report's tensor beside the solve, in a forked process (never under MPI: no fork there)
-        extra = {"tensor": True} if report and not distributed else {}
+        # the report's inputs (its tensor, ...) beside the solve, in a forked process (never under MPI: no fork there)
+        extra = {"report_inputs": True} if report and not distributed else {}
         result = run_case(case, methods=methods, progress=progress, **extra)
         if result is None:  # a rank other than 0 of a distributed run: rank 0 writes
             return 0

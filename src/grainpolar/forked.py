@@ -1,8 +1,9 @@
 """One function run in a forked process beside the caller's work, its result collected later.
 
-``grainpolar run`` computes the report's assembly tensor this way while the
-DEM solves: the solve keeps one core busy and the machine's other core is
-idle until the report starts (at 1e6 disks the tensor takes 0.6-0.9 s).
+``grainpolar run`` computes the report's inputs (the assembly tensor, ...)
+this way while the DEM solves: the solve keeps one core busy and the
+machine's other core is idle until the report starts (at 1e6 disks they
+take about 1 s).
 The child inherits the arguments by ``fork``: nothing is pickled but the
 result.  Where ``fork`` is not available (or inside a forked worker) the
 function runs in the caller when the result is asked for.

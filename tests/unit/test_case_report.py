@@ -491,11 +491,13 @@ def test_report_data_leaves_out_what_the_centres_give(out2d, out3d):
         np.testing.assert_allclose(data.contacts.gap[got], c.gap[order], rtol=0, atol=1e-14)
 
 
-def test_run_case_computes_the_report_tensor_beside_the_solve(tmp_path, monkeypatch):
-    """run_case(tensor=True) hands the assembly tensor to a forked process while the methods solve (the solve
-    keeps one core busy); the report takes it from the result instead of computing it after the solve."""
+def test_run_case_computes_the_report_inputs_beside_the_solve(tmp_path, monkeypatch):
+    """run_case(report_inputs=True) hands the assembly tensor and the contact-geometry check to a forked
+    process while the methods solve (the solve keeps one core busy); the report takes them from the result
+    instead of computing them after the solve."""
     from grainpolar import forked, micropolar
     from grainpolar.case import load_case, run_case
+    from grainpolar.report import data as D
 
     shutil.copy(DATA / "packing.csv", tmp_path / "packing.csv")
     (tmp_path / "case.toml").write_text(CASE_2D.replace('["dem", "mfem"]', '["dem"]'))
@@ -503,13 +505,35 @@ def test_run_case_computes_the_report_tensor_beside_the_solve(tmp_path, monkeypa
     started = []
     real = forked.start
     monkeypatch.setattr(forked, "start", lambda fn, *a: started.append(fn) or real(fn, *a))
-    res = run_case(case, tensor=True)
+    res = run_case(case, report_inputs=True)
     assert len(started) == 1
     expected = micropolar.assembly_tensor(res.packing, res.contacts, case.springs(res.packing))
-    np.testing.assert_allclose(res.tensor, expected, rtol=1e-13, atol=1e-13 * np.abs(expected).max())
-    assert run_case(case).tensor is None and len(started) == 1
+    np.testing.assert_allclose(res.report_inputs["tensor"], expected, rtol=1e-13, atol=1e-13 * np.abs(expected).max())
+    assert res.report_inputs["geometry_from_centres"] is True
+    assert run_case(case).report_inputs is None and len(started) == 1
     monkeypatch.setattr(micropolar, "assembly_tensor", lambda *a: pytest.fail("the tensor was computed again"))
-    assert np.array_equal(ReportData.from_case_result(res).tensor, res.tensor)
+    monkeypatch.setattr(D, "geometry_from_centres", lambda *a: pytest.fail("the geometry was checked again"))
+    data = ReportData.from_case_result(res)
+    assert np.array_equal(data.tensor, res.report_inputs["tensor"]) and data.geometry_from_centres is True
+    data.save(tmp_path / DATA_FILE)
+    assert "contacts__normal" not in np.load(tmp_path / DATA_FILE).files
+
+
+def test_report_data_keeps_the_normals_that_the_centres_do_not_give(tmp_path):
+    """A contact list whose normals are its own (e.g. read from a contact file) keeps them in the file."""
+    from grainpolar.case import load_case, run_case
+    from grainpolar.report import data as D
+
+    shutil.copy(DATA / "packing.csv", tmp_path / "packing.csv")
+    (tmp_path / "case.toml").write_text(CASE_2D.replace('["dem", "mfem"]', '["dem"]'))
+    res = run_case(load_case(tmp_path / "case.toml"))
+    data = ReportData.from_case_result(res)
+    assert data.geometry_from_centres is None and D.geometry_from_centres(data.packing, data.contacts)
+    data.contacts.normal = data.contacts.normal[:, ::-1].copy()  # not the centres' any more
+    assert not D.geometry_from_centres(data.packing, data.contacts)
+    data.save(tmp_path / DATA_FILE)
+    again = ReportData.load(tmp_path / DATA_FILE)
+    np.testing.assert_array_equal(again.contacts.normal, data.contacts.normal)
 
 
 def test_report_data_holds_the_fields_in_single_precision_and_the_run_draws_from_them(tmp_path, monkeypatch):

@@ -63,9 +63,11 @@ class CaseResult:
     settlements : dict of str -> Settlement
     seconds : dict of str -> float
         Wall time of each step (``read``, ``contacts``, each method).
-    tensor : ndarray or None
-        The assembly-average constitutive tensor, shape (6, 6) or (18, 18),
-        when :func:`run_case` was asked for it (the report's); else None.
+    report_inputs : dict or None
+        What the report needs that the solution does not change
+        (:func:`grainpolar.report.data.report_inputs`: the assembly tensor,
+        whether the centres give the contacts' geometry), when
+        :func:`run_case` was asked for it; else None.
     """
 
     case: Case
@@ -74,7 +76,7 @@ class CaseResult:
     results: dict = field(default_factory=dict)
     settlements: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
-    tensor: np.ndarray | None = None
+    report_inputs: dict | None = None
 
     def settlement(self, method: str) -> float | None:
         """The settlement of a method's result."""
@@ -186,13 +188,13 @@ def _dem(case: Case, packing: Packing, contacts: Contacts, progress=None):
 register_method("dem", _dem)
 
 
-def _assembly_tensor(case: Case, packing, contacts) -> np.ndarray:
-    from ..micropolar import assembly_tensor
+def _report_inputs(case: Case, packing, contacts) -> dict:
+    from ..report.data import report_inputs
 
-    return assembly_tensor(packing, contacts, case.springs(packing))
+    return report_inputs(packing, contacts, case.springs(packing))
 
 
-def run_case(case: Case, methods=None, progress=None, tensor: bool = False) -> CaseResult:
+def run_case(case: Case, methods=None, progress=None, report_inputs: bool = False) -> CaseResult:
     """Solve a case by each of its methods.
 
     Parameters
@@ -207,11 +209,12 @@ def run_case(case: Case, methods=None, progress=None, tensor: bool = False) -> C
         ``("done", total, total)`` at the end; a method that reports its
         stages (the DEM: boundary, assembly, constraints, solve, post) calls
         it again with the same index and the label ``"solve dem: assembly"``.
-    tensor : bool
-        Also compute the assembly-average tensor (``CaseResult.tensor``, what
-        the report tabulates), in a forked process while the methods solve:
-        the solves keep one core busy, the tensor takes the other (at 1e6
-        disks 0.6-0.9 s that the report would otherwise add).
+    report_inputs : bool
+        Also compute what the report needs that the solution does not change
+        (``CaseResult.report_inputs``: the assembly tensor, ...), in a forked
+        process while the methods solve: the solves keep one core busy, this
+        takes the other (at 1e6 disks 0.9-1.2 s that the report would
+        otherwise add after the solve).
 
     Returns
     -------
@@ -255,14 +258,14 @@ def run_case(case: Case, methods=None, progress=None, tensor: bool = False) -> C
 
         case._cache[("mfem-mesh",)] = case_mesh(case, packing)
     out = CaseResult(case=case, packing=packing, contacts=contacts, seconds=seconds)
-    pending = forked.start(_assembly_tensor, case, packing, contacts) if tensor else None
+    pending = forked.start(_report_inputs, case, packing, contacts) if report_inputs else None
     try:
         _solve_methods(case, packing, contacts, methods, out, steps, report, progress)
         if pending is not None:
-            out.tensor = pending.result()
+            out.report_inputs = pending.result()
             pending = None
     finally:
-        if pending is not None:  # a method failed: the tensor is not wanted
+        if pending is not None:  # a method failed: the report's inputs are not wanted
             pending.cancel()
     report("done", total, total)
     return out

@@ -205,7 +205,7 @@ def _write_raw(path: Path, points: np.ndarray, cells: np.ndarray, cell_type: int
     if float32:
         point_data, cell_data = _single(point_data), _single(cell_data)
     blocks = [("Points", _little(points))]
-    blocks += [("connectivity", _little(cells.astype(np.int64).ravel())),
+    blocks += [("connectivity", _little(cells.astype(np.int64, copy=False).ravel())),
                ("offsets", _little(np.arange(1, c + 1, dtype=np.int64) * k)),
                ("types", _little(np.full(c, cell_type, dtype=np.uint8)))]
     pd = [(name, _little(a)) for name, a in point_data.items()]

@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import InputFileError, OutputError
 
-__all__ = ["ReportData", "MethodData", "DATA_FILE", "FORMAT_VERSION"]
+__all__ = ["ReportData", "MethodData", "DATA_FILE", "FORMAT_VERSION", "report_inputs", "geometry_from_centres"]
 
 #: The file name inside an output folder.
 DATA_FILE = "report_data.npz"
@@ -128,6 +128,8 @@ class ReportData:
     seconds: dict = field(default_factory=dict)
     case_text: str | None = None
     springs: dict = field(default_factory=dict)
+    #: whether the contacts' normals and gaps are those the centres give (None: :meth:`save` checks)
+    geometry_from_centres: bool | None = None
 
     # ------------------------------------------------------------ building
     @classmethod
@@ -135,14 +137,16 @@ class ReportData:
         """The report data of a solved case (:class:`grainpolar.case.CaseResult`).
 
         ``tensor`` is the assembly-average ``A``; when not given, the case
-        result's (``run_case(..., tensor=True)``) or computed here.
+        result's (:func:`report_inputs`, ``run_case(..., report_inputs=True)``)
+        or computed here.
         """
         from ..boundary import PointLoad, PressureLoad
 
         cr = case_result
         case, p = cr.case, cr.packing
+        inputs = getattr(cr, "report_inputs", None) or {}
         if tensor is None:
-            tensor = getattr(cr, "tensor", None)
+            tensor = inputs.get("tensor")
         if tensor is None:
             from ..micropolar import assembly_tensor
 
@@ -191,7 +195,8 @@ class ReportData:
         return cls(packing=p, contacts=contacts, results=results, tensor=np.asarray(tensor, float), title=title,
                    length=length, force=force, loads=loads, supports=supports,
                    side_tolerance=float(case.side_tolerance), settlements=settlements,
-                   seconds={k: float(v) for k, v in cr.seconds.items()}, case_text=text, springs=springs)
+                   seconds={k: float(v) for k, v in cr.seconds.items()}, case_text=text, springs=springs,
+                   geometry_from_centres=inputs.get("geometry_from_centres"))
 
     def single_precision(self) -> "ReportData":
         """A copy whose methods' fields are rounded to float32 (held as float64): what :meth:`save` stores.
@@ -244,11 +249,9 @@ class ReportData:
             "packing__box": p.extent, "contacts__i": np.asarray(c.i, index), "contacts__j": np.asarray(c.j, index),
             "tensor": self.tensor,
         }
-        from ..contacts import pair_geometry
-
-        normal, gap = pair_geometry(p, c.i, c.j)[2:]
-        same = np.allclose(normal, c.normal, rtol=0.0, atol=1e-12) and np.allclose(
-            gap, c.gap, rtol=1e-12, atol=1e-12 * p.radii.max())
+        same = self.geometry_from_centres
+        if same is None:
+            same = geometry_from_centres(p, c)
         if p.is_periodic or not same:  # not the centres' (e.g. a contact file); the file keeps no cell
             arrays |= {"contacts__normal": c.normal, "contacts__gap": c.gap}
         methods = {}
@@ -336,6 +339,37 @@ class ReportData:
                    length=meta["length"], force=meta["force"], loads=meta["loads"], supports=meta["supports"],
                    side_tolerance=meta["side_tolerance"], settlements=meta["settlements"], seconds=meta["seconds"],
                    case_text=meta["case_text"], springs=meta["springs"])
+
+
+def geometry_from_centres(packing, contacts) -> bool:
+    """Whether the contacts' normals and gaps are those the centres give (then the file leaves them out).
+
+    Not for a contact list read from a file that gives its own normals.  At
+    1e6 disks 0.25 s: :func:`report_inputs` asks it beside the solve.
+    """
+    from ..contacts import pair_geometry
+
+    normal, gap = pair_geometry(packing, contacts.i, contacts.j)[2:]
+    return bool(np.allclose(normal, contacts.normal, rtol=0.0, atol=1e-12) and np.allclose(
+        gap, contacts.gap, rtol=1e-12, atol=1e-12 * packing.radii.max()))
+
+
+def report_inputs(packing, contacts, springs) -> dict:
+    """What a case's report needs that its solution does not change.
+
+    ``grainpolar run`` computes it in a forked process while the DEM solves
+    (:func:`grainpolar.case.run_case` with ``report_inputs=True``).
+
+    Returns
+    -------
+    dict
+        ``tensor``: the assembly-average constitutive tensor, shape (6, 6) or
+        (18, 18); ``geometry_from_centres``: :func:`geometry_from_centres`.
+    """
+    from ..micropolar import assembly_tensor
+
+    return {"tensor": assembly_tensor(packing, contacts, springs),
+            "geometry_from_centres": geometry_from_centres(packing, contacts)}
 
 
 def _stored(name: str, a):
