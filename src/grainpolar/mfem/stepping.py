@@ -39,7 +39,7 @@ from ..micropolar import fabric_operator, particle_stresses
 from ..packing import Packing
 from ..solvers import PreparedSolver
 from ..stepping.iteration import StepSystem, contact_frame_operator
-from ..stepping.solve import run_stages
+from ..stepping.solve import DEFAULT_MAX_ITER, run_stages
 from ..stepping.space import Space
 from ..stepping.stages import GravityLoad, checked_stages, gravity_vector
 from ..stepping.system import assemble_tangent
@@ -354,7 +354,7 @@ class NodalSpace(Space):
 
 
 def mfem_step_system(packing: Packing, contacts: Contacts, law: ContactLaw, mesh: Mesh, kinematics: str = "affine",
-                     rotation: bool = True, rtol: float = 1e-8, max_iter: int = 80, iteration: str = "merit",
+                     rotation: bool = True, rtol: float = 1e-8, max_iter: int = DEFAULT_MAX_ITER, iteration: str = "merit",
                      tangent_floor: float = 1e-9) -> MfemStepSystem:
     """The particles located in the mesh (no element empty) and the :class:`MfemStepSystem` on them."""
     cell, xi = locate(mesh, packing.centres)
@@ -370,7 +370,7 @@ def mfem_step_system(packing: Packing, contacts: Contacts, law: ContactLaw, mesh
 
 
 def solve_mfem_steps(packing: Packing, contacts: Contacts, law: ContactLaw, mesh: Mesh, stages,
-                     kinematics: str = "affine", rotation: bool = True, rtol: float = 1e-8, max_iter: int = 80,
+                     kinematics: str = "affine", rotation: bool = True, rtol: float = 1e-8, max_iter: int = DEFAULT_MAX_ITER,
                      tangent_floor: float = 1e-9, iteration: str = "merit", keep_movements: bool = False,
                      progress=None):
     """MFEM with a nonlinear contact law along stages of load steps.

@@ -54,7 +54,14 @@ from .space import ParticleSpace
 from .stages import checked_stages
 from .table import StepTable
 
-__all__ = ["SteppingResult", "MechanismWarning", "solve_steps", "run_stages"]
+__all__ = ["DEFAULT_MAX_ITER", "SteppingResult", "MechanismWarning", "solve_steps", "run_stages"]
+
+#: Linear solves a step may take before it is cut.  30 was too few (a deposited 1000-disk footing stalled on
+#: steps that converged in 40-70), and 160 beats 80 on the deposited footings of
+#: ``benchmarks/stepping_footing_scale.py``: 500 disks 1362 solves against 2135, 2000 disks 1459 against 1772
+#: (48.6 s against 67.7 s, the load-settlement curves within 0.17 %), and at 1e4 disks 0.434 of the stage
+#: after 31 minutes against a stop at 0.363 (docs/performance.md)
+DEFAULT_MAX_ITER = 160
 
 
 class MechanismWarning(UserWarning):
@@ -153,7 +160,7 @@ def solve_steps(
     side_tolerance: float = 0.05,
     solver: str = "auto",
     rtol: float = 1e-8,
-    max_iter: int = 80,
+    max_iter: int = DEFAULT_MAX_ITER,
     newton: str = "full",
     tangent_floor: float = 1e-9,
     iteration: str = "merit",
@@ -181,9 +188,8 @@ def solve_steps(
     rtol : float
         Equilibrium tolerance: out-of-balance force over the load scale.
     max_iter : int
-        Linear solves a step may take before it is cut (80: a deposited
-        1000-disk footing with sliding, opening and rolling stalled at 30 on
-        steps that converged in 40-70).
+        Linear solves a step may take before it is cut (default
+        :data:`DEFAULT_MAX_ITER`).
     newton : {"full", "modified"}
         With ``iteration="newton"``: ``full``, the consistent tangent at every
         iteration; ``modified``, the tangent of the converged state, factored
