@@ -10,7 +10,7 @@ rigid footing on the top's first eighth pushed down by 2 % of the width in STEPS
 solver's).  Prints JSON: particles, contacts, DOFs, steps done, solves (total, per step: mean and
 largest), cuts, detached particles, why it stopped (null: it did not), the seconds of the
 gravity stage and of the footing, seconds per footing step, peak RSS [MB], the final footing load,
-the largest footing load and its settlement; CSV: a folder, where ``dem_steps.csv`` (one row per step) goes.
+the largest footing load and its settlement (stderr: a JSON line per converged step); CSV: a folder, where ``dem_steps.csv`` (one row per step) goes.
 The issue's target: 1e5 disks, 100 steps, under 10 minutes on two cores.
 """
 import json
@@ -46,8 +46,16 @@ t_pack = time.perf_counter() - t0
 stages = packings.footing_stages(width, steps)
 warnings.simplefilter("ignore")
 t0 = time.perf_counter()
+
+
+def step_line(row):  # one line per converged step on stderr, so that a long run shows where it is
+    print(json.dumps({k: (round(float(row[k]), 6) if isinstance(row[k], (float, np.floating)) else row[k])
+                      for k in ("stage", "load_factor", "settlement", "load", "iterations", "cuts") if k in row}
+                     | {"elapsed": round(time.perf_counter() - t0, 1)}), file=sys.stderr, flush=True)
+
+
 res = solve_steps(p, c, ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=rolling), stages,
-                  rtol=rtol, **options)
+                  rtol=rtol, progress=step_line, **options)
 total = time.perf_counter() - t0
 T = res.table
 on = T["stage"] == 1
