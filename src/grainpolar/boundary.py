@@ -100,17 +100,37 @@ def _heights(packing: Packing, axis: int, sign: int, tangential, points: np.ndar
     return np.where(rho2 >= 0, h, -np.inf)
 
 
-def _candidates(packing: Packing, axis: int, sign: int, tangential) -> np.ndarray:
-    """Particles that may form the outer envelope on a side.
+def _candidates(packing: Packing, axis: int, sign: int, tangential, ranges=None) -> np.ndarray:
+    """Particles that may form the outer envelope on a side (within ``ranges``, when given).
 
     The particles highest at some point of the side (a cheap superset of
     them, :func:`_column_candidates`), less those seen only through holes
     narrower than themselves (:func:`_membrane_filter`): a membrane bridges
     such holes, e.g. the gap between a wall and a surface particle through
     which a deeper particle touching the wall shows.
+
+    With ``ranges`` (the intervals along the tangential axes) the membrane
+    filter sees only the candidates centred within ``_INTERVAL_REACH`` largest
+    radii of them: a particle that reaches an interval is centred within one
+    largest radius of it, and every particle whose projection overlaps its
+    own within two more, so its decision is the same as over the whole side.
+    A lattice seen along an axis keeps every particle as a column candidate:
+    at 3D 1e6 the filter took 5.9 s over the whole top for a load on a
+    fifth of its width.
     """
     cand = _column_candidates(packing, axis, sign, tangential)
+    if ranges is not None and cand.size:
+        reach = _INTERVAL_REACH * float(packing.radii[cand].max())
+        t = packing.centres[cand]
+        near = np.ones(cand.size, dtype=bool)
+        for k, (lo, hi) in zip(tangential, ranges):
+            near &= (t[:, k] >= lo - reach) & (t[:, k] <= hi + reach)
+        cand = cand[near]
     return _membrane_filter(packing, cand, axis, sign, tangential)
+
+
+#: largest radii beyond a load's interval within which candidates are kept (:func:`_candidates`)
+_INTERVAL_REACH = 3.0
 
 
 def _membrane_filter(packing: Packing, cand: np.ndarray, axis: int, sign: int, tangential) -> np.ndarray:
@@ -300,7 +320,7 @@ def surface_envelope(packing: Packing, side: str, interval=None, interval2=None,
             msg = f"interval on side {side!r}: 'to' ({hi}) must exceed 'from' ({lo})"
             raise ParameterError(msg)
         ranges.append((lo, hi))
-    cand = _candidates(packing, axis, sign, tang)
+    cand = _candidates(packing, axis, sign, tang, ranges)
     if resolution is None:
         resolution = 64 if d == 2 else 12
     h = _sample_step(packing, cand, tang, ranges, resolution)

@@ -551,3 +551,35 @@ def test_the_chunked_search_of_the_highest_particle_equals_the_brute_force_one(k
     want = b._highest(p, axis, sign, tang, cand, pts, np.arange(cand.size))
     np.testing.assert_array_equal(got, want)
     assert (want >= 0).any() and (want < 0).any()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_envelope_of_an_interval_filters_only_the_candidates_near_it(dim, monkeypatch):
+    """The membrane filter sees only the candidates within three largest radii of the load's interval (at
+    3D 1e6 it took 5.9 s over the whole top for a load on a fifth of it); the envelope is the one found
+    over the whole side, on random packings and on a lattice (whose every particle is a column candidate)."""
+    import grainpolar.boundary as b
+    from grainpolar.generate import RadiusDistribution, random_disks, random_spheres
+
+    if dim == 2:
+        packings = [random_disks(500, (0, 0, 20, 20), radii=RadiusDistribution.uniform(0.3, 0.7), seed=3)]
+        g = np.stack(np.meshgrid(np.arange(20), np.arange(10), indexing="ij"), -1).reshape(-1, 2) + 0.5
+        packings.append(Packing(g, np.full(len(g), 0.5), box=[0, 0, 20, 10]))
+    else:
+        packings = [random_spheres(700, (0, 0, 0, 8, 8, 8), radii=RadiusDistribution.uniform(0.3, 0.7), seed=3)]
+        g = np.stack(np.meshgrid(*[np.arange(8)] * 3, indexing="ij"), -1).reshape(-1, 3) + 0.5
+        packings.append(Packing(g, np.full(len(g), 0.5), box=[0, 0, 0, 8, 8, 8]))
+    seen = []
+    real = b._membrane_filter
+    monkeypatch.setattr(b, "_membrane_filter", lambda p, cand, *a: seen.append(cand.size) or real(p, cand, *a))
+    for p in packings:
+        ivs = ((6.0, 9.5), None) if dim == 2 else ((2.0, 4.0), (1.0, 3.0))
+        for side in ("top", "left"):
+            seen.clear()
+            rows, m = b.surface_envelope(p, side, *ivs)
+            monkeypatch.setattr(b, "_INTERVAL_REACH", np.inf)  # every candidate: the whole side's filter
+            rows0, m0 = b.surface_envelope(p, side, *ivs)
+            monkeypatch.setattr(b, "_INTERVAL_REACH", 3.0)
+            np.testing.assert_array_equal(rows, rows0)
+            np.testing.assert_array_equal(m, m0)
+            assert seen[0] < seen[1]
