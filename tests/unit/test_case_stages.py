@@ -368,15 +368,15 @@ def test_failure_mechanism_is_the_increment_of_the_peak_step(folder):
 
 
 def test_the_stepping_solvers_and_the_case_file_share_the_default_max_iter():
-    """One number for the solves a step may take (160, measured on the deposited footings: fewer solves in
-    all than 80, and further at 1e4 disks): solve_steps, the MFEM stepping and [solve] max_iter."""
+    """One number for the solves a step may take (80; 160 was measured and not taken, see DEFAULT_MAX_ITER):
+    solve_steps, the MFEM stepping and [solve] max_iter."""
     import inspect
 
     from grainpolar.cases.schema import SolveSpec
     from grainpolar.mfem import stepping as mfem_stepping
     from grainpolar.stepping import solve as stepping_solve
 
-    assert stepping_solve.DEFAULT_MAX_ITER == 160
+    assert stepping_solve.DEFAULT_MAX_ITER == 80
     assert SolveSpec().max_iter == stepping_solve.DEFAULT_MAX_ITER
     fns = [stepping_solve.solve_steps, mfem_stepping.mfem_step_system, mfem_stepping.solve_mfem_steps]
     for fn in fns:

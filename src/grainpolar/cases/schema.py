@@ -157,7 +157,7 @@ class SolveSpec(_Model):
     # linear solves a step may take before it is cut, the iteration scheme (and its Newton variant), and
     # what to do with particles that have no static equilibrium (see grainpolar.stepping.solve_steps)
     steps: Annotated[int, Field(ge=1)] = 10
-    max_iter: Annotated[int, Field(ge=1)] = 160  # stepping.DEFAULT_MAX_ITER (tested equal)
+    max_iter: Annotated[int, Field(ge=1)] = 80  # stepping.DEFAULT_MAX_ITER (tested equal)
     iteration: Literal["merit", "newton"] = "merit"
     newton: Literal["full", "modified"] = "full"
     mechanisms: Literal["detach", "stop"] = "detach"

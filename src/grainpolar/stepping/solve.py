@@ -57,11 +57,12 @@ from .table import StepTable
 __all__ = ["DEFAULT_MAX_ITER", "SteppingResult", "MechanismWarning", "solve_steps", "run_stages"]
 
 #: Linear solves a step may take before it is cut.  30 was too few (a deposited 1000-disk footing stalled on
-#: steps that converged in 40-70), and 160 beats 80 on the deposited footings of
-#: ``benchmarks/stepping_footing_scale.py``: 500 disks 1362 solves against 2135, 2000 disks 1459 against 1772
-#: (48.6 s against 67.7 s, the load-settlement curves within 0.17 %), and at 1e4 disks 0.434 of the stage
-#: after 31 minutes against a stop at 0.363 (docs/performance.md)
-DEFAULT_MAX_ITER = 160
+#: steps that converged in 40-70).  160 takes fewer solves on the deposited footings of
+#: ``benchmarks/stepping_footing_scale.py`` (2000 disks: 1459 against 1772, the same curve within 0.17 %) and
+#: gets further at 1e4 disks (0.48 of the stage against 0.36), but there it detaches five times as many
+#: particles in stalls (48 by 0.44 against 9 by 0.36) and its curve lies 7 % lower at 0.3 of the stage: 80 stays the
+#: default until it is known which curve is right (docs/performance.md)
+DEFAULT_MAX_ITER = 80
 
 
 class MechanismWarning(UserWarning):
