@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from grainpolar.boundary import PressureLoad, Support
+from grainpolar.packing import Packing
 from grainpolar.contacts import detect_contacts
 from grainpolar.dem import solve_dem
 from grainpolar.errors import ParameterError
@@ -143,12 +144,34 @@ def test_particle_and_contact_arrays_are_appended_raw_once(case, tmp_path):
     raw = path.read_bytes()
     assert b'<AppendedData encoding="raw">' in raw[:20000] and b"compressor" not in raw[:20000]
     arrays = particle_fields(P, results)
-    payload = P.n * 3 * 8 + P.n * (8 + 8 + 1) + sum(np.asarray(a).nbytes for a in arrays.values())
+    # float64 points; Int32 connectivity and offsets (they fit), UInt8 types
+    payload = P.n * 3 * 8 + P.n * (4 + 4 + 1) + sum(np.asarray(a).nbytes for a in arrays.values())
     n_arrays = 4 + len(arrays)  # points, connectivity, offsets, types, the fields
     header = raw.index(b"_", raw.index(b"<AppendedData")) + 1
     assert len(raw) - header == payload + 8 * n_arrays + len(b"\n</AppendedData>\n</VTKFile>\n")
     m = meshio.read(path)  # bit for bit
     assert np.array_equal(m.point_data["mfem_stress"][:, [0, 1, 3, 4]], results["mfem"].stresses[:, :4])
     assert m.point_data["dem_removed"].dtype == np.int8 and m.point_data["id"].dtype == np.int64
+    assert b'type="Int32" Name="connectivity"' in raw[:header] and b'type="Int32" Name="offsets"' in raw[:header]
     c = meshio.read(write_contacts_vtu(tmp_path / "c.vtu", P, C, results))
     assert np.array_equal(c.cell_data["dem_moment"][0], results["dem"].forces[:, 2])
+
+
+@pytest.mark.parametrize("float32", [False, True])
+def test_meshio_reads_the_particle_file_of_every_size(tmp_path, float32):
+    """meshio relabels the raw blocks' offsets as it re-encodes them; the file's block order keeps its lookups apart.
+
+    With the blocks in the XML's order, files of 4, 28, 36 and 44 particles (float32 fields) could not be read.
+    """
+    rng = np.random.default_rng(3)
+    bad = []
+    for n in range(1, 61):
+        p = Packing(rng.random((n, 2)) * 10, np.full(n, 0.5))
+        path = write_particles_vtu(tmp_path / "p.vtu", p, float32=float32)
+        try:
+            m = meshio.read(path)
+        except SystemExit:  # meshio's way of saying it cannot read a file
+            bad.append(n)
+            continue
+        assert np.array_equal(m.point_data["id"], p.ids) and np.array_equal(m.points[:, :2], p.centres)
+    assert bad == []

@@ -259,12 +259,20 @@ def run_case(case: Case, methods=None, progress=None, report_inputs: bool = Fals
         case._cache[("mfem-mesh",)] = case_mesh(case, packing)
     out = CaseResult(case=case, packing=packing, contacts=contacts, seconds=seconds)
     pending = forked.start(_report_inputs, case, packing, contacts) if report_inputs else None
+    if report_inputs:  # the figures' imports beside the solve too (after the fork: a thread must not be forked)
+        from ..plots import preload_pyplot
+
+        preload_pyplot()
     try:
         _solve_methods(case, packing, contacts, methods, out, steps, report, progress)
         if pending is not None:
             out.report_inputs = pending.result()
             pending = None
     finally:
+        if report_inputs:  # nothing forks while it imports: the caller may fork next
+            from ..plots import join_preload
+
+            join_preload()
         if pending is not None:  # a method failed: the report's inputs are not wanted
             pending.cancel()
     report("done", total, total)

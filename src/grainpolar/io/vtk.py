@@ -53,30 +53,30 @@ def method_key(name: str) -> str:
     return key
 
 
-def _points(x: np.ndarray) -> np.ndarray:
-    pts = np.zeros((x.shape[0], 3))
+def _points(x: np.ndarray, dtype=np.float64) -> np.ndarray:
+    pts = np.zeros((x.shape[0], 3), dtype=dtype)
     pts[:, : x.shape[1]] = x
     return pts
 
 
-def _movement_fields(movements: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
+def _movement_fields(movements: np.ndarray, dim: int, dtype=np.float64) -> tuple[np.ndarray, np.ndarray]:
     """Displacement (K, 3) and rotation ((K,) in 2D, (K, 3) in 3D) from (K, 3) / (K, 6) movements."""
-    disp = _points(movements[:, :dim])
+    disp = _points(movements[:, :dim], dtype)
     rot = movements[:, 2] if dim == 2 else movements[:, 3:6]
-    return disp, np.ascontiguousarray(rot)
+    return disp, np.ascontiguousarray(rot, dtype=dtype)
 
 
-def _stress_fields(stresses: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
+def _stress_fields(stresses: np.ndarray, dim: int, dtype=np.float64) -> tuple[np.ndarray, np.ndarray]:
     """Cauchy stress (K, 9) and couple stress ((K, 3) in 2D, (K, 9) in 3D).
 
     2D input ``(s11, s12, s21, s22, m13, m23)``; 3D input 9 Cauchy then 9
     couple components, each row-major in ``(j, k)``.
     """
     if dim == 3:
-        return np.ascontiguousarray(stresses[:, :9]), np.ascontiguousarray(stresses[:, 9:18])
-    s = np.zeros((stresses.shape[0], 9))
+        return np.ascontiguousarray(stresses[:, :9], dtype), np.ascontiguousarray(stresses[:, 9:18], dtype)
+    s = np.zeros((stresses.shape[0], 9), dtype=dtype)
     s[:, [0, 1, 3, 4]] = stresses[:, :4]
-    m = np.zeros((stresses.shape[0], 3))
+    m = np.zeros((stresses.shape[0], 3), dtype=dtype)
     m[:, :2] = stresses[:, 4:6]
     return s, m
 
@@ -88,8 +88,8 @@ def _check(arr, name, shape) -> np.ndarray:
     return arr
 
 
-def particle_fields(packing, results: dict | None = None) -> dict:
-    """The point data of :func:`write_particles_vtu`, name -> array.
+def particle_fields(packing, results: dict | None = None, float32: bool = False) -> dict:
+    """The point data of :func:`write_particles_vtu`, name -> array (the fields in float32 with ``float32``).
 
     Returns
     -------
@@ -101,7 +101,8 @@ def particle_fields(packing, results: dict | None = None) -> dict:
     """
     n, d = packing.n, packing.dim
     ndof, ncomp = (3, 6) if d == 2 else (6, 18)
-    data = {"radius": np.asarray(packing.radii, dtype=float), "id": np.asarray(packing.ids, dtype=np.int64)}
+    fd = np.float32 if float32 else np.float64  # built in the written precision: no float64 copy first
+    data = {"radius": np.asarray(packing.radii, dtype=fd), "id": np.asarray(packing.ids, dtype=np.int64)}
     seen = {}
     for name, res in (results or {}).items():
         key = method_key(name)
@@ -110,8 +111,8 @@ def particle_fields(packing, results: dict | None = None) -> dict:
         seen[key] = name
         mov = _check(res.movements, f"{name}: movements", (n, ndof))
         sig = _check(res.stresses, f"{name}: stresses", (n, ncomp))
-        data[f"{key}_displacement"], data[f"{key}_rotation"] = _movement_fields(mov, d)
-        data[f"{key}_stress"], data[f"{key}_couple_stress"] = _stress_fields(sig, d)
+        data[f"{key}_displacement"], data[f"{key}_rotation"] = _movement_fields(mov, d, fd)
+        data[f"{key}_stress"], data[f"{key}_couple_stress"] = _stress_fields(sig, d, fd)
         removed = getattr(res, "removed", None)
         data[f"{key}_removed"] = (np.zeros(n) if removed is None else np.asarray(removed)).astype(np.int8)
     return data
@@ -205,12 +206,20 @@ def _write_raw(path: Path, points: np.ndarray, cells: np.ndarray, cell_type: int
     if float32:
         point_data, cell_data = _single(point_data), _single(cell_data)
     blocks = [("Points", _little(points))]
-    blocks += [("connectivity", _little(cells.astype(np.int64, copy=False).ravel())),
-               ("offsets", _little(np.arange(1, c + 1, dtype=np.int64) * k)),
+    # Int32 connectivity and offsets where they fit (VTK reads any integer type): 36 MB less at 3e6 contacts
+    index = np.int32 if max(points.shape[0], c * k) < 2**31 else np.int64
+    blocks += [("connectivity", _little(cells.astype(index, copy=False).ravel())),
+               ("offsets", _little(np.arange(1, c + 1, dtype=index) * k)),
                ("types", _little(np.full(c, cell_type, dtype=np.uint8)))]
     pd = [(name, _little(a)) for name, a in point_data.items()]
     cd = [(name, _little(a)) for name, a in cell_data.items()]
     keyed = blocks + [("p:" + n, a) for n, a in pd] + [("c:" + n, a) for n, a in cd]
+    # The appended blocks in the reverse of the XML's order.  VTK reads each at its offset, in any order;
+    # meshio re-encodes the raw blocks one by one as base64 and relabels each array's offset, and then
+    # looks up the next raw offset among all arrays: in XML order it could find an array already relabelled
+    # to that number (files of 4, 28, 36, 44 particles were unreadable).  Reversed, the array it looks for
+    # comes before every relabelled one.
+    keyed = keyed[::-1]
     packed = None if compression is None else _compressed([a for _, a in keyed], compression)
     offsets, pos = {}, 0
     for k, (name, a) in enumerate(keyed):
@@ -273,9 +282,9 @@ def write_particles_vtu(path, packing, results: dict | None = None, compression=
     The arrays are those of :func:`particle_fields`.
     """
     path = _vtu_path(path)
-    data = particle_fields(packing, results)
     _compressor(compression)  # a bad value is an error before anything is computed
-    _write_raw(path, _points(packing.centres), np.arange(packing.n, dtype=np.int64)[:, None], _VTK_VERTEX,
+    data = particle_fields(packing, results, float32)
+    _write_raw(path, _points(packing.centres), np.arange(packing.n)[:, None], _VTK_VERTEX,
                data, {}, compression, float32)
     return path
 
@@ -309,16 +318,18 @@ def write_contacts_vtu(path, packing, contacts, results: dict | None = None, com
     path = _vtu_path(path)
     d = packing.dim
     m = 3 if d == 2 else 6
-    cdata = {"gap": np.asarray(contacts.gap, dtype=float), "normal": _points(contacts.normal)}
+    _compressor(compression)
+    fd = np.float32 if float32 else np.float64  # built in the written precision: no float64 copy first
+    normal = np.asarray(contacts.normal, dtype=float)
+    cdata = {"gap": np.asarray(contacts.gap, dtype=fd), "normal": _points(normal, fd)}
     for name, res in (results or {}).items():
         key = method_key(name)
         F = _check(res.forces, f"{name}: forces", (contacts.n, m))
-        cdata[f"{key}_force"] = _points(F[:, :d])
-        cdata[f"{key}_normal_force"] = np.einsum("cd,cd->c", F[:, :d], contacts.normal)
-        cdata[f"{key}_moment"] = np.ascontiguousarray(F[:, 2] if d == 2 else F[:, 3:6])
-    lines = np.stack([contacts.i, contacts.j], axis=1).astype(np.int64)
-    pdata = {"radius": np.asarray(packing.radii, dtype=float), "id": np.asarray(packing.ids, dtype=np.int64)}
-    _compressor(compression)
+        cdata[f"{key}_force"] = _points(F[:, :d], fd)
+        cdata[f"{key}_normal_force"] = np.einsum("cd,cd->c", F[:, :d], normal).astype(fd, copy=False)
+        cdata[f"{key}_moment"] = np.ascontiguousarray(F[:, 2] if d == 2 else F[:, 3:6], dtype=fd)
+    lines = np.stack([contacts.i, contacts.j], axis=1)
+    pdata = {"radius": np.asarray(packing.radii, dtype=fd), "id": np.asarray(packing.ids, dtype=np.int64)}
     _write_raw(path, _points(packing.centres), lines, _VTK_LINE, pdata, cdata, compression, float32)
     return path
 
