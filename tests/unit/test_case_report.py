@@ -517,6 +517,14 @@ def test_run_case_computes_the_report_inputs_beside_the_solve(tmp_path, monkeypa
     assert np.array_equal(data.tensor, res.report_inputs["tensor"]) and data.geometry_from_centres is True
     data.save(tmp_path / DATA_FILE)
     assert "contacts__normal" not in np.load(tmp_path / DATA_FILE).files
+    # the loaded side's envelope too (the settlement figures'): not found again while the figures draw
+    from grainpolar import boundary
+
+    rows = boundary.surface_envelope(res.packing, "top")[0]
+    np.testing.assert_array_equal(res.report_inputs["surface_rows"]["top"], rows)
+    monkeypatch.setattr(boundary, "surface_envelope", lambda *a, **k: pytest.fail("the envelope was found again"))
+    (fig,) = F.fig_settlement_profile(data)
+    assert fig.fig.axes[0].lines[0].get_xdata().size == rows.size
 
 
 _PRELOAD_PROBE = """
@@ -524,23 +532,27 @@ import json, sys, threading
 from grainpolar.case import load_case, run_case
 from grainpolar.cases import registry
 
-real, alive = registry.METHODS["dem"], []
-def dem(*a, **k):  # the threads alive while the method solves
-    alive.append(sorted(t.name for t in threading.enumerate()))
-    return real(*a, **k)
+real, seen = registry.METHODS["dem"], {}
+def dem(case, packing, contacts, progress=None):  # at each stage: matplotlib imported? the threads alive
+    def stage(label):
+        seen[label] = ["matplotlib" in sys.modules, sorted(t.name for t in threading.enumerate())]
+        if progress is not None:
+            progress(label)
+    return real(case, packing, contacts, progress=stage)
 registry.METHODS["dem"] = dem
 case = load_case(sys.argv[1])
 run_case(case)
 plain = "matplotlib" in sys.modules
 run_case(case, report_inputs=True)
-print(json.dumps({"plain": plain, "during": alive[-1], "pyplot": "matplotlib.pyplot" in sys.modules,
+print(json.dumps({"plain": plain, "seen": seen, "pyplot": "matplotlib.pyplot" in sys.modules,
                   "after": sorted(t.name for t in threading.enumerate())}))
 """
 
 
 def test_run_case_imports_pyplot_beside_the_solve_and_joins_it(tmp_path):
-    """With the report asked for, matplotlib's imports (0.3-0.8 s) run in a thread while the methods solve, not
-    before the figure workers fork; run_case returns with that thread joined (nothing may fork while it imports)."""
+    """With the report asked for, matplotlib's imports (0.3-0.8 s) run in a thread from the solver's stage on (its
+    kernels leave the GIL; the boundary stage's Python does not), not before the figure workers fork; run_case
+    returns with that thread joined (nothing may fork while it imports)."""
     import json
     import subprocess
     import sys
@@ -551,7 +563,10 @@ def test_run_case_imports_pyplot_beside_the_solve_and_joins_it(tmp_path):
                          text=True, timeout=300, check=True)
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert got["plain"] is False  # no report: no matplotlib
-    assert "grainpolar-pyplot" in got["during"] and got["pyplot"] is True
+    seen = got["seen"]
+    assert not seen["boundary"][0] and not seen["assembly"][0]  # nothing imported before the solver's stage
+    assert seen["post"][0] or "grainpolar-pyplot" in seen["post"][1]  # started at "solve"
+    assert got["pyplot"] is True
     assert "grainpolar-pyplot" not in got["after"]
 
 

@@ -191,7 +191,9 @@ register_method("dem", _dem)
 def _report_inputs(case: Case, packing, contacts) -> dict:
     from ..report.data import report_inputs
 
-    return report_inputs(packing, contacts, case.springs(packing))
+    # the first pressure's side: the one the report's settlement figures draw (report.figures.load_geometry)
+    first = next((ld for ld in case.loads(packing) if isinstance(ld, PressureLoad)), None)
+    return report_inputs(packing, contacts, case.springs(packing), () if first is None else (first.side,))
 
 
 def run_case(case: Case, methods=None, progress=None, report_inputs: bool = False) -> CaseResult:
@@ -259,12 +261,17 @@ def run_case(case: Case, methods=None, progress=None, report_inputs: bool = Fals
         case._cache[("mfem-mesh",)] = case_mesh(case, packing)
     out = CaseResult(case=case, packing=packing, contacts=contacts, seconds=seconds)
     pending = forked.start(_report_inputs, case, packing, contacts) if report_inputs else None
+    on_stage = None
     if report_inputs:  # the figures' imports beside the solve too (after the fork: a thread must not be forked)
         from ..plots import preload_pyplot
 
-        preload_pyplot()
+        def on_stage(label):
+            # at the solver's stage, whose kernels leave the GIL: beside the boundary stage's Python the
+            # import thread took the GIL from it (0.4 s at 1e6 disks)
+            if label == "solve":
+                preload_pyplot()
     try:
-        _solve_methods(case, packing, contacts, methods, out, steps, report, progress)
+        _solve_methods(case, packing, contacts, methods, out, steps, report, progress, on_stage)
         if pending is not None:
             out.report_inputs = pending.result()
             pending = None
@@ -279,8 +286,11 @@ def run_case(case: Case, methods=None, progress=None, report_inputs: bool = Fals
     return out
 
 
-def _solve_methods(case, packing, contacts, methods, out, steps, report, progress) -> None:
-    """Each method's result and settlement into ``out`` (:func:`run_case`)."""
+def _solve_methods(case, packing, contacts, methods, out, steps, report, progress, on_stage=None) -> None:
+    """Each method's result and settlement into ``out`` (:func:`run_case`).
+
+    ``on_stage(label)``, if given, is called at each stage a method reports (``"solve"``, ...).
+    """
     total = len(steps)
     loads = case.loads(packing)
     first_pressure = next((ld for ld in loads if isinstance(ld, PressureLoad)), None)
@@ -290,8 +300,13 @@ def _solve_methods(case, packing, contacts, methods, out, steps, report, progres
         t0 = time.perf_counter()
         # a method taking ``progress`` reports its stages (assembly, solve, ...) under the same step index
         stages = {}
-        if progress is not None and "progress" in inspect.signature(METHODS[m]).parameters:
-            stages["progress"] = (lambda label, k=k: report(f"{steps[2 + k]}: {label}", 2 + k, total))
+        if (progress is not None or on_stage is not None) and "progress" in inspect.signature(METHODS[m]).parameters:
+            def stage(label, k=k):
+                if on_stage is not None:
+                    on_stage(label)
+                report(f"{steps[2 + k]}: {label}", 2 + k, total)
+
+            stages["progress"] = stage
         res = METHODS[m](case, packing, contacts, **stages)
         out.seconds[m] = time.perf_counter() - t0
         out.results[m] = res

@@ -130,6 +130,8 @@ class ReportData:
     springs: dict = field(default_factory=dict)
     #: whether the contacts' normals and gaps are those the centres give (None: :meth:`save` checks)
     geometry_from_centres: bool | None = None
+    #: side -> rows of the particles forming its envelope (computed beside the solve; not in the file)
+    surface_rows: dict = field(default_factory=dict)
 
     # ------------------------------------------------------------ building
     @classmethod
@@ -196,7 +198,8 @@ class ReportData:
                    length=length, force=force, loads=loads, supports=supports,
                    side_tolerance=float(case.side_tolerance), settlements=settlements,
                    seconds={k: float(v) for k, v in cr.seconds.items()}, case_text=text, springs=springs,
-                   geometry_from_centres=inputs.get("geometry_from_centres"))
+                   geometry_from_centres=inputs.get("geometry_from_centres"),
+                   surface_rows=dict(inputs.get("surface_rows") or {}))
 
     def single_precision(self) -> "ReportData":
         """A copy whose methods' fields are rounded to float32 (held as float64): what :meth:`save` stores.
@@ -213,6 +216,14 @@ class ReportData:
         return replace(self, results={name: rounded(m) for name, m in self.results.items()})
 
     # ---------------------------------------------------------- derived
+    def surface(self, side: str) -> np.ndarray:
+        """Rows of the particles forming the envelope of ``side`` (:func:`grainpolar.boundary.surface_envelope`)."""
+        if side not in self.surface_rows:
+            from ..boundary import surface_envelope
+
+            self.surface_rows[side] = surface_envelope(self.packing, side)[0]
+        return self.surface_rows[side]
+
     def pressure_loads(self):
         """The pressure loads as :class:`~grainpolar.boundary.PressureLoad`."""
         from ..boundary import PressureLoad
@@ -354,22 +365,31 @@ def geometry_from_centres(packing, contacts) -> bool:
         gap, contacts.gap, rtol=1e-12, atol=1e-12 * packing.radii.max()))
 
 
-def report_inputs(packing, contacts, springs) -> dict:
+def report_inputs(packing, contacts, springs, sides=()) -> dict:
     """What a case's report needs that its solution does not change.
 
     ``grainpolar run`` computes it in a forked process while the DEM solves
     (:func:`grainpolar.case.run_case` with ``report_inputs=True``).
 
+    Parameters
+    ----------
+    sides : sequence of str
+        Sides whose surface envelope the figures draw (a pressure load's).
+
     Returns
     -------
     dict
         ``tensor``: the assembly-average constitutive tensor, shape (6, 6) or
-        (18, 18); ``geometry_from_centres``: :func:`geometry_from_centres`.
+        (18, 18); ``geometry_from_centres``: :func:`geometry_from_centres`;
+        ``surface_rows``: side -> rows of the envelope's particles (0.3 s
+        over the top of 1e6 disks).
     """
+    from ..boundary import surface_envelope
     from ..micropolar import assembly_tensor
 
     return {"tensor": assembly_tensor(packing, contacts, springs),
-            "geometry_from_centres": geometry_from_centres(packing, contacts)}
+            "geometry_from_centres": geometry_from_centres(packing, contacts),
+            "surface_rows": {side: surface_envelope(packing, side)[0] for side in dict.fromkeys(sides)}}
 
 
 def _stored(name: str, a):

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..boundary import SIDES, side_axis, side_particles, surface_envelope
+from ..boundary import SIDES, side_axis, side_particles
 from .fields import bin_particles, coarse_displacements, color_scale, grid_for
 
 __all__ = ["Figure", "DISK_LIMIT", "ARROW_CELLS", "LoadGeometry", "load_geometry", "all_figures", "FIGURES"]
@@ -586,7 +586,7 @@ def settlement_profile(data, geo: LoadGeometry) -> dict:
         the band's particles, ``count`` (k,) the particles of each bin.
     """
     p = data.packing
-    rows, _ = surface_envelope(p, geo.side)
+    rows = data.surface(geo.side)
     if p.dim == 3:
         t2 = p.centres[rows, geo.tang[1]]
         c2 = min(max(geo.centre[1], p.extent[geo.tang[1]]), p.extent[3 + geo.tang[1]])
@@ -761,7 +761,7 @@ def fig_surface_settlement(data) -> list[Figure]:
     p = data.packing
     if geo is None or p.dim != 3:
         return []
-    rows, _ = surface_envelope(p, geo.side)
+    rows = data.surface(geo.side)
     t = list(geo.tang)
     e = p.extent
     view = View(rows, p.centres[rows][:, t], p.radii[rows], (e[t[0]], e[t[1]], e[3 + t[0]], e[3 + t[1]]),
