@@ -228,8 +228,11 @@ class SAPreconditioner:
     in pure-Python parts here (scipy's BSR ``sum_duplicates`` loop, a block
     pseudo-inverse by SVD, a dense pseudo-inverse of the coarsest level).
     The cycle runs in float32 (half the memory traffic; the Krylov method
-    outside stays float64): a forward Gauss-Seidel sweep, the coarse-grid
-    correction, a backward sweep, so the V-cycle is symmetric.
+    outside stays float64) on the levels' blocks as they are, with the
+    compiled kernels of :mod:`grainpolar.block_sparse` on every core: a
+    forward block Gauss-Seidel sweep, the coarse-grid correction, a backward
+    sweep, so the V-cycle is symmetric.  (pyamg's Gauss-Seidel on scalar CSR
+    copies took 4x longer a sweep at 2D 1e6 and held the GIL on one core.)
 
     Parameters
     ----------
@@ -263,9 +266,9 @@ class SAPreconditioner:
         self.dtype = np.dtype(dtype)
         self.sizes = [A.shape[0]]
         self.nnz = [A.nnz]
-        pending = []  # per level: the cycle's CSR copies of (A, P), being made
-        # the cycle's CSR copies are made on a second thread beside the next level's products and the
-        # coarse factor (scipy's sparse kernels release the GIL: 4 conversions beside one product 1.0 -> 0.65 s)
+        pending = []  # per level: the cycle's float32 copies of (A, P) and A's diagonal-block inverses, being made
+        # on a second thread beside the next level's products and the coarse factor (scipy's sparse kernels
+        # and numpy's copies release the GIL)
         with ThreadPoolExecutor(max_workers=1) as pool:
             while A.shape[0] > coarse_dofs and len(pending) < 12:
                 T, B_next = tentative_prolongator(A, B)
@@ -286,25 +289,34 @@ class SAPreconditioner:
                 Ac = P.T.tobsr(blocksize=(P.blocksize[1], P.blocksize[0])) @ AP
                 del AP
                 Ac.sort_indices()
-                pending.append((pool.submit(self._csr, A), pool.submit(self._csr, P)))
+                pending.append((pool.submit(self._smoothed, A), pool.submit(self._blocks, P)))
                 A, B = Ac, B_next
                 self.sizes.append(A.shape[0])
                 self.nnz.append(A.nnz)
-            pending.append((pool.submit(self._csr, A), None))
+            pending.append((None, None))
             self._coarse = self._factor(A)
-            self.levels = [(a.result(), None if q is None else q.result()) for a, q in pending]  # (A csr, P csr)
-        # per level: right-hand side, solution, residual
-        self.work = [tuple(np.empty(L.shape[0], self.dtype) for _ in range(3)) for L, _ in self.levels]
+            # per level (A, A's diagonal-block inverses, P) for the kernels; the coarsest is factored
+            self.levels = [(None, None, None) if a is None else (*a.result(), q.result()) for a, q in pending]
+        # per level: right-hand side, solution, residual, a sweep's start values
+        self.work = [tuple(np.empty(n, self.dtype) for _ in range(4)) for n in self.sizes]
+        # per level with a prolongation: the chunks' partial sums of the restriction P^T r
+        self._parts = [None if P is None else np.empty((P.chunks, P.shape[1]), self.dtype) for _, _, P in self.levels]
 
     @property
     def operator_complexity(self) -> float:
         return float(sum(self.nnz)) / self.nnz[0]
 
-    def _csr(self, M, sort: bool = True):
-        M = M.tocsr() if M.dtype == self.dtype else M.astype(self.dtype).tocsr()
-        if sort:
-            M.sort_indices()
-        return M
+    def _blocks(self, M):
+        from .block_sparse import BlockMatrix
+
+        return BlockMatrix(M, self.dtype)
+
+    def _smoothed(self, A):
+        """A level's matrix for the cycle and the inverses of its diagonal blocks (the block smoother's)."""
+        from .block_sparse import block_diagonal_inverse
+
+        M = self._blocks(A)
+        return M, block_diagonal_inverse(M, self.dtype)
 
     def _factor(self, A):
         """Direct solver of the coarsest level: dense Cholesky when small, else sparse LU.
@@ -344,26 +356,23 @@ class SAPreconditioner:
 
     def _cycle(self, k: int, b: np.ndarray, x: np.ndarray) -> None:
         """x = V-cycle(b) on level k (x overwritten)."""
-        from pyamg import amg_core
-
-        A, P = self.levels[k]
+        A, dinv, P = self.levels[k]
         if P is None:
             x[:] = self._coarse(b.astype(np.float64))
             return
-        n = A.shape[0]
-        r = self.work[k][2]
-        bc, xc, _ = self.work[k + 1]
+        r, scratch = self.work[k][2], self.work[k][3]
+        bc, xc = self.work[k + 1][:2]
         x[:] = 0.0
-        amg_core.gauss_seidel(A.indptr, A.indices, A.data, x, b, 0, n, 1)
-        np.subtract(b, A @ x, out=r)
-        bc[:] = P.T @ r
+        A.gauss_seidel(dinv, x, b, True, scratch)
+        A.residual(x, b, r)
+        P.restrict(r, bc, self._parts[k])
         self._cycle(k + 1, bc, xc)
-        x += P @ xc
-        amg_core.gauss_seidel(A.indptr, A.indices, A.data, x, b, n - 1, -1, -1)
+        P.prolong_add(xc, x)
+        A.gauss_seidel(dinv, x, b, False, scratch)
 
     def apply(self, r: np.ndarray, out: np.ndarray) -> np.ndarray:
         """``out = M^-1 r`` (one V-cycle), float64 in and out."""
-        b, x, _ = self.work[0]
+        b, x = self.work[0][:2]
         b[:] = r
         self._cycle(0, b, x)
         out[:] = x
@@ -427,9 +436,12 @@ def _amg(K, near_null, rtol):
     if K.format != "bsr":
         K = K.tobsr()
     M = SAPreconditioner(K, near_null)  # the hierarchy, kept for every right-hand side
+    from .block_sparse import BlockMatrix
+
+    K_blocks = BlockMatrix(K)  # CG's float64 product on every core (2D 1e6: 0.021 s against scipy's 0.050 s)
 
     def apply(f):
-        x, its, relres = pcg(K, f, M.apply, rtol, maxiter=_AMG_MAXITER)
+        x, its, relres = pcg(K_blocks, f, M.apply, rtol, maxiter=_AMG_MAXITER)
         if not relres <= rtol:
             log.warning("amg: CG stopped at relative residual %.2e after %d iterations (asked %.1e)", relres, its, rtol)
         return x, its

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-HEAVY = ("numpy", "scipy", "matplotlib", "meshio", "pyamg", "pydantic", "tqdm", "pyarrow", "cholespy")
+HEAVY = ("numpy", "scipy", "matplotlib", "meshio", "pyamg", "pydantic", "tqdm", "pyarrow", "cholespy", "numba")
 
 
 def _imported(code: str) -> list[str]:

@@ -1,0 +1,329 @@
+"""Compiled kernels on block sparse rows (BSR): products, residuals and block Gauss-Seidel, on every core.
+
+The AMG cycle of :class:`grainpolar.solvers.SAPreconditioner` and the CG
+around it spend their time in a few sparse passes over the stiffness
+matrix.  scipy's BSR product is a generic kernel on one core (about 5 GB/s
+here), and pyamg's Gauss-Seidel works on scalar CSR rows (one 4-byte
+column index per 4-byte value) and holds the GIL.  These kernels (numba)
+read the matrix as it is assembled, ``b x b`` blocks with one index per
+block, and split the block rows into contiguous chunks of equal nonzeros,
+one per thread:
+
+* products and residuals are the same whatever the chunks;
+* the smoother is *hybrid* block Gauss-Seidel: within a chunk a block row
+  uses the chunk's latest values, across chunks the values of the start of
+  the sweep (block Jacobi between chunks).  The result does not depend on
+  the timing of the threads, only on the number of chunks
+  (``numba.get_num_threads()`` for large matrices, one below
+  :data:`PARALLEL_BLOCKS` block rows).  The backward sweep with the same
+  chunks is the adjoint of the forward one, so a V-cycle of forward
+  pre-smoothing and backward post-smoothing stays symmetric.
+
+Measured at 2D 1e6 disks (3e6 unknowns, 7e6 3x3 blocks; two cores):
+one fine-level sweep 0.015 s against pyamg's scalar 0.058 s; the residual
+0.012 s against scipy's CSR 0.040 s; the float64 product of CG 0.021 s
+against scipy's BSR 0.050 s.
+
+Kernels are compiled on first use and cached on disk (``cache=True``: a later process loads them in
+about 0.3 s; compiling takes about 15 s, once).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import get_num_threads, njit, prange  # imported only where the kernels are used (0.2 s)
+
+__all__ = ["BlockMatrix", "block_diagonal_inverse", "chunk_bounds", "PARALLEL_BLOCKS"]
+
+#: Block rows below which a matrix is one chunk (a thread's start-up costs more than its share).
+PARALLEL_BLOCKS = 20000
+
+# A block row's sums in six scalars (blocks of up to 6 rows: 3 in 2D, 6 in 3D, 2 for MFEM without
+# rotations), the unused ones cut by branches on the block size.  The chunk bodies are inlined with
+# the block sizes of 2D and 3D as constants, so the compiler unrolls their loops: with the sizes read
+# at run time (or the sums in a small array) the sweeps took 2-3x longer (2D 1e6: 0.028 against 0.015 s).
+
+@njit(inline="always")
+def _product_chunk(indptr, indices, data, x, base, out, lo, hi, sign, with_base, b, c):
+    for i in range(lo, hi):
+        i0 = b * i
+        z = x[0] * 0  # a zero of the vector's precision
+        s0 = s1 = s2 = s3 = s4 = s5 = z
+        for k in range(indptr[i], indptr[i + 1]):
+            j0 = c * indices[k]
+            for q in range(c):
+                xq = x[j0 + q]
+                s0 += data[k, 0, q] * xq
+                if b > 1:
+                    s1 += data[k, 1, q] * xq
+                if b > 2:
+                    s2 += data[k, 2, q] * xq
+                if b > 3:
+                    s3 += data[k, 3, q] * xq
+                if b > 4:
+                    s4 += data[k, 4, q] * xq
+                if b > 5:
+                    s5 += data[k, 5, q] * xq
+        for p in range(b):
+            s = s0 if p == 0 else s1 if p == 1 else s2 if p == 2 else s3 if p == 3 else s4 if p == 4 else s5
+            out[i0 + p] = base[i0 + p] + sign * s if with_base else s
+
+@njit(parallel=True, cache=True, nogil=True)
+def _product(indptr, indices, data, x, base, out, bounds, sign, with_base):
+    """out = (base + sign * A x) if with_base else A x, blocks (b <= 6, c)."""
+    b, c = data.shape[1], data.shape[2]
+    for t in prange(bounds.size - 1):
+        lo, hi = bounds[t], bounds[t + 1]
+        if b == 3 and c == 3:
+            _product_chunk(indptr, indices, data, x, base, out, lo, hi, sign, with_base, 3, 3)
+        elif b == 6 and c == 6:
+            _product_chunk(indptr, indices, data, x, base, out, lo, hi, sign, with_base, 6, 6)
+        else:
+            _product_chunk(indptr, indices, data, x, base, out, lo, hi, sign, with_base, b, c)
+
+@njit(inline="always")
+def _sweep_chunk(indptr, indices, data, dinv, x, xold, rhs, lo, hi, forward, b):
+    z = rhs[0] * 0
+    for step in range(hi - lo):
+        i = lo + step if forward else hi - 1 - step
+        i0 = b * i
+        s0 = rhs[i0]
+        s1 = rhs[i0 + 1] if b > 1 else z
+        s2 = rhs[i0 + 2] if b > 2 else z
+        s3 = rhs[i0 + 3] if b > 3 else z
+        s4 = rhs[i0 + 4] if b > 4 else z
+        s5 = rhs[i0 + 5] if b > 5 else z
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            if j == i:
+                continue
+            src = x if lo <= j < hi else xold  # across chunks: the values at the sweep's start
+            j0 = b * j
+            for q in range(b):
+                xq = src[j0 + q]
+                s0 -= data[k, 0, q] * xq
+                if b > 1:
+                    s1 -= data[k, 1, q] * xq
+                if b > 2:
+                    s2 -= data[k, 2, q] * xq
+                if b > 3:
+                    s3 -= data[k, 3, q] * xq
+                if b > 4:
+                    s4 -= data[k, 4, q] * xq
+                if b > 5:
+                    s5 -= data[k, 5, q] * xq
+        for p in range(b):
+            v = dinv[i, p, 0] * s0
+            if b > 1:
+                v += dinv[i, p, 1] * s1
+            if b > 2:
+                v += dinv[i, p, 2] * s2
+            if b > 3:
+                v += dinv[i, p, 3] * s3
+            if b > 4:
+                v += dinv[i, p, 4] * s4
+            if b > 5:
+                v += dinv[i, p, 5] * s5
+            x[i0 + p] = v
+
+@njit(parallel=True, cache=True, nogil=True)
+def _gauss_seidel(indptr, indices, data, dinv, x, xold, rhs, bounds, forward):
+    b = data.shape[1]
+    for t in prange(bounds.size - 1):
+        lo, hi = bounds[t], bounds[t + 1]
+        if b == 3:
+            _sweep_chunk(indptr, indices, data, dinv, x, xold, rhs, lo, hi, forward, 3)
+        elif b == 6:
+            _sweep_chunk(indptr, indices, data, dinv, x, xold, rhs, lo, hi, forward, 6)
+        else:
+            _sweep_chunk(indptr, indices, data, dinv, x, xold, rhs, lo, hi, forward, b)
+
+@njit(inline="always")
+def _restrict_chunk(indptr, indices, data, r, out, lo, hi, b, c):
+    z = r[0] * 0
+    out[:] = 0
+    for i in range(lo, hi):
+        i0 = b * i
+        r0 = r[i0]
+        r1 = r[i0 + 1] if b > 1 else z
+        r2 = r[i0 + 2] if b > 2 else z
+        r3 = r[i0 + 3] if b > 3 else z
+        r4 = r[i0 + 4] if b > 4 else z
+        r5 = r[i0 + 5] if b > 5 else z
+        for k in range(indptr[i], indptr[i + 1]):
+            j0 = c * indices[k]
+            for q in range(c):
+                s = data[k, 0, q] * r0
+                if b > 1:
+                    s += data[k, 1, q] * r1
+                if b > 2:
+                    s += data[k, 2, q] * r2
+                if b > 3:
+                    s += data[k, 3, q] * r3
+                if b > 4:
+                    s += data[k, 4, q] * r4
+                if b > 5:
+                    s += data[k, 5, q] * r5
+                out[j0 + q] += s
+
+@njit(parallel=True, cache=True, nogil=True)
+def _restrict(indptr, indices, data, r, parts, bounds):
+    """parts[t] = P^T r over chunk t's rows, blocks (b <= 6, c)."""
+    b, c = data.shape[1], data.shape[2]
+    for t in prange(bounds.size - 1):
+        lo, hi = bounds[t], bounds[t + 1]
+        if b == 3 and c == 3:
+            _restrict_chunk(indptr, indices, data, r, parts[t], lo, hi, 3, 3)
+        elif b == 6 and c == 6:
+            _restrict_chunk(indptr, indices, data, r, parts[t], lo, hi, 6, 6)
+        else:
+            _restrict_chunk(indptr, indices, data, r, parts[t], lo, hi, b, c)
+
+@njit(cache=True, nogil=True)
+def _inverses(diag, out, ok):
+    """Gauss-Jordan with partial pivoting per block; ok[i] False where a pivot is lost (then out[i] unset)."""
+    n, b = diag.shape[0], diag.shape[1]
+    a = np.empty((b, 2 * b))
+    for i in range(n):
+        scale = 0.0
+        for p in range(b):
+            for q in range(b):
+                a[p, q] = diag[i, p, q]
+                a[p, b + q] = 1.0 if p == q else 0.0
+                scale = max(scale, abs(diag[i, p, q]))
+        good = scale > 0.0
+        for col in range(b):
+            if not good:
+                break
+            piv = col
+            for p in range(col + 1, b):
+                if abs(a[p, col]) > abs(a[piv, col]):
+                    piv = p
+            if abs(a[piv, col]) <= 1e-7 * scale:
+                good = False
+                break
+            if piv != col:
+                for q in range(2 * b):
+                    a[col, q], a[piv, q] = a[piv, q], a[col, q]
+            inv_p = 1.0 / a[col, col]
+            for q in range(2 * b):
+                a[col, q] *= inv_p
+            for p in range(b):
+                if p != col and a[p, col] != 0.0:
+                    f = a[p, col]
+                    for q in range(2 * b):
+                        a[p, q] -= f * a[col, q]
+        ok[i] = good
+        if good:
+            for p in range(b):
+                for q in range(b):
+                    out[i, p, q] = a[p, b + q]
+
+
+def chunk_bounds(indptr: np.ndarray, chunks: int) -> np.ndarray:
+    """Block-row bounds of ``chunks`` contiguous chunks with about equal nonzero blocks, shape (chunks + 1,)."""
+    n = indptr.size - 1
+    chunks = max(1, min(int(chunks), n))
+    cuts = np.searchsorted(indptr, indptr[-1] * np.arange(1, chunks) / chunks)
+    return np.unique(np.concatenate([[0], np.clip(cuts, 0, n), [n]])).astype(np.int64)
+
+
+def block_diagonal_inverse(M: "BlockMatrix", dtype=np.float32) -> np.ndarray:
+    """Inverses of the diagonal blocks of a square block matrix, shape (n, b, b).
+
+    A singular diagonal block (a node whose unknowns carry nothing, e.g.
+    empty aggregates on a coarse level) gets its pseudo-inverse: those
+    unknowns are left at zero by the smoother, as a point Gauss-Seidel
+    skips rows with a zero diagonal.
+    """
+    n, b = M.block_rows, M.data.shape[1]
+    rows = np.repeat(np.arange(n), np.diff(M.indptr))
+    diag = np.zeros((n, b, b))
+    on = M.indices == rows
+    diag[rows[on]] = M.data[on]
+    inv = np.zeros_like(diag)
+    good = np.zeros(n, dtype=bool)
+    _inverses(diag, inv, good)  # numpy's batched inv and det: 1.2 s at 1e6 blocks
+    if not good.all():
+        inv[~good] = np.linalg.pinv(diag[~good], rcond=1e-7)
+    return inv.astype(dtype)
+
+
+class BlockMatrix:
+    """A BSR matrix for the kernels: ``indptr``, ``indices``, ``data`` (nnzb, b, c) in one dtype, and its chunks.
+
+    Parameters
+    ----------
+    M : scipy.sparse.bsr_matrix
+        Blocks ``(b, c)``; its indices must be sorted within rows only for speed.
+    dtype : numpy dtype, optional
+        The blocks' dtype (default the matrix's); float32 halves the bytes a pass reads.
+    chunks : int, optional
+        Number of chunks (default: the numba thread count when the matrix has
+        at least :data:`PARALLEL_BLOCKS` block rows, else 1).
+
+    Attributes
+    ----------
+    shape : (int, int)
+    block_rows : int
+    """
+
+    def __init__(self, M, dtype=None, chunks: int | None = None):
+        b, c = M.blocksize
+        self.shape = M.shape
+        self.block_rows = M.shape[0] // b
+        self.indptr = np.ascontiguousarray(M.indptr, dtype=np.int64)
+        self.indices = np.ascontiguousarray(M.indices, dtype=np.int64 if M.shape[1] // c >= 2**31 else np.int32)
+        data = M.data.reshape(-1, b, c)
+        self.data = np.ascontiguousarray(data if dtype is None else data.astype(dtype, copy=False))
+        self.dtype = self.data.dtype
+        if chunks is None:
+            chunks = get_num_threads() if self.block_rows >= PARALLEL_BLOCKS else 1
+        self.bounds = chunk_bounds(self.indptr, chunks)
+
+    @property
+    def chunks(self) -> int:
+        return self.bounds.size - 1
+
+    def matvec(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``A x`` (in ``out`` when given), in the matrix's dtype."""
+        out = np.empty(self.shape[0], self.dtype) if out is None else out
+        _product(self.indptr, self.indices, self.data, x, out, out, self.bounds, 1.0, False)
+        return out
+
+    def __matmul__(self, x):
+        return self.matvec(np.asarray(x, dtype=self.dtype))
+
+    def residual(self, x: np.ndarray, rhs: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``out = rhs - A x``."""
+        _product(self.indptr, self.indices, self.data, x, rhs, out, self.bounds, -1.0, True)
+        return out
+
+    def gauss_seidel(self, dinv: np.ndarray, x: np.ndarray, rhs: np.ndarray, forward: bool,
+                     scratch: np.ndarray | None = None) -> None:
+        """One hybrid block Gauss-Seidel sweep on ``A x = rhs`` in place (see the module notes).
+
+        ``dinv`` from :func:`block_diagonal_inverse`; ``scratch`` (the size of
+        ``x``) holds the sweep's start values when there are several chunks.
+        """
+        if self.chunks > 1:
+            xold = np.empty_like(x) if scratch is None else scratch
+            xold[:] = x
+        else:
+            xold = x  # one chunk: every column is the chunk's own
+        _gauss_seidel(self.indptr, self.indices, self.data, dinv, x, xold, rhs, self.bounds, forward)
+
+    def prolong_add(self, xc: np.ndarray, x: np.ndarray) -> None:
+        """``x += P xc`` for this matrix as the prolongation ``P``."""
+        _product(self.indptr, self.indices, self.data, xc, x, x, self.bounds, 1.0, True)
+
+    def restrict(self, r: np.ndarray, out: np.ndarray, parts: np.ndarray | None = None) -> np.ndarray:
+        """``out = P^T r`` for this matrix as ``P`` (each chunk sums into its row of ``parts``, then added)."""
+        if parts is None:
+            parts = np.empty((self.chunks, self.shape[1]), self.dtype)
+        _restrict(self.indptr, self.indices, self.data, r, parts, self.bounds)
+        if self.chunks == 1:
+            out[:] = parts[0]
+        else:
+            np.sum(parts, axis=0, out=out)
+        return out

@@ -1,0 +1,147 @@
+"""The compiled block kernels against scipy's products and a plain Python block Gauss-Seidel."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from grainpolar.block_sparse import BlockMatrix, block_diagonal_inverse, chunk_bounds
+
+
+def _bsr(n_rows, n_cols, b, c, rng, square=False, dtype=np.float64):
+    """A random BSR matrix of n_rows x n_cols blocks (b, c); square ones get dominant diagonal blocks."""
+    dense = (rng.random((n_rows, n_cols)) < 0.3).astype(float)
+    if square:
+        np.fill_diagonal(dense, 1.0)
+    blocks = np.kron(dense, np.ones((b, c))) * rng.uniform(-1.0, 1.0, (n_rows * b, n_cols * c))
+    if square:
+        blocks = blocks + blocks.T + np.eye(n_rows * b) * 4.0 * c
+    return sp.bsr_matrix(blocks.astype(dtype), blocksize=(b, c))
+
+
+@pytest.mark.parametrize("b, c", [(3, 3), (6, 6), (2, 2), (2, 3), (3, 6), (6, 3)])
+@pytest.mark.parametrize("chunks", [1, 3])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_products_equal_scipys(b, c, chunks, dtype):
+    rng = np.random.default_rng(b * 10 + c + chunks)
+    A = _bsr(17, 11, b, c, rng, dtype=dtype)
+    M = BlockMatrix(A, chunks=chunks)
+    assert M.chunks == chunks and M.dtype == dtype
+    x = rng.random(A.shape[1]).astype(dtype)
+    y = rng.random(A.shape[0]).astype(dtype)
+    tol = 1e-12 if dtype == np.float64 else 2e-6
+    ref = A.astype(np.float64) @ x.astype(np.float64)
+    scale = np.abs(ref).max()
+    assert np.abs(M.matvec(x) - ref).max() <= tol * scale
+    assert np.abs(M @ x - ref).max() <= tol * scale
+    out = y.copy()
+    M.prolong_add(x, out)
+    assert np.abs(out - (y + ref)).max() <= tol * scale
+    back = np.empty(A.shape[1], dtype)
+    M.restrict(y, back)
+    ref_t = A.T.astype(np.float64) @ y.astype(np.float64)
+    assert np.abs(back - ref_t).max() <= tol * np.abs(ref_t).max()
+    if b == c:
+        S = _bsr(9, 9, b, b, rng, square=True, dtype=dtype)
+        Ms = BlockMatrix(S, chunks=chunks)
+        x9, r9 = rng.random(S.shape[0]).astype(dtype), rng.random(S.shape[0]).astype(dtype)
+        res = Ms.residual(x9, r9, np.empty_like(r9))
+        ref_r = r9 - S.astype(np.float64) @ x9.astype(np.float64)
+        assert np.abs(res - ref_r).max() <= tol * np.abs(ref_r).max()
+
+
+def _reference_sweep(S, b, x, rhs, bounds, forward):
+    """Hybrid block Gauss-Seidel, written out: within a chunk the latest values, across chunks the start values."""
+    D = S.toarray()
+    n = S.shape[0] // b
+    start = x.copy()
+    chunk = np.searchsorted(bounds, np.arange(n), side="right") - 1
+    rows = range(n) if forward else range(n - 1, -1, -1)
+    for i in rows:
+        s = rhs[b * i:b * i + b].astype(np.float64).copy()
+        for j in range(n):
+            if j == i:
+                continue
+            src = x if chunk[j] == chunk[i] else start
+            s -= D[b * i:b * i + b, b * j:b * j + b] @ src[b * j:b * j + b]
+        x[b * i:b * i + b] = np.linalg.solve(D[b * i:b * i + b, b * i:b * i + b], s)
+    return x
+
+
+@pytest.mark.parametrize("b", [2, 3, 6])
+@pytest.mark.parametrize("chunks", [1, 3])
+@pytest.mark.parametrize("forward", [True, False])
+def test_hybrid_gauss_seidel_is_the_written_out_sweep(b, chunks, forward):
+    rng = np.random.default_rng(b + 7 * chunks + forward)
+    S = _bsr(12, 12, b, b, rng, square=True)
+    M = BlockMatrix(S, chunks=chunks)
+    dinv = block_diagonal_inverse(M, np.float64)
+    x0 = rng.random(S.shape[0])
+    rhs = rng.random(S.shape[0])
+    got = x0.copy()
+    M.gauss_seidel(dinv, got, rhs, forward)
+    want = _reference_sweep(S, b, x0.copy(), rhs, M.bounds, forward)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+    if chunks == 1:  # one chunk: the classical block Gauss-Seidel, which converges on this SPD matrix
+        x = np.zeros_like(rhs)
+        for _ in range(200):
+            M.gauss_seidel(dinv, x, rhs, forward)
+        np.testing.assert_allclose(S @ x, rhs, rtol=0, atol=1e-9 * np.abs(rhs).max())
+
+
+def test_diagonal_inverses_and_a_singular_block():
+    rng = np.random.default_rng(5)
+    S = _bsr(6, 6, 3, 3, rng, square=True).tolil()
+    S[3:6, :] = 0.0  # block row 1 carries nothing: its diagonal block is zero
+    S[:, 3:6] = 0.0
+    M = BlockMatrix(sp.bsr_matrix(S.tocsr(), blocksize=(3, 3)))
+    inv = block_diagonal_inverse(M, np.float64)
+    D = S.toarray()
+    for i in range(6):
+        blk = D[3 * i:3 * i + 3, 3 * i:3 * i + 3]
+        want = np.zeros((3, 3)) if i == 1 else np.linalg.inv(blk)
+        np.testing.assert_allclose(inv[i], want, rtol=1e-12, atol=1e-14)
+
+
+def test_chunks_cover_the_rows_with_balanced_blocks():
+    indptr = np.concatenate([[0], np.cumsum(np.r_[np.full(50, 10), np.full(50, 2)])])
+    bounds = chunk_bounds(indptr, 4)
+    assert bounds[0] == 0 and bounds[-1] == 100 and np.all(np.diff(bounds) > 0) and bounds.size == 5
+    per_chunk = np.diff(indptr[bounds])
+    assert per_chunk.max() - per_chunk.min() <= 10  # one dense row apart
+    assert chunk_bounds(indptr, 1).tolist() == [0, 100]
+
+
+def test_amg_v_cycle_stays_symmetric_with_chunks():
+    """Forward pre-smoothing and backward post-smoothing with the same chunks: u . M(v) = v . M(u)."""
+    import grainpolar as gp
+    from grainpolar import block_sparse, solvers
+    from grainpolar.boundary import PressureLoad, Support
+    from grainpolar.dem import solve_dem
+
+    p = gp.generate.hexagonal_lattice(60, 40, 0.5)
+    c = gp.detect_contacts(p, 0.01)
+    cap = {}
+    real = solvers.SAPreconditioner
+
+    def keep(K, near_null, **kw):
+        cap.update(K=K, B=near_null)
+        return real(K, near_null, **kw)
+
+    solvers.SAPreconditioner = keep
+    try:
+        solve_dem(p, c, gp.Springs(1000.0, 400.0, 100.0), [Support({"ux": 0.0, "uy": 0.0}, side="bottom")],
+                  [PressureLoad("top", 5.0)], solver="amg")
+    finally:
+        solvers.SAPreconditioner = real
+    old = block_sparse.PARALLEL_BLOCKS
+    block_sparse.PARALLEL_BLOCKS = 10  # several chunks on every level of this small problem
+    try:
+        M = real(cap["K"], cap["B"], coarse_dofs=300)
+    finally:
+        block_sparse.PARALLEL_BLOCKS = old
+    assert len(M.levels) >= 2
+    rng = np.random.default_rng(0)
+    u, v = rng.random(M.sizes[0]), rng.random(M.sizes[0])
+    Mu, Mv = M.apply(u, np.empty_like(u)), M.apply(v, np.empty_like(v))
+    assert abs(u @ Mv - v @ Mu) <= 1e-5 * abs(u @ Mv)
+    assert u @ Mu > 0 and v @ Mv > 0
