@@ -259,8 +259,13 @@ class BlockMatrix:
     dtype : numpy dtype, optional
         The blocks' dtype (default the matrix's); float32 halves the bytes a pass reads.
     chunks : int, optional
-        Number of chunks (default: the numba thread count when the matrix has
-        at least :data:`PARALLEL_BLOCKS` block rows, else 1).
+        Number of chunks (default: ``threads`` when the matrix has at least
+        :data:`PARALLEL_BLOCKS` block rows, else 1).
+    threads : int, optional
+        Default ``numba.get_num_threads()``.  That call starts numba's
+        threads: make it on the main thread (and pass its value to matrices
+        made on other threads), else numba's TBB layer takes the other thread
+        for the main one and warns at every later fork of the process.
 
     Attributes
     ----------
@@ -268,7 +273,7 @@ class BlockMatrix:
     block_rows : int
     """
 
-    def __init__(self, M, dtype=None, chunks: int | None = None):
+    def __init__(self, M, dtype=None, chunks: int | None = None, threads: int | None = None):
         b, c = M.blocksize
         self.shape = M.shape
         self.block_rows = M.shape[0] // b
@@ -278,7 +283,7 @@ class BlockMatrix:
         self.data = np.ascontiguousarray(data if dtype is None else data.astype(dtype, copy=False))
         self.dtype = self.data.dtype
         if chunks is None:
-            chunks = get_num_threads() if self.block_rows >= PARALLEL_BLOCKS else 1
+            chunks = 1 if self.block_rows < PARALLEL_BLOCKS else get_num_threads() if threads is None else threads
         self.bounds = chunk_bounds(self.indptr, chunks)
 
     @property

@@ -263,7 +263,10 @@ class SAPreconditioner:
             coarse_dofs = 25000 if b <= 3 else 1500
         A = K
         B = np.asarray(near_null, dtype=np.float64)
+        from .block_sparse import get_num_threads
+
         self.dtype = np.dtype(dtype)
+        self._threads = get_num_threads()  # here, on the calling thread: it starts numba's (see BlockMatrix)
         self.sizes = [A.shape[0]]
         self.nnz = [A.nnz]
         pending = []  # per level: the cycle's float32 copies of (A, P) and A's diagonal-block inverses, being made
@@ -309,7 +312,7 @@ class SAPreconditioner:
     def _blocks(self, M):
         from .block_sparse import BlockMatrix
 
-        return BlockMatrix(M, self.dtype)
+        return BlockMatrix(M, self.dtype, threads=self._threads)  # made on the setup's second thread
 
     def _smoothed(self, A):
         """A level's matrix for the cycle and the inverses of its diagonal blocks (the block smoother's)."""

@@ -145,3 +145,31 @@ def test_amg_v_cycle_stays_symmetric_with_chunks():
     Mu, Mv = M.apply(u, np.empty_like(u)), M.apply(v, np.empty_like(v))
     assert abs(u @ Mv - v @ Mu) <= 1e-5 * abs(u @ Mv)
     assert u @ Mu > 0 and v @ Mv > 0
+
+
+_FORK_PROBE = """
+import multiprocessing as mp
+import numpy as np
+import grainpolar as gp
+from grainpolar import block_sparse
+from grainpolar.boundary import PressureLoad, Support
+from grainpolar.dem import solve_dem
+
+block_sparse.PARALLEL_BLOCKS = 10  # every level in chunks: the setup's second thread makes them
+p = gp.generate.hexagonal_lattice(100, 90, 0.5)  # 27,000 unknowns: one coarse level (25,000 in 2D)
+solve_dem(p, gp.detect_contacts(p, 0.01), gp.Springs(1000.0, 400.0, 100.0),
+          [Support({"ux": 0.0, "uy": 0.0}, side="bottom")], [PressureLoad("top", 5.0)], solver="amg")
+child = mp.get_context("fork").Process(target=print, args=("child",))
+child.start()
+child.join()
+"""
+
+
+def test_a_fork_after_an_amg_solve_says_nothing():
+    """numba's threads start on the calling thread, not the setup's second one: numba's TBB layer then does not
+    warn at the report's forks ('Attempted to fork from a non-main thread', twice a run at 3D 1e5)."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _FORK_PROBE], capture_output=True, text=True, timeout=300, check=True)
+    assert "child" in out.stdout and "fork" not in out.stderr.lower(), out.stderr
