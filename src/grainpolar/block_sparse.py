@@ -44,29 +44,60 @@ PARALLEL_BLOCKS = 20000
 # at run time (or the sums in a small array) the sweeps took 2-3x longer (2D 1e6: 0.028 against 0.015 s).
 
 @njit(inline="always")
+def _load(v, i0, b, z):
+    """The block row ``v[i0 : i0 + b]`` as six scalars (z beyond b)."""
+    return (v[i0], v[i0 + 1] if b > 1 else z, v[i0 + 2] if b > 2 else z, v[i0 + 3] if b > 3 else z,
+            v[i0 + 4] if b > 4 else z, v[i0 + 5] if b > 5 else z)
+
+
+@njit(inline="always")
+def _add_column(s, blk, q, xq, b):
+    """``s + blk[:, q] * xq`` for six sums, the first b of them used."""
+    s0, s1, s2, s3, s4, s5 = s
+    s0 += blk[0, q] * xq
+    if b > 1:
+        s1 += blk[1, q] * xq
+    if b > 2:
+        s2 += blk[2, q] * xq
+    if b > 3:
+        s3 += blk[3, q] * xq
+    if b > 4:
+        s4 += blk[4, q] * xq
+    if b > 5:
+        s5 += blk[5, q] * xq
+    return (s0, s1, s2, s3, s4, s5)
+
+
+@njit(inline="always")
+def _dot_column(blk, q, v, b):
+    """``blk[:, q] . v`` for a block of b rows, v six scalars."""
+    s = blk[0, q] * v[0]
+    if b > 1:
+        s += blk[1, q] * v[1]
+    if b > 2:
+        s += blk[2, q] * v[2]
+    if b > 3:
+        s += blk[3, q] * v[3]
+    if b > 4:
+        s += blk[4, q] * v[4]
+    if b > 5:
+        s += blk[5, q] * v[5]
+    return s
+
+
+@njit(inline="always")
 def _product_chunk(indptr, indices, data, x, base, out, lo, hi, sign, with_base, b, c):
+    z = x[0] * 0  # a zero of the vector's precision
     for i in range(lo, hi):
         i0 = b * i
-        z = x[0] * 0  # a zero of the vector's precision
-        s0 = s1 = s2 = s3 = s4 = s5 = z
+        s = (z, z, z, z, z, z)
         for k in range(indptr[i], indptr[i + 1]):
             j0 = c * indices[k]
             for q in range(c):
-                xq = x[j0 + q]
-                s0 += data[k, 0, q] * xq
-                if b > 1:
-                    s1 += data[k, 1, q] * xq
-                if b > 2:
-                    s2 += data[k, 2, q] * xq
-                if b > 3:
-                    s3 += data[k, 3, q] * xq
-                if b > 4:
-                    s4 += data[k, 4, q] * xq
-                if b > 5:
-                    s5 += data[k, 5, q] * xq
+                s = _add_column(s, data[k], q, x[j0 + q], b)
         for p in range(b):
-            s = s0 if p == 0 else s1 if p == 1 else s2 if p == 2 else s3 if p == 3 else s4 if p == 4 else s5
-            out[i0 + p] = base[i0 + p] + sign * s if with_base else s
+            out[i0 + p] = base[i0 + p] + sign * s[p] if with_base else s[p]
+
 
 @njit(parallel=True, cache=True, nogil=True)
 def _product(indptr, indices, data, x, base, out, bounds, sign, with_base):
@@ -81,18 +112,14 @@ def _product(indptr, indices, data, x, base, out, bounds, sign, with_base):
         else:
             _product_chunk(indptr, indices, data, x, base, out, lo, hi, sign, with_base, b, c)
 
+
 @njit(inline="always")
 def _sweep_chunk(indptr, indices, data, dinv, x, xold, rhs, lo, hi, forward, b):
     z = rhs[0] * 0
     for step in range(hi - lo):
         i = lo + step if forward else hi - 1 - step
         i0 = b * i
-        s0 = rhs[i0]
-        s1 = rhs[i0 + 1] if b > 1 else z
-        s2 = rhs[i0 + 2] if b > 2 else z
-        s3 = rhs[i0 + 3] if b > 3 else z
-        s4 = rhs[i0 + 4] if b > 4 else z
-        s5 = rhs[i0 + 5] if b > 5 else z
+        s = _load(rhs, i0, b, z)
         for k in range(indptr[i], indptr[i + 1]):
             j = indices[k]
             if j == i:
@@ -100,31 +127,11 @@ def _sweep_chunk(indptr, indices, data, dinv, x, xold, rhs, lo, hi, forward, b):
             src = x if lo <= j < hi else xold  # across chunks: the values at the sweep's start
             j0 = b * j
             for q in range(b):
-                xq = src[j0 + q]
-                s0 -= data[k, 0, q] * xq
-                if b > 1:
-                    s1 -= data[k, 1, q] * xq
-                if b > 2:
-                    s2 -= data[k, 2, q] * xq
-                if b > 3:
-                    s3 -= data[k, 3, q] * xq
-                if b > 4:
-                    s4 -= data[k, 4, q] * xq
-                if b > 5:
-                    s5 -= data[k, 5, q] * xq
-        for p in range(b):
-            v = dinv[i, p, 0] * s0
-            if b > 1:
-                v += dinv[i, p, 1] * s1
-            if b > 2:
-                v += dinv[i, p, 2] * s2
-            if b > 3:
-                v += dinv[i, p, 3] * s3
-            if b > 4:
-                v += dinv[i, p, 4] * s4
-            if b > 5:
-                v += dinv[i, p, 5] * s5
-            x[i0 + p] = v
+                s = _add_column(s, data[k], q, -src[j0 + q], b)
+        d = dinv[i]
+        for p in range(b):  # x_i = D_i^-1 s: row p of D_i^-1 is column p of its transpose
+            x[i0 + p] = _dot_column(d.T, p, s, b)
+
 
 @njit(parallel=True, cache=True, nogil=True)
 def _gauss_seidel(indptr, indices, data, dinv, x, xold, rhs, bounds, forward):
@@ -138,33 +145,18 @@ def _gauss_seidel(indptr, indices, data, dinv, x, xold, rhs, bounds, forward):
         else:
             _sweep_chunk(indptr, indices, data, dinv, x, xold, rhs, lo, hi, forward, b)
 
+
 @njit(inline="always")
 def _restrict_chunk(indptr, indices, data, r, out, lo, hi, b, c):
     z = r[0] * 0
     out[:] = 0
     for i in range(lo, hi):
-        i0 = b * i
-        r0 = r[i0]
-        r1 = r[i0 + 1] if b > 1 else z
-        r2 = r[i0 + 2] if b > 2 else z
-        r3 = r[i0 + 3] if b > 3 else z
-        r4 = r[i0 + 4] if b > 4 else z
-        r5 = r[i0 + 5] if b > 5 else z
+        ri = _load(r, b * i, b, z)
         for k in range(indptr[i], indptr[i + 1]):
             j0 = c * indices[k]
             for q in range(c):
-                s = data[k, 0, q] * r0
-                if b > 1:
-                    s += data[k, 1, q] * r1
-                if b > 2:
-                    s += data[k, 2, q] * r2
-                if b > 3:
-                    s += data[k, 3, q] * r3
-                if b > 4:
-                    s += data[k, 4, q] * r4
-                if b > 5:
-                    s += data[k, 5, q] * r5
-                out[j0 + q] += s
+                out[j0 + q] += _dot_column(data[k], q, ri, b)
+
 
 @njit(parallel=True, cache=True, nogil=True)
 def _restrict(indptr, indices, data, r, parts, bounds):
