@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 from numba import get_num_threads, njit, prange  # imported only where the kernels are used (0.2 s)
 
-__all__ = ["BlockMatrix", "block_diagonal_inverse", "chunk_bounds", "PARALLEL_BLOCKS"]
+__all__ = ["BlockMatrix", "block_diagonal_inverse", "bsr_matmul", "chunk_bounds", "PARALLEL_BLOCKS"]
 
 #: Block rows below which a matrix is one chunk (a thread's start-up costs more than its share).
 PARALLEL_BLOCKS = 20000
@@ -210,6 +210,116 @@ def _inverses(diag, out, ok):
             for p in range(b):
                 for q in range(b):
                     out[i, p, q] = a[p, b + q]
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def _matmul_count(a_ptr, a_idx, b_ptr, b_idx, n_cols, bounds, counts):
+    """counts[i] = the distinct block columns of row i of A B (Gustavson's symbolic pass)."""
+    for t in prange(bounds.size - 1):
+        mark = np.full(n_cols, -1, dtype=np.int64)
+        for i in range(bounds[t], bounds[t + 1]):
+            c = 0
+            for ka in range(a_ptr[i], a_ptr[i + 1]):
+                j = a_idx[ka]
+                for kb in range(b_ptr[j], b_ptr[j + 1]):
+                    col = b_idx[kb]
+                    if mark[col] != i:
+                        mark[col] = i
+                        c += 1
+            counts[i] = c
+
+
+@njit(inline="always")
+def _matmul_rows(a_ptr, a_idx, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi, b, r, m):
+    for i in range(lo, hi):
+        start, c = c_ptr[i], 0
+        for ka in range(a_ptr[i], a_ptr[i + 1]):  # the row's columns (slots of earlier rows are below start)
+            for kb in range(b_ptr[a_idx[ka]], b_ptr[a_idx[ka] + 1]):
+                col = b_idx[kb]
+                if slot[col] < start:
+                    slot[col] = start + c
+                    c_idx[start + c] = col
+                    c += 1
+        c_idx[start:start + c].sort()  # sorted within the row, as scipy's sort_indices leaves them
+        for e in range(start, start + c):
+            slot[c_idx[e]] = e
+            c_data[e] = 0
+        for ka in range(a_ptr[i], a_ptr[i + 1]):
+            ablk = a_data[ka]
+            for kb in range(b_ptr[a_idx[ka]], b_ptr[a_idx[ka] + 1]):
+                bblk = b_data[kb]
+                out = c_data[slot[b_idx[kb]]]
+                for p in range(b):
+                    for q in range(m):
+                        s = out[p, q]
+                        for x in range(r):
+                            s += ablk[p, x] * bblk[x, q]
+                        out[p, q] = s
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def _matmul_fill(a_ptr, a_idx, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, n_cols, bounds):
+    """The blocks of A B into the pattern of :func:`_matmul_count` (columns sorted within rows)."""
+    b, r, m = a_data.shape[1], a_data.shape[2], b_data.shape[2]
+    for t in prange(bounds.size - 1):
+        slot = np.full(n_cols, -1, dtype=np.int64)
+        lo, hi = bounds[t], bounds[t + 1]
+        if b == 3 and r == 3 and m == 3:
+            _matmul_rows(a_ptr, a_idx, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi, 3, 3, 3)
+        elif b == 6 and r == 6 and m == 6:
+            _matmul_rows(a_ptr, a_idx, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi, 6, 6, 6)
+        else:
+            _matmul_rows(a_ptr, a_idx, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi, b, r, m)
+
+
+def bsr_matmul(A, B, threads: int | None = None):
+    """``A @ B`` of two BSR matrices with matching blocks, on every core; indices sorted within rows.
+
+    Parameters
+    ----------
+    A : scipy.sparse.bsr_matrix, blocks (b, r)
+    B : scipy.sparse.bsr_matrix, blocks (r, m)
+    threads : int, optional
+        As :class:`BlockMatrix` (default ``numba.get_num_threads()``; call it on the main thread).
+
+    Returns
+    -------
+    scipy.sparse.bsr_matrix, blocks (b, m), float64
+
+    Notes
+    -----
+    Gustavson's row-by-row product in two passes (count, then fill), the
+    block rows in chunks of about equal work, one per thread.  scipy's
+    ``bsr_matmat`` runs on one core and leaves the columns unsorted: at 2D
+    1e6 disks the AMG setup's ``A P`` took 0.97 s in it.
+    """
+    import scipy.sparse as sp
+
+    (b, r), (r2, m) = A.blocksize, B.blocksize
+    if r != r2 or A.shape[1] != B.shape[0]:
+        raise ValueError(f"bsr_matmul: blocks {A.blocksize} and {B.blocksize}, shapes {A.shape} and {B.shape}")
+    n, n_cols = A.shape[0] // b, B.shape[1] // m
+    a_ptr, b_ptr = A.indptr.astype(np.int64), B.indptr.astype(np.int64)
+    a_data = np.ascontiguousarray(A.data, dtype=np.float64)
+    b_data = np.ascontiguousarray(B.data, dtype=np.float64)
+    # work per row: the blocks of B its blocks reach
+    work = np.zeros(n + 1, dtype=np.int64)
+    if A.indices.size:
+        np.cumsum(np.add.reduceat(np.diff(b_ptr)[A.indices], a_ptr[:-1].clip(max=A.indices.size - 1))
+                  * (np.diff(a_ptr) > 0), out=work[1:])
+    threads = get_num_threads() if threads is None else threads
+    bounds = chunk_bounds(work, threads if n >= PARALLEL_BLOCKS else 1)
+    counts = np.zeros(n, dtype=np.int64)
+    _matmul_count(a_ptr, A.indices, b_ptr, B.indices, n_cols, bounds, counts)
+    c_ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=c_ptr[1:])
+    index = np.int32 if max(n_cols, c_ptr[-1]) < 2**31 else np.int64
+    c_idx = np.empty(c_ptr[-1], dtype=index)
+    c_data = np.empty((c_ptr[-1], b, m))
+    _matmul_fill(a_ptr, A.indices, a_data, b_ptr, B.indices, b_data, c_ptr, c_idx, c_data, n_cols, bounds)
+    C = sp.bsr_matrix((c_data, c_idx, c_ptr.astype(index)), shape=(A.shape[0], B.shape[1]))
+    C.has_sorted_indices = True
+    return C
 
 
 def chunk_bounds(indptr: np.ndarray, chunks: int) -> np.ndarray:

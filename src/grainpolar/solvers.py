@@ -223,8 +223,10 @@ class SAPreconditioner:
 
     The hierarchy is built with PyAMG's aggregation kernels (standard
     aggregation on the block graph, ``fit_candidates`` with the rigid-body
-    modes as near-null space) but the products in BSR with scipy's compiled
-    kernels: :func:`pyamg.smoothed_aggregation_solver` spends 60 % of its setup
+    modes as near-null space) but the Galerkin products in BSR on every core
+    (:func:`grainpolar.block_sparse.bsr_matmul`; scipy's ``bsr_matmat`` is one
+    core's: 2D 1e6 setup 3.7 -> 3.0 s, 3D 1e5 2.5 -> 1.6 s):
+    :func:`pyamg.smoothed_aggregation_solver` spends 60 % of its setup
     in pure-Python parts here (scipy's BSR ``sum_duplicates`` loop, a block
     pseudo-inverse by SVD, a dense pseudo-inverse of the coarsest level).
     The cycle runs in float32 (half the memory traffic; the Krylov method
@@ -263,7 +265,7 @@ class SAPreconditioner:
             coarse_dofs = 25000 if b <= 3 else 1500
         A = K
         B = np.asarray(near_null, dtype=np.float64)
-        from .block_sparse import get_num_threads
+        from .block_sparse import bsr_matmul, get_num_threads
 
         self.dtype = np.dtype(dtype)
         self._threads = get_num_threads()  # here, on the calling thread: it starts numba's (see BlockMatrix)
@@ -282,14 +284,14 @@ class SAPreconditioner:
                 rowsum = absA @ np.ones(A.shape[0])
                 del absA
                 w = np.divide(omega, rowsum, out=np.zeros_like(rowsum), where=rowsum > 0)
-                AT = A @ T
+                AT = bsr_matmul(A, T, self._threads)
                 nb = np.diff(AT.indptr)
                 AT.data *= np.repeat(w.reshape(-1, A.blocksize[0]), nb, axis=0)[:, :, None]
                 P = T - AT
                 del AT, T
                 P.sort_indices()  # sorted operands: the products below run 1.5x faster (measured)
-                AP = A @ P
-                Ac = P.T.tobsr(blocksize=(P.blocksize[1], P.blocksize[0])) @ AP
+                AP = bsr_matmul(A, P, self._threads)
+                Ac = bsr_matmul(P.T.tobsr(blocksize=(P.blocksize[1], P.blocksize[0])), AP, self._threads)
                 del AP
                 Ac.sort_indices()
                 pending.append((pool.submit(self._smoothed, A), pool.submit(self._blocks, P)))

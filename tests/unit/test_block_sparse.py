@@ -173,3 +173,28 @@ def test_a_fork_after_an_amg_solve_says_nothing():
 
     out = subprocess.run([sys.executable, "-c", _FORK_PROBE], capture_output=True, text=True, timeout=300, check=True)
     assert "child" in out.stdout and "fork" not in out.stderr.lower(), out.stderr
+
+
+@pytest.mark.parametrize("b, r, m", [(3, 3, 3), (6, 6, 6), (2, 2, 3), (3, 3, 6), (6, 3, 2)])
+@pytest.mark.parametrize("chunks", [1, 3])
+def test_block_product_equals_scipys(b, r, m, chunks, monkeypatch):
+    """A @ B by the two-pass block product, with empty rows and columns, sorted within rows."""
+    from grainpolar import block_sparse
+    from grainpolar.block_sparse import bsr_matmul
+
+    rng = np.random.default_rng(b + r + m)
+    A = _bsr(23, 17, b, r, rng).tolil()
+    A[b * 4:b * 7, :] = 0.0  # empty block rows
+    A[:, r * 2:r * 3] = 0.0
+    A = sp.bsr_matrix(A.tocsr(), blocksize=(b, r))
+    A.eliminate_zeros()
+    B = _bsr(17, 9, r, m, rng)
+    monkeypatch.setattr(block_sparse, "PARALLEL_BLOCKS", 1)
+    C = bsr_matmul(A, B, threads=chunks)
+    assert C.blocksize == (b, m) and C.shape == (A.shape[0], B.shape[1])
+    np.testing.assert_allclose(C.toarray(), (A @ B).toarray(), rtol=0, atol=1e-14)
+    for i in range(C.shape[0] // b):
+        cols = C.indices[C.indptr[i]:C.indptr[i + 1]]
+        assert np.all(np.diff(cols) > 0)
+    with pytest.raises(ValueError, match="blocks"):
+        bsr_matmul(A, _bsr(17, 9, r + 1, m, rng))
