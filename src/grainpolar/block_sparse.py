@@ -33,7 +33,8 @@ from __future__ import annotations
 import numpy as np
 from numba import get_num_threads, njit, prange  # imported only where the kernels are used (0.2 s)
 
-__all__ = ["BlockMatrix", "block_diagonal_inverse", "bsr_matmul", "chunk_bounds", "PARALLEL_BLOCKS"]
+__all__ = ["BlockMatrix", "block_diagonal_inverse", "bsr_matmul", "chunk_bounds", "cg_step", "cg_dots",
+           "cg_direction", "PARALLEL_BLOCKS"]
 
 #: Block rows below which a matrix is one chunk (a thread's start-up costs more than its share).
 PARALLEL_BLOCKS = 20000
@@ -320,6 +321,59 @@ def bsr_matmul(A, B, threads: int | None = None):
     C = sp.bsr_matrix((c_data, c_idx, c_ptr.astype(index)), shape=(A.shape[0], B.shape[1]))
     C.has_sorted_indices = True
     return C
+
+
+# The sums of CG's updates in fixed chunks, added in order: the same bits in every run (numba's prange
+# reductions follow the threads' scheduling, and changed the last digits from run to run).
+_VECTOR_CHUNKS = 16
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def _cg_step(x, r, p, q, alpha, parts):
+    n, k = x.size, parts.size
+    for t in prange(k):
+        s = 0.0
+        for i in range(t * n // k, (t + 1) * n // k):
+            x[i] += alpha * p[i]
+            ri = r[i] - alpha * q[i]
+            r[i] = ri
+            s += ri * ri
+        parts[t] = s
+
+
+def cg_step(x, r, p, q, alpha: float) -> float:
+    """CG's update in one pass: ``x += alpha p``, ``r -= alpha q``; returns ``r . r``."""
+    parts = np.empty(min(_VECTOR_CHUNKS, max(1, x.size)))
+    _cg_step(x, r, p, q, alpha, parts)
+    return float(parts.sum())
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def _cg_dots(r, z, z_old, parts):
+    n, k = r.size, parts.shape[0]
+    for t in prange(k):
+        a = 0.0
+        c = 0.0
+        for i in range(t * n // k, (t + 1) * n // k):
+            a += r[i] * z[i]
+            c += r[i] * z_old[i]
+        parts[t, 0] = a
+        parts[t, 1] = c
+
+
+def cg_dots(r, z, z_old) -> tuple[float, float]:
+    """``(r . z, r . z_old)`` in one pass (flexible CG's Polak-Ribiere beta)."""
+    parts = np.empty((min(_VECTOR_CHUNKS, max(1, r.size)), 2))
+    _cg_dots(r, z, z_old, parts)
+    a, c = parts.sum(axis=0)
+    return float(a), float(c)
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def cg_direction(p, z, beta):
+    """``p = z + beta p`` in place."""
+    for i in prange(p.size):
+        p[i] = z[i] + beta * p[i]
 
 
 def chunk_bounds(indptr: np.ndarray, chunks: int) -> np.ndarray:

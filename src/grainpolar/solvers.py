@@ -395,36 +395,34 @@ def pcg(K, f, M, rtol: float, maxiter: int = 1000):
     iterations : int
     relres : float
     """
+    from .block_sparse import cg_direction, cg_dots, cg_step  # fused passes: 12 -> 6 vector sweeps an iteration
+
     n = f.shape[0]
     x = np.zeros(n)
     nf = float(np.linalg.norm(f))
     if nf == 0.0:
         return x, 0, 0.0
-    r = f.copy()
+    r = np.array(f, dtype=np.float64)
     z = np.empty(n)
     M(r, z)
     p = z.copy()
-    z_old = z.copy()
-    tmp = np.empty(n)
+    z_old = np.empty(n)
     rz = float(r @ z)
     its = 0
     relres = 1.0
     while its < maxiter:
         q = K @ p
         alpha = rz / float(p @ q)
-        x += np.multiply(p, alpha, out=tmp)
-        r -= np.multiply(q, alpha, out=tmp)
+        relres = float(np.sqrt(cg_step(x, r, p, q, alpha))) / nf
         its += 1
-        relres = float(np.linalg.norm(r)) / nf
         if relres <= rtol or not np.isfinite(relres):
             break
-        z_old[:] = z
+        z, z_old = z_old, z  # the last z kept, its buffer reused
         M(r, z)
-        rz_new = float(r @ z)
-        beta = (rz_new - float(r @ z_old)) / rz
+        rz_new, r_z_old = cg_dots(r, z, z_old)
+        beta = (rz_new - r_z_old) / rz
         rz = rz_new
-        p *= beta
-        p += z
+        cg_direction(p, z, beta)
     return x, its, relres
 
 

@@ -198,3 +198,57 @@ def test_block_product_equals_scipys(b, r, m, chunks, monkeypatch):
         assert np.all(np.diff(cols) > 0)
     with pytest.raises(ValueError, match="blocks"):
         bsr_matmul(A, _bsr(17, 9, r + 1, m, rng))
+
+
+def test_cg_passes_equal_numpys_and_repeat_to_the_bit():
+    from grainpolar.block_sparse import cg_direction, cg_dots, cg_step
+
+    rng = np.random.default_rng(11)
+    n = 100_003
+    x, r, p, q, z, zo = (rng.standard_normal(n) for _ in range(6))
+    x2, r2 = x.copy(), r.copy()
+    rr = cg_step(x2, r2, p, q, 0.37)
+    np.testing.assert_allclose(x2, x + 0.37 * p, rtol=1e-15)
+    np.testing.assert_allclose(r2, r - 0.37 * q, rtol=1e-15, atol=1e-15)
+    assert rr == pytest.approx(r2 @ r2, rel=1e-12)
+    a, c = cg_dots(r, z, zo)
+    assert a == pytest.approx(r @ z, rel=1e-12) and c == pytest.approx(r @ zo, rel=1e-12)
+    assert (a, c) == cg_dots(r, z, zo)  # fixed chunks: the same sums every call
+    p2 = p.copy()
+    cg_direction(p2, z, -1.5)
+    np.testing.assert_allclose(p2, z - 1.5 * p, rtol=1e-15, atol=1e-15)
+
+
+def test_pcg_is_the_textbook_iteration():
+    """pcg with fused passes against the same flexible CG written with numpy (a Jacobi preconditioner)."""
+    from grainpolar.solvers import pcg
+
+    rng = np.random.default_rng(12)
+    S = _bsr(40, 40, 3, 3, rng, square=True)
+    f = rng.standard_normal(S.shape[0])
+    d = S.diagonal()
+
+    def jacobi(v, out):
+        out[:] = v / d
+        return out
+
+    x, its, relres = pcg(S, f, jacobi, 1e-10)
+    # the reference
+    xr, r = np.zeros_like(f), f.copy()
+    z = r / d
+    pr, rz, k = z.copy(), r @ z, 0
+    while True:
+        q = S @ pr
+        a = rz / (pr @ q)
+        xr, r = xr + a * pr, r - a * q
+        k += 1
+        if np.linalg.norm(r) / np.linalg.norm(f) <= 1e-10:
+            break
+        z_new = r / d
+        beta = (r @ z_new - r @ z) / rz
+        rz, z = r @ z_new, z_new
+        pr = z + beta * pr
+    assert its == k and relres <= 1e-10
+    np.testing.assert_allclose(x, xr, rtol=1e-9, atol=1e-12 * np.abs(xr).max())
+    np.testing.assert_allclose(S @ x, f, atol=1e-9 * np.abs(f).max())
+    assert np.array_equal(pcg(S, f, jacobi, 1e-10)[0], x)  # the same bits again
