@@ -64,51 +64,8 @@ _EDGE = "0.55"
 
 
 # ---------------------------------------------------------------- matplotlib
-_PRELOADING: list = []  # the thread of preload_pyplot, joined by _pyplot
-
-
-def preload_pyplot() -> None:
-    """Import matplotlib and pyplot in a background thread (see :func:`_pyplot`).
-
-    ``grainpolar run`` calls it as the solve starts: the imports (0.3 to 0.8
-    s of Python) then run beside the solve, which leaves the GIL in its
-    sparse kernels, instead of before the report's figure workers fork.
-    :func:`join_preload` (called by :func:`_pyplot` and at the end of the
-    solve) waits for it: no process may fork while a thread imports.
-    """
-    import threading
-
-    if "matplotlib.pyplot" in sys.modules or _PRELOADING:
-        return
-    t = threading.Thread(target=_import_pyplot, name="grainpolar-pyplot", daemon=True)
-    _PRELOADING.append(t)
-    t.start()
-
-
-def _import_pyplot():
-    try:
-        _select_backend()
-        import matplotlib.pyplot  # noqa: F401
-    except Exception:  # noqa: BLE001 - the same import in _pyplot raises it where it is used
-        pass
-
-
-def join_preload() -> None:
-    """Wait for :func:`preload_pyplot`'s thread, if one runs."""
-    while _PRELOADING:
-        _PRELOADING.pop().join()
-
-
 def _pyplot():
     """matplotlib.pyplot, selecting Agg first when no backend has been chosen."""
-    join_preload()  # a preload under way: wait for it (and never fork while it imports)
-    _select_backend()
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _select_backend():
     import matplotlib
 
     if "matplotlib.pyplot" not in sys.modules and not os.environ.get("MPLBACKEND"):
@@ -118,6 +75,9 @@ def _select_backend():
             chosen = "unknown"
         if chosen is None:
             matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def _axes(ax, figsize=(6.0, 5.0)):

@@ -527,49 +527,6 @@ def test_run_case_computes_the_report_inputs_beside_the_solve(tmp_path, monkeypa
     assert fig.fig.axes[0].lines[0].get_xdata().size == rows.size
 
 
-_PRELOAD_PROBE = """
-import json, sys, threading
-from grainpolar.case import load_case, run_case
-from grainpolar.cases import registry
-
-real, seen = registry.METHODS["dem"], {}
-def dem(case, packing, contacts, progress=None):  # at each stage: matplotlib imported? the threads alive
-    def stage(label):
-        seen[label] = ["matplotlib" in sys.modules, sorted(t.name for t in threading.enumerate())]
-        if progress is not None:
-            progress(label)
-    return real(case, packing, contacts, progress=stage)
-registry.METHODS["dem"] = dem
-case = load_case(sys.argv[1])
-run_case(case)
-plain = "matplotlib" in sys.modules
-run_case(case, report_inputs=True)
-print(json.dumps({"plain": plain, "seen": seen, "pyplot": "matplotlib.pyplot" in sys.modules,
-                  "after": sorted(t.name for t in threading.enumerate())}))
-"""
-
-
-def test_run_case_imports_pyplot_beside_the_solve_and_joins_it(tmp_path):
-    """With the report asked for, matplotlib's imports (0.3-0.8 s) run in a thread from the solver's stage on (its
-    kernels leave the GIL; the boundary stage's Python does not), not before the figure workers fork; run_case
-    returns with that thread joined (nothing may fork while it imports)."""
-    import json
-    import subprocess
-    import sys
-
-    shutil.copy(DATA / "packing.csv", tmp_path / "packing.csv")
-    (tmp_path / "case.toml").write_text(CASE_2D.replace('["dem", "mfem"]', '["dem"]'))
-    out = subprocess.run([sys.executable, "-c", _PRELOAD_PROBE, str(tmp_path / "case.toml")], capture_output=True,
-                         text=True, timeout=300, check=True)
-    got = json.loads(out.stdout.strip().splitlines()[-1])
-    assert got["plain"] is False  # no report: no matplotlib
-    seen = got["seen"]
-    assert not seen["boundary"][0] and not seen["assembly"][0]  # nothing imported before the solver's stage
-    assert seen["post"][0] or "grainpolar-pyplot" in seen["post"][1]  # started at "solve"
-    assert got["pyplot"] is True
-    assert "grainpolar-pyplot" not in got["after"]
-
-
 def test_report_data_keeps_the_normals_that_the_centres_do_not_give(tmp_path):
     """A contact list whose normals are its own (e.g. read from a contact file) keeps them in the file."""
     from grainpolar.case import load_case, run_case

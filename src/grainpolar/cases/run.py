@@ -261,36 +261,20 @@ def run_case(case: Case, methods=None, progress=None, report_inputs: bool = Fals
         case._cache[("mfem-mesh",)] = case_mesh(case, packing)
     out = CaseResult(case=case, packing=packing, contacts=contacts, seconds=seconds)
     pending = forked.start(_report_inputs, case, packing, contacts) if report_inputs else None
-    on_stage = None
-    if report_inputs:  # the figures' imports beside the solve too (after the fork: a thread must not be forked)
-        from ..plots import preload_pyplot
-
-        def on_stage(label):
-            # at the solver's stage, whose kernels leave the GIL: beside the boundary stage's Python the
-            # import thread took the GIL from it (0.4 s at 1e6 disks)
-            if label == "solve":
-                preload_pyplot()
     try:
-        _solve_methods(case, packing, contacts, methods, out, steps, report, progress, on_stage)
+        _solve_methods(case, packing, contacts, methods, out, steps, report, progress)
         if pending is not None:
             out.report_inputs = pending.result()
             pending = None
     finally:
-        if report_inputs:  # nothing forks while it imports: the caller may fork next
-            from ..plots import join_preload
-
-            join_preload()
         if pending is not None:  # a method failed: the report's inputs are not wanted
             pending.cancel()
     report("done", total, total)
     return out
 
 
-def _solve_methods(case, packing, contacts, methods, out, steps, report, progress, on_stage=None) -> None:
-    """Each method's result and settlement into ``out`` (:func:`run_case`).
-
-    ``on_stage(label)``, if given, is called at each stage a method reports (``"solve"``, ...).
-    """
+def _solve_methods(case, packing, contacts, methods, out, steps, report, progress) -> None:
+    """Each method's result and settlement into ``out`` (:func:`run_case`)."""
     total = len(steps)
     loads = case.loads(packing)
     first_pressure = next((ld for ld in loads if isinstance(ld, PressureLoad)), None)
@@ -300,13 +284,8 @@ def _solve_methods(case, packing, contacts, methods, out, steps, report, progres
         t0 = time.perf_counter()
         # a method taking ``progress`` reports its stages (assembly, solve, ...) under the same step index
         stages = {}
-        if (progress is not None or on_stage is not None) and "progress" in inspect.signature(METHODS[m]).parameters:
-            def stage(label, k=k):
-                if on_stage is not None:
-                    on_stage(label)
-                report(f"{steps[2 + k]}: {label}", 2 + k, total)
-
-            stages["progress"] = stage
+        if progress is not None and "progress" in inspect.signature(METHODS[m]).parameters:
+            stages["progress"] = (lambda label, k=k: report(f"{steps[2 + k]}: {label}", 2 + k, total))
         res = METHODS[m](case, packing, contacts, **stages)
         out.seconds[m] = time.perf_counter() - t0
         out.results[m] = res
