@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 from numba import get_num_threads, njit, prange  # imported only where the kernels are used (0.2 s)
 
-__all__ = ["BlockMatrix", "block_diagonal_inverse", "bsr_matmul", "chunk_bounds", "cg_step", "cg_dots",
+__all__ = ["BlockMatrix", "abs_row_sums", "block_diagonal_inverse", "bsr_matmul", "chunk_bounds", "cg_step", "cg_dots",
            "cg_direction", "PARALLEL_BLOCKS"]
 
 #: Block rows below which a matrix is one chunk (a thread's start-up costs more than its share).
@@ -173,18 +173,28 @@ def _restrict(indptr, indices, data, r, parts, bounds):
             _restrict_chunk(indptr, indices, data, r, parts[t], lo, hi, b, c)
 
 @njit(cache=True, nogil=True)
-def _inverses(diag, out, ok):
-    """Gauss-Jordan with partial pivoting per block; ok[i] False where a pivot is lost (then out[i] unset)."""
-    n, b = diag.shape[0], diag.shape[1]
+def _inverses(indptr, indices, data, out, ok):
+    """Each block row's diagonal block inverted into ``out`` (Gauss-Jordan, partial pivoting, in float64).
+
+    ok[i] False where the row has no diagonal block or a pivot is lost (then out[i] is zero).
+    """
+    n, b = indptr.size - 1, data.shape[1]
     a = np.empty((b, 2 * b))
     for i in range(n):
+        out[i] = 0
+        k_diag = -1
+        for k in range(indptr[i], indptr[i + 1]):
+            if indices[k] == i:
+                k_diag = k
+        good = k_diag >= 0
         scale = 0.0
-        for p in range(b):
-            for q in range(b):
-                a[p, q] = diag[i, p, q]
-                a[p, b + q] = 1.0 if p == q else 0.0
-                scale = max(scale, abs(diag[i, p, q]))
-        good = scale > 0.0
+        if good:
+            for p in range(b):
+                for q in range(b):
+                    a[p, q] = data[k_diag, p, q]
+                    a[p, b + q] = 1.0 if p == q else 0.0
+                    scale = max(scale, abs(a[p, q]))
+            good = scale > 0.0
         for col in range(b):
             if not good:
                 break
@@ -231,7 +241,8 @@ def _matmul_count(a_ptr, a_idx, b_ptr, b_idx, n_cols, bounds, counts):
 
 
 @njit(inline="always")
-def _matmul_rows(a_ptr, a_idx, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi, b, r, m):
+def _matmul_rows(a_ptr, a_idx, a_perm, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi, b, r, m,
+                 trans):
     for i in range(lo, hi):
         start, c = c_ptr[i], 0
         for ka in range(a_ptr[i], a_ptr[i + 1]):  # the row's columns (slots of earlier rows are below start)
@@ -246,7 +257,7 @@ def _matmul_rows(a_ptr, a_idx, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_dat
             slot[c_idx[e]] = e
             c_data[e] = 0
         for ka in range(a_ptr[i], a_ptr[i + 1]):
-            ablk = a_data[ka]
+            ablk = a_data[a_perm[ka]] if trans else a_data[ka]
             for kb in range(b_ptr[a_idx[ka]], b_ptr[a_idx[ka] + 1]):
                 bblk = b_data[kb]
                 out = c_data[slot[b_idx[kb]]]
@@ -254,34 +265,57 @@ def _matmul_rows(a_ptr, a_idx, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_dat
                     for q in range(m):
                         s = out[p, q]
                         for x in range(r):
-                            s += ablk[p, x] * bblk[x, q]
+                            s += (ablk[x, p] if trans else ablk[p, x]) * bblk[x, q]
                         out[p, q] = s
 
 
 @njit(parallel=True, cache=True, nogil=True)
-def _matmul_fill(a_ptr, a_idx, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, n_cols, bounds):
-    """The blocks of A B into the pattern of :func:`_matmul_count` (columns sorted within rows)."""
-    b, r, m = a_data.shape[1], a_data.shape[2], b_data.shape[2]
+def _matmul_fill(a_ptr, a_idx, a_perm, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, n_cols, bounds, trans):
+    """The blocks of A B into the pattern of :func:`_matmul_count` (columns sorted within rows).
+
+    With ``trans`` the left factor is given as the transpose pattern of a matrix M (``a_ptr``,
+    ``a_idx``) whose block ``e`` is ``a_data[a_perm[e]]`` used transposed: the product is M^T B.
+    """
+    r = b_data.shape[1]
+    b = a_data.shape[2] if trans else a_data.shape[1]
+    m = b_data.shape[2]
     for t in prange(bounds.size - 1):
         slot = np.full(n_cols, -1, dtype=np.int64)
         lo, hi = bounds[t], bounds[t + 1]
-        if b == 3 and r == 3 and m == 3:
-            _matmul_rows(a_ptr, a_idx, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi, 3, 3, 3)
+        if trans:
+            if b == 3 and r == 3 and m == 3:
+                _matmul_rows(a_ptr, a_idx, a_perm, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi,
+                             3, 3, 3, True)
+            elif b == 6 and r == 6 and m == 6:
+                _matmul_rows(a_ptr, a_idx, a_perm, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi,
+                             6, 6, 6, True)
+            else:
+                _matmul_rows(a_ptr, a_idx, a_perm, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi,
+                             b, r, m, True)
+        elif b == 3 and r == 3 and m == 3:
+            _matmul_rows(a_ptr, a_idx, a_perm, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi,
+                         3, 3, 3, False)
         elif b == 6 and r == 6 and m == 6:
-            _matmul_rows(a_ptr, a_idx, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi, 6, 6, 6)
+            _matmul_rows(a_ptr, a_idx, a_perm, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi,
+                         6, 6, 6, False)
         else:
-            _matmul_rows(a_ptr, a_idx, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi, b, r, m)
+            _matmul_rows(a_ptr, a_idx, a_perm, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi,
+                         b, r, m, False)
 
 
-def bsr_matmul(A, B, threads: int | None = None):
-    """``A @ B`` of two BSR matrices with matching blocks, on every core; indices sorted within rows.
+def bsr_matmul(A, B, threads: int | None = None, transpose_a: bool = False):
+    """``A @ B`` (or ``A.T @ B``) of two BSR matrices with matching blocks, on every core; sorted rows.
 
     Parameters
     ----------
-    A : scipy.sparse.bsr_matrix, blocks (b, r)
+    A : scipy.sparse.bsr_matrix, blocks (b, r) (with ``transpose_a``: (r, b))
     B : scipy.sparse.bsr_matrix, blocks (r, m)
     threads : int, optional
         As :class:`BlockMatrix` (default ``numba.get_num_threads()``; call it on the main thread).
+    transpose_a : bool
+        Multiply by ``A``'s transpose without forming it: only its pattern (an
+        index per block) is made, the blocks are read transposed in place (the
+        AMG setup's ``P^T (A P)``: 0.19 GB less at the peak of 2D 1e6).
 
     Returns
     -------
@@ -296,29 +330,44 @@ def bsr_matmul(A, B, threads: int | None = None):
     """
     import scipy.sparse as sp
 
-    (b, r), (r2, m) = A.blocksize, B.blocksize
-    if r != r2 or A.shape[1] != B.shape[0]:
-        raise ValueError(f"bsr_matmul: blocks {A.blocksize} and {B.blocksize}, shapes {A.shape} and {B.shape}")
-    n, n_cols = A.shape[0] // b, B.shape[1] // m
-    a_ptr, b_ptr = A.indptr.astype(np.int64), B.indptr.astype(np.int64)
+    if transpose_a:
+        (r, b), (r2, m) = A.blocksize, B.blocksize
+        n, inner = A.shape[1] // b, A.shape[0]
+        # the transpose's pattern: the blocks by column (stable), each pointing at its block of A
+        rows = np.repeat(np.arange(A.shape[0] // r, dtype=np.int64), np.diff(A.indptr))
+        a_perm = np.argsort(A.indices, kind="stable")
+        a_idx = rows[a_perm]
+        a_ptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(A.indices, minlength=n), out=a_ptr[1:])
+        del rows
+    else:
+        (b, r), (r2, m) = A.blocksize, B.blocksize
+        n, inner = A.shape[0] // b, A.shape[1]
+        a_ptr, a_idx, a_perm = A.indptr.astype(np.int64), A.indices, np.zeros(0, dtype=np.int64)
+    if r != r2 or inner != B.shape[0]:
+        raise ValueError(f"bsr_matmul: blocks {A.blocksize} and {B.blocksize}, shapes {A.shape} and {B.shape}"
+                         + (" (A transposed)" if transpose_a else ""))
+    n_cols = B.shape[1] // m
+    b_ptr = B.indptr.astype(np.int64)
     a_data = np.ascontiguousarray(A.data, dtype=np.float64)
     b_data = np.ascontiguousarray(B.data, dtype=np.float64)
     # work per row: the blocks of B its blocks reach
     work = np.zeros(n + 1, dtype=np.int64)
-    if A.indices.size:
-        np.cumsum(np.add.reduceat(np.diff(b_ptr)[A.indices], a_ptr[:-1].clip(max=A.indices.size - 1))
+    if a_idx.size:
+        np.cumsum(np.add.reduceat(np.diff(b_ptr)[a_idx], a_ptr[:-1].clip(max=a_idx.size - 1))
                   * (np.diff(a_ptr) > 0), out=work[1:])
     threads = get_num_threads() if threads is None else threads
     bounds = chunk_bounds(work, threads if n >= PARALLEL_BLOCKS else 1)
     counts = np.zeros(n, dtype=np.int64)
-    _matmul_count(a_ptr, A.indices, b_ptr, B.indices, n_cols, bounds, counts)
+    _matmul_count(a_ptr, a_idx, b_ptr, B.indices, n_cols, bounds, counts)
     c_ptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(counts, out=c_ptr[1:])
     index = np.int32 if max(n_cols, c_ptr[-1]) < 2**31 else np.int64
     c_idx = np.empty(c_ptr[-1], dtype=index)
     c_data = np.empty((c_ptr[-1], b, m))
-    _matmul_fill(a_ptr, A.indices, a_data, b_ptr, B.indices, b_data, c_ptr, c_idx, c_data, n_cols, bounds)
-    C = sp.bsr_matrix((c_data, c_idx, c_ptr.astype(index)), shape=(A.shape[0], B.shape[1]))
+    _matmul_fill(a_ptr, a_idx, a_perm, a_data, b_ptr, B.indices, b_data, c_ptr, c_idx, c_data, n_cols, bounds,
+                 transpose_a)
+    C = sp.bsr_matrix((c_data, c_idx, c_ptr.astype(index)), shape=(n * b, B.shape[1]))
     C.has_sorted_indices = True
     return C
 
@@ -376,6 +425,26 @@ def cg_direction(p, z, beta):
         p[i] = z[i] + beta * p[i]
 
 
+@njit(parallel=True, cache=True, nogil=True)
+def _abs_row_sums(indptr, data, out):
+    b = data.shape[1]
+    for i in prange(indptr.size - 1):
+        for p in range(b):
+            s = 0.0
+            for k in range(indptr[i], indptr[i + 1]):
+                for q in range(data.shape[2]):
+                    s += abs(data[k, p, q])
+            out[b * i + p] = s
+
+
+def abs_row_sums(M) -> np.ndarray:
+    """``sum_j |m_ij|`` of each row of a BSR matrix, without an absolute-valued copy of its blocks."""
+    b = M.blocksize[0]
+    out = np.empty(M.shape[0])
+    _abs_row_sums(M.indptr.astype(np.int64), M.data.reshape(-1, b, M.blocksize[1]), out)
+    return out
+
+
 def chunk_bounds(indptr: np.ndarray, chunks: int) -> np.ndarray:
     """Block-row bounds of ``chunks`` contiguous chunks with about equal nonzero blocks, shape (chunks + 1,)."""
     n = indptr.size - 1
@@ -393,16 +462,19 @@ def block_diagonal_inverse(M: "BlockMatrix", dtype=np.float32) -> np.ndarray:
     skips rows with a zero diagonal.
     """
     n, b = M.block_rows, M.data.shape[1]
-    rows = np.repeat(np.arange(n), np.diff(M.indptr))
-    diag = np.zeros((n, b, b))
-    on = M.indices == rows
-    diag[rows[on]] = M.data[on]
-    inv = np.zeros_like(diag)
-    good = np.zeros(n, dtype=bool)
-    _inverses(diag, inv, good)  # numpy's batched inv and det: 1.2 s at 1e6 blocks
-    if not good.all():
-        inv[~good] = np.linalg.pinv(diag[~good], rcond=1e-7)
-    return inv.astype(dtype)
+    inv = np.empty((n, b, b), dtype=dtype)
+    good = np.empty(n, dtype=bool)
+    _inverses(M.indptr, M.indices, M.data, inv, good)  # straight from the blocks: no (n, b, b) copies
+    if not good.all():  # pseudo-inverses of the few singular ones (numpy's batched inv: 1.2 s at 1e6 blocks)
+        bad = np.flatnonzero(~good)
+        counts = np.diff(M.indptr)[bad]
+        owner = np.repeat(np.arange(bad.size), counts)  # the bad rows' blocks, row by row
+        blocks = np.repeat(M.indptr[bad] - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
+        on = M.indices[blocks] == bad[owner]
+        diag = np.zeros((bad.size, b, b))
+        diag[owner[on]] = M.data[blocks[on]]
+        inv[bad] = np.linalg.pinv(diag, rcond=1e-7)
+    return inv
 
 
 class BlockMatrix:

@@ -404,8 +404,9 @@ def _solve(packing, contacts, springs, supports, load_cases, side_tolerance, sol
     # an unsupported cluster has contacts of its own: leave them out with it
     keep_c = ~drop[contacts.i] if drop.any() else slice(None)
     sub_contacts = contacts.subset(keep_c).renumber(new_index) if drop.any() else contacts
-    Kc = spring_stiffness(contacts, springs)  # = contact_stiffness(contacts, springs), bit for bit
-    K, pattern = assemble_stiffness(sub, sub_contacts, springs, stiffness=Kc[keep_c], spring_form=True)
+    # K^c made chunk by chunk inside the assembly: the (C, b, b) array for the contact forces is made
+    # after the solve (0.22 GB less while the solver's hierarchy lives, at 2D 1e6)
+    K, pattern = assemble_stiffness(sub, sub_contacts, springs)
     timings["assembly"] = time.perf_counter() - t0
 
     stage("constraints")
@@ -422,6 +423,7 @@ def _solve(packing, contacts, springs, supports, load_cases, side_tolerance, sol
     stage("solve")  # the solver's setup (factor, hierarchy) is part of the first solve
     prepared = PreparedSolver(K, solver, d, near_null, rtol)
     results = []
+    Kc = None
     for k, f in enumerate(fs):
         # f - K u_c on the free DOFs, diag * u_c on the prescribed ones: only f changes
         rhs = rhs0 + np.where(cm, 0.0, f[kept_dofs] - f0)
@@ -431,6 +433,8 @@ def _solve(packing, contacts, springs, supports, load_cases, side_tolerance, sol
         if k == len(fs) - 1:
             del prepared, K  # the hierarchy or factor goes before the last post stage (peak memory)
         stage("post")
+        if Kc is None:
+            Kc = spring_stiffness(contacts, springs)  # = contact_stiffness(contacts, springs), bit for bit
         scale = float(np.linalg.norm(rhs[~cm])) or 1.0
         results.append(_post_case(x, info, scale, f, dict(timings), packing, contacts, springs, Kc, drop, constrained,
                                   u_c, kept_dofs, rtol, t_start))

@@ -265,7 +265,7 @@ class SAPreconditioner:
             coarse_dofs = 25000 if b <= 3 else 1500
         A = K
         B = np.asarray(near_null, dtype=np.float64)
-        from .block_sparse import bsr_matmul, get_num_threads
+        from .block_sparse import abs_row_sums, bsr_matmul, get_num_threads
 
         self.dtype = np.dtype(dtype)
         self._threads = get_num_threads()  # here, on the calling thread: it starts numba's (see BlockMatrix)
@@ -280,9 +280,7 @@ class SAPreconditioner:
                 if T.shape[1] >= A.shape[0]:  # no coarsening
                     break
                 # P = (I - omega D^-1 A) T with D the Gershgorin row weights
-                absA = sp.bsr_matrix((np.abs(A.data), A.indices, A.indptr), shape=A.shape, copy=False)
-                rowsum = absA @ np.ones(A.shape[0])
-                del absA
+                rowsum = abs_row_sums(A)  # no |A| copy of the blocks (0.5 GB at 2D 1e6)
                 w = np.divide(omega, rowsum, out=np.zeros_like(rowsum), where=rowsum > 0)
                 AT = bsr_matmul(A, T, self._threads)
                 nb = np.diff(AT.indptr)
@@ -291,10 +289,10 @@ class SAPreconditioner:
                 del AT, T
                 P.sort_indices()  # sorted operands: the products below run 1.5x faster (measured)
                 AP = bsr_matmul(A, P, self._threads)
-                Ac = bsr_matmul(P.T.tobsr(blocksize=(P.blocksize[1], P.blocksize[0])), AP, self._threads)
+                Ac = bsr_matmul(P, AP, self._threads, transpose_a=True)  # P^T A P, no P^T formed
                 del AP
-                Ac.sort_indices()
-                pending.append((pool.submit(self._smoothed, A), pool.submit(self._blocks, P)))
+                P_cycle = pool.submit(self._blocks, P)
+                pending.append((pool.submit(self._smoothed, A), P_cycle))
                 A, B = Ac, B_next
                 self.sizes.append(A.shape[0])
                 self.nnz.append(A.nnz)

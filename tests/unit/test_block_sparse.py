@@ -252,3 +252,42 @@ def test_pcg_is_the_textbook_iteration():
     np.testing.assert_allclose(x, xr, rtol=1e-9, atol=1e-12 * np.abs(xr).max())
     np.testing.assert_allclose(S @ x, f, atol=1e-9 * np.abs(f).max())
     assert np.array_equal(pcg(S, f, jacobi, 1e-10)[0], x)  # the same bits again
+
+
+@pytest.mark.parametrize("b, c", [(3, 3), (6, 6), (2, 3)])
+def test_abs_row_sums(b, c):
+    from grainpolar.block_sparse import abs_row_sums
+
+    A = _bsr(13, 7, b, c, np.random.default_rng(b * c))
+    np.testing.assert_allclose(abs_row_sums(A), np.abs(A.toarray()).sum(axis=1), rtol=1e-14)
+
+
+@pytest.mark.parametrize("b, r, m", [(3, 3, 3), (6, 6, 6), (3, 2, 3), (6, 3, 2)])
+def test_transposed_block_product_equals_scipys(b, r, m, monkeypatch):
+    """A.T @ B without forming A.T (the AMG setup's P^T (A P)), with empty rows and columns."""
+    from grainpolar import block_sparse
+    from grainpolar.block_sparse import bsr_matmul
+
+    rng = np.random.default_rng(b * r * m)
+    A = _bsr(19, 11, r, b, rng).tolil()  # blocks (r, b): A.T has blocks (b, r)
+    A[:, b * 3:b * 5] = 0.0  # empty rows of A.T
+    A = sp.bsr_matrix(A.tocsr(), blocksize=(r, b))
+    A.eliminate_zeros()
+    B = _bsr(19, 8, r, m, rng)
+    for chunks in (1, 3):
+        monkeypatch.setattr(block_sparse, "PARALLEL_BLOCKS", 1)
+        C = bsr_matmul(A, B, threads=chunks, transpose_a=True)
+        assert C.blocksize == (b, m) and C.shape == (A.shape[1], B.shape[1])
+        np.testing.assert_allclose(C.toarray(), (A.T @ B).toarray(), rtol=0, atol=1e-14)
+        assert all(np.all(np.diff(C.indices[C.indptr[i]:C.indptr[i + 1]]) > 0) for i in range(C.shape[0] // b))
+
+
+def test_a_rank_deficient_diagonal_block_gets_its_pseudo_inverse():
+    rng = np.random.default_rng(8)
+    S = _bsr(5, 5, 3, 3, rng, square=True).toarray()
+    v = np.array([1.0, 2.0, -1.0])
+    S[6:9, 6:9] = np.outer(v, v)  # block row 2: a rank-one diagonal block, its off-diagonal blocks kept
+    M = BlockMatrix(sp.bsr_matrix(S, blocksize=(3, 3)))
+    inv = block_diagonal_inverse(M, np.float64)
+    np.testing.assert_allclose(inv[2], np.linalg.pinv(np.outer(v, v)), rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(inv[0], np.linalg.inv(S[0:3, 0:3]), rtol=1e-12)
