@@ -282,25 +282,15 @@ def _matmul_fill(a_ptr, a_idx, a_perm, a_data, b_ptr, b_idx, b_data, c_ptr, c_id
     for t in prange(bounds.size - 1):
         slot = np.full(n_cols, -1, dtype=np.int64)
         lo, hi = bounds[t], bounds[t + 1]
-        if trans:
-            if b == 3 and r == 3 and m == 3:
-                _matmul_rows(a_ptr, a_idx, a_perm, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi,
-                             3, 3, 3, True)
-            elif b == 6 and r == 6 and m == 6:
-                _matmul_rows(a_ptr, a_idx, a_perm, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi,
-                             6, 6, 6, True)
-            else:
-                _matmul_rows(a_ptr, a_idx, a_perm, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi,
-                             b, r, m, True)
-        elif b == 3 and r == 3 and m == 3:
+        if b == 3 and r == 3 and m == 3:
             _matmul_rows(a_ptr, a_idx, a_perm, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi,
-                         3, 3, 3, False)
+                         3, 3, 3, trans)
         elif b == 6 and r == 6 and m == 6:
             _matmul_rows(a_ptr, a_idx, a_perm, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi,
-                         6, 6, 6, False)
+                         6, 6, 6, trans)
         else:
             _matmul_rows(a_ptr, a_idx, a_perm, a_data, b_ptr, b_idx, b_data, c_ptr, c_idx, c_data, slot, lo, hi,
-                         b, r, m, False)
+                         b, r, m, trans)
 
 
 def bsr_matmul(A, B, threads: int | None = None, transpose_a: bool = False):
