@@ -63,14 +63,27 @@ def _mesh(P, spec: str):
     return structured_mesh(P.extent, (ne, ne), ORDERS[name]), f"{ne}x{ne} {name}"
 
 
+def warm_kernels() -> float:
+    """Load numba and the compiled AMG kernels once (seconds): a process pays it at its first AMG solve.
+
+    Timed apart, so that neither method's figure carries it (MFEM runs first here and used to).
+    """
+    t0 = time.perf_counter()
+    Pw = packing(2, 30_000)  # above the direct-solver limit: the AMG path with a coarse level
+    sup, ld = strip_problem(Pw)
+    solve_dem(Pw, detect_contacts(Pw, 0.01), springs(2), sup, ld, rtol=RTOL, solver="amg")
+    return time.perf_counter() - t0
+
+
 def case(n: int, meshes: list[str], post_for_all: bool = False) -> dict:
+    kernels_s = warm_kernels()
     P = packing(2, n)
     t0 = time.perf_counter()
     C = detect_contacts(P, 0.01)
     t_contacts = time.perf_counter() - t0
     S = springs(2)
     sup, ld, ref = _problem(P)
-    out = {"n_particles": P.n, "n_contacts": C.n, "contacts_s": t_contacts, "mfem": []}
+    out = {"n_particles": P.n, "n_contacts": C.n, "contacts_s": t_contacts, "warm_up_s": kernels_s, "mfem": []}
     for k, spec in enumerate(meshes):
         mesh, label = _mesh(P, spec)
         t0 = time.perf_counter()

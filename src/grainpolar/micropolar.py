@@ -198,10 +198,13 @@ def tensor_factors(packing: Packing, contacts: Contacts, springs: Springs) -> np
     """
     if packing.dim != 2:
         raise ValueError("tensor_factors is the 2D closed form")
+    from ._tensor_kernels import factor_sums  # one compiled pass (1e6 disks: 0.65 s by chunked bincount)
+
     S = np.zeros((packing.n, 18))
-    # from i the neighbour is j (r^c = arm_j), from j it is i (r^c = arm_i)
-    add_by_key(S, contacts.i, _factor_values(contacts, springs, contacts.arm_j))
-    add_by_key(S, contacts.j, _factor_values(contacts, springs, contacts.arm_i))
+    v = springs.values(contacts.n, 2, broadcast=False)  # scalars stay scalars: nothing to gather
+    kn, ks, gt = (np.atleast_1d(np.asarray(v[k], dtype=np.float64)) for k in ("kn", "ks", "gt"))
+    c = contacts
+    factor_sums(c.i, c.j, c.normal, c.branch, c.arm_i, c.arm_j, kn, ks, gt, S)
     return S.reshape(-1, 6, 3)
 
 
