@@ -1,4 +1,8 @@
-"""Compiled kernels on block sparse rows (BSR): products, residuals and block Gauss-Seidel, on every core.
+"""Compiled kernels of the AMG solver on block sparse rows (BSR), on every core.
+
+Products, residuals and block Gauss-Seidel of the cycle, the setup's
+Galerkin products (:func:`bsr_matmul`) and row sums, the diagonal-block
+inverses, and CG's fused vector updates.
 
 The AMG cycle of :class:`grainpolar.solvers.SAPreconditioner` and the CG
 around it spend their time in a few sparse passes over the stiffness
@@ -20,9 +24,9 @@ one per thread:
   pre-smoothing and backward post-smoothing stays symmetric.
 
 Measured at 2D 1e6 disks (3e6 unknowns, 7e6 3x3 blocks; two cores):
-one fine-level sweep 0.015 s against pyamg's scalar 0.058 s; the residual
-0.012 s against scipy's CSR 0.040 s; the float64 product of CG 0.021 s
-against scipy's BSR 0.050 s.
+one fine-level sweep 0.017 s against pyamg's scalar 0.058 s; the residual
+0.014 s against scipy's CSR 0.040 s; the float64 product of CG 0.022 s
+against scipy's BSR 0.050 s; the AMG setup 2.5 s against 3.7 s.
 
 Kernels are compiled on first use and cached on disk (``cache=True``: a later process loads them in
 about 0.3 s; compiling takes about 15 s, once).
