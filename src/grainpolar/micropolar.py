@@ -208,46 +208,6 @@ def tensor_factors(packing: Packing, contacts: Contacts, springs: Springs) -> np
     return S.reshape(-1, 6, 3)
 
 
-def _factor_values(contacts: Contacts, springs: Springs, arm: np.ndarray):
-    """``values(rows)`` of :func:`tensor_factors` seen from the particle whose neighbour has contact vectors ``arm``."""
-    v = springs.values(contacts.n, 2, broadcast=False)  # scalars stay scalars: nothing to gather
-    per_contact = {k: x for k, x in v.items() if np.ndim(x)}
-
-    def values(c):
-        kn, ks, gt = (per_contact[k][c] if k in per_contact else v[k] for k in ("kn", "ks", "gt"))
-        nrm, br, rc = contacts.normal[c], contacts.branch[c], arm[c]
-        n1, n2 = nrm[:, 0], nrm[:, 1]
-        # k = kn nn + ks ss with s = (-n2, n1): the same for n and -n
-        n11, n12, n22 = n1 * n1, n1 * n2, n2 * n2
-        k11 = kn * n11 + ks * n22
-        k12 = (kn - ks) * n12
-        k22 = kn * n22 + ks * n11
-        r1, r2 = rc[:, 0], rc[:, 1]
-        qa = k12 * r1 - k11 * r2
-        qb = k22 * r1 - k12 * r2
-        q22 = r1 * qb - r2 * qa + gt
-        l1, l2 = br[:, 0], br[:, 1]
-        ll = (l1 * l1, l1 * l2, l2 * l2)
-        for w in (k11, k12, k22, qa, qb, q22):  # column q * 3 + l
-            for x in ll:
-                yield w * x
-
-    return values
-
-
-_TOTAL_CHUNK = 1 << 18  # contacts per chunk of the totals: temporaries that stay in cache
-
-
-def _factor_totals(contacts: Contacts, springs: Springs) -> np.ndarray:
-    """``tensor_factors(...).sum(axis=0)`` summed over the contacts directly, shape (6, 3): no per-particle rows."""
-    total = np.zeros(18)
-    for arm in (contacts.arm_j, contacts.arm_i):
-        values = _factor_values(contacts, springs, arm)
-        for s0 in range(0, contacts.n, _TOTAL_CHUNK):
-            total += [float(np.sum(w)) for w in values(slice(s0, s0 + _TOTAL_CHUNK))]
-    return total.reshape(6, 3)
-
-
 def factors_to_tensors(S: np.ndarray) -> np.ndarray:
     """Expand :func:`tensor_factors` into full (N, 6, 6) matrices in the project's component order."""
     N = S.shape[0]
@@ -291,8 +251,9 @@ def assembly_tensor(packing: Packing, contacts: Contacts, springs: Springs) -> n
     -------
     ndarray, shape (6, 6) in 2D or (18, 18) in 3D
     """
-    if packing.dim == 2:  # the factors summed over the contacts: no (N, 6, 6) tensors (1e6 disks: 1.9 -> 0.2 s)
-        return factors_to_tensors(_factor_totals(contacts, springs)[None])[0] / (2.0 * packing.volume)
+    if packing.dim == 2:  # the factors summed over the particles first: no (N, 6, 6) tensors (1e6 disks: 0.25 s)
+        S = tensor_factors(packing, contacts, springs).sum(axis=0, keepdims=True)
+        return factors_to_tensors(S)[0] / (2.0 * packing.volume)
     A = constitutive_tensors(packing, contacts, springs)
     return np.einsum("a,aij->ij", packing.particle_volumes, A) / packing.volume
 

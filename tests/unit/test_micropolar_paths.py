@@ -16,15 +16,14 @@ def test_2d_closed_form_equals_general_path_with_per_contact_springs():
     assert np.abs(fast - slow).max() <= 1e-13 * np.abs(slow).max()
 
 
-def test_2d_assembly_tensor_summed_over_contacts_equals_the_particle_average(monkeypatch):
-    """The assembly tensor, summed over the contacts in chunks, is (1/V) sum_a V^a A^a of the general path."""
+def test_2d_assembly_tensor_equals_the_particle_average():
+    """The assembly tensor from the summed factors is (1/V) sum_a V^a A^a of the general path."""
     from grainpolar import micropolar
 
     rng = np.random.default_rng(1)
     P = Packing(rng.uniform(0, 10, (400, 2)), rng.uniform(0.3, 0.6, 400), [0, 0, 10, 10])
     C = detect_contacts(P, 0.3)
     S = Springs(kn=rng.uniform(500, 1500, C.n), ks=400.0, gt=rng.uniform(10, 100, C.n))
-    monkeypatch.setattr(micropolar, "_TOTAL_CHUNK", 97)  # several chunks, the last one short
     A = micropolar.assembly_tensor(P, C, S)
     slow = np.einsum("a,aij->ij", P.particle_volumes, _constitutive_tensors_general(P, C, S)) / P.volume
     assert np.abs(A - slow).max() <= 1e-13 * np.abs(slow).max()
