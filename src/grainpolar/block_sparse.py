@@ -350,8 +350,7 @@ def bsr_matmul(A, B, threads: int | None = None, transpose_a: bool = False):
     if a_idx.size:
         np.cumsum(np.add.reduceat(np.diff(b_ptr)[a_idx], a_ptr[:-1].clip(max=a_idx.size - 1))
                   * (np.diff(a_ptr) > 0), out=work[1:])
-    threads = get_num_threads() if threads is None else threads
-    bounds = chunk_bounds(work, threads if n >= PARALLEL_BLOCKS else 1)
+    bounds = chunk_bounds(work, _chunk_count(n, threads))
     counts = np.zeros(n, dtype=np.int64)
     _matmul_count(a_ptr, a_idx, b_ptr, B.indices, n_cols, bounds, counts)
     c_ptr = np.zeros(n + 1, dtype=np.int64)
@@ -439,6 +438,13 @@ def abs_row_sums(M) -> np.ndarray:
     return out
 
 
+def _chunk_count(block_rows: int, threads: int | None) -> int:
+    """One chunk per thread from :data:`PARALLEL_BLOCKS` block rows on, else one."""
+    if block_rows < PARALLEL_BLOCKS:
+        return 1
+    return get_num_threads() if threads is None else threads
+
+
 def chunk_bounds(indptr: np.ndarray, chunks: int) -> np.ndarray:
     """Block-row bounds of ``chunks`` contiguous chunks with about equal nonzero blocks, shape (chunks + 1,)."""
     n = indptr.size - 1
@@ -504,9 +510,7 @@ class BlockMatrix:
         data = M.data.reshape(-1, b, c)
         self.data = np.ascontiguousarray(data if dtype is None else data.astype(dtype, copy=False))
         self.dtype = self.data.dtype
-        if chunks is None:
-            chunks = 1 if self.block_rows < PARALLEL_BLOCKS else get_num_threads() if threads is None else threads
-        self.bounds = chunk_bounds(self.indptr, chunks)
+        self.bounds = chunk_bounds(self.indptr, _chunk_count(self.block_rows, threads) if chunks is None else chunks)
 
     @property
     def chunks(self) -> int:
