@@ -595,14 +595,38 @@ def apply_dirichlet(K: sp.bsr_matrix, pattern: BlockPattern, f: np.ndarray, cons
     cm = constrained.reshape(-1, ndof)
     if not cm.any():
         return rhs
-    cols = K.indices
-    diag_vals = K.data[pattern.diagonal].diagonal(axis1=1, axis2=2).copy()
-    if np.any(diag_vals[cm] <= 0):
+    t_rows = np.flatnonzero(cm.any(axis=1))
+    slots = pattern.diagonal[t_rows]
+    dd = K.data[slots]  # the diagonal blocks of the touched rows only
+    p, k = np.nonzero(cm[t_rows])  # in the order of the flat mask ``constrained``
+    diag_vals = dd[p, k, k]
+    if np.any(diag_vals <= 0):
         raise SingularSystemError("a supported DOF has no stiffness")
+    if cm.shape[0] >= _COMPILED_ROWS:
+        from .block_sparse import zero_prescribed
+
+        zero_prescribed(K, cm)
+    else:
+        _zero_prescribed(K, cm)
+    dd = K.data[slots]
+    dd[p, k, k] = diag_vals
+    K.data[slots] = dd
+    rhs[constrained] = diag_vals * uc[constrained]
+    return rhs
+
+
+#: Block rows from which :func:`apply_dirichlet` zeroes with the compiled kernel
+#: (:func:`grainpolar.block_sparse.zero_prescribed`, one pass on every core: 2D 1e6
+#: disks 0.23 -> 0.05 s); below, numpy, and a small case does not load numba (0.5 s).
+_COMPILED_ROWS = 20000
+
+
+def _zero_prescribed(K: sp.bsr_matrix, cm: np.ndarray) -> None:
+    """Zero the rows and columns of the prescribed unknowns ``cm`` (n, b) in place, with numpy."""
     touched = cm.any(axis=1)
     # the blocks in touched rows (contiguous ranges) or touched columns, without a
     # row index for every stored block (np.repeat over all blocks: 0.3 s at 1e6 disks)
-    ptr = K.indptr
+    ptr, cols = K.indptr, K.indices
     t_rows = np.flatnonzero(touched)
     lengths = ptr[t_rows + 1] - ptr[t_rows]
     starts = np.repeat(ptr[t_rows] - np.cumsum(lengths) + lengths, lengths)
@@ -613,9 +637,3 @@ def apply_dirichlet(K: sp.bsr_matrix, pattern: BlockPattern, f: np.ndarray, cons
     blk[cm[rows_hit]] = 0.0  # rows
     blk.transpose(0, 2, 1)[cm[cols[hit]]] = 0.0  # columns
     K.data[hit] = blk
-    dd = K.data[pattern.diagonal]
-    p, k = np.nonzero(cm)
-    dd[p, k, k] = diag_vals[p, k]
-    K.data[pattern.diagonal] = dd
-    rhs[constrained] = diag_vals.ravel()[constrained] * uc[constrained]
-    return rhs

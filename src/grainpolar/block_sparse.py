@@ -38,7 +38,7 @@ import numpy as np
 from numba import get_num_threads, njit, prange  # imported only where the kernels are used (0.2 s)
 
 __all__ = ["BlockMatrix", "abs_row_sums", "block_diagonal_inverse", "bsr_matmul", "chunk_bounds", "cg_step", "cg_dots",
-           "cg_direction", "PARALLEL_BLOCKS"]
+           "cg_direction", "smooth_prolongator", "zero_prescribed", "PARALLEL_BLOCKS"]
 
 #: Block rows below which a matrix is one chunk (a thread's start-up costs more than its share).
 PARALLEL_BLOCKS = 20000
@@ -363,6 +363,85 @@ def bsr_matmul(A, B, threads: int | None = None, transpose_a: bool = False):
     C = sp.bsr_matrix((c_data, c_idx, c_ptr.astype(index)), shape=(n * b, B.shape[1]))
     C.has_sorted_indices = True
     return C
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def _smooth_prolongator(indptr, indices, data, w, t_ptr, t_idx, t_data, found):
+    b, m = data.shape[1], data.shape[2]
+    for i in prange(indptr.size - 1):
+        lo, hi = indptr[i], indptr[i + 1]
+        for k in range(lo, hi):
+            for p in range(b):
+                wp = w[b * i + p]
+                for q in range(m):
+                    data[k, p, q] = -(wp * data[k, p, q])
+        ok = True
+        for kt in range(t_ptr[i], t_ptr[i + 1]):  # T's blocks of this row, in the sorted row by bisection
+            c = t_idx[kt]
+            a, z = lo, hi
+            while a < z:
+                mid = (a + z) // 2
+                if indices[mid] < c:
+                    a = mid + 1
+                else:
+                    z = mid
+            if a < hi and indices[a] == c:
+                for p in range(b):
+                    for q in range(m):
+                        data[a, p, q] += t_data[kt, p, q]
+            else:
+                ok = False
+        found[i] = ok
+
+
+def smooth_prolongator(AT, w: np.ndarray, T) -> bool:
+    """``P = T - diag(w) (A T)`` in place of ``A T`` (sorted rows, from :func:`bsr_matmul`).
+
+    The same numbers as scipy's ``T - AT`` after scaling the rows of ``AT``
+    by ``w`` (``t - w x`` and ``-(w x) + t`` round alike), without the
+    difference's new matrix and its row-weight copy (2D 1e6 disks: 0.19 GB
+    and 0.06 GB).  Returns False, with ``AT`` scaled but incomplete, when a
+    block of ``T`` lies outside ``AT``'s pattern (a node not coupled to
+    itself): then form the difference otherwise.
+    """
+    found = np.empty(AT.shape[0] // AT.blocksize[0], dtype=np.bool_)
+    _smooth_prolongator(AT.indptr.astype(np.int64), AT.indices, AT.data, np.asarray(w, dtype=np.float64),
+                        T.indptr.astype(np.int64), T.indices, np.ascontiguousarray(T.data, dtype=np.float64), found)
+    return bool(found.all())
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def _zero_prescribed(indptr, indices, data, cm, touched):
+    b, c = data.shape[1], data.shape[2]
+    for i in prange(indptr.size - 1):
+        ti = touched[i]
+        for k in range(indptr[i], indptr[i + 1]):
+            if ti:
+                for p in range(b):
+                    if cm[i, p]:
+                        for q in range(c):
+                            data[k, p, q] = 0.0
+            j = indices[k]
+            if touched[j]:
+                for q in range(c):
+                    if cm[j, q]:
+                        for p in range(b):
+                            data[k, p, q] = 0.0
+
+
+def zero_prescribed(K, prescribed: np.ndarray) -> None:
+    """Zero the rows and columns of the prescribed unknowns of a square BSR matrix, in place (diagonal too).
+
+    One pass over the blocks on every core, without a copy of the touched
+    blocks or a row index per block (2D 1e6 disks: 0.02 s against 0.3 s).
+
+    Parameters
+    ----------
+    K : scipy.sparse.bsr_matrix, blocks (b, b)
+    prescribed : ndarray of bool, shape (n, b)
+    """
+    cm = np.ascontiguousarray(prescribed, dtype=np.bool_)
+    _zero_prescribed(K.indptr.astype(np.int64), K.indices, K.data, cm, cm.any(axis=1))
 
 
 # The sums of CG's updates in fixed chunks, added in order: the same bits in every run (numba's prange

@@ -265,7 +265,7 @@ class SAPreconditioner:
             coarse_dofs = 25000 if b <= 3 else 1500
         A = K
         B = np.asarray(near_null, dtype=np.float64)
-        from .block_sparse import abs_row_sums, bsr_matmul, get_num_threads
+        from .block_sparse import abs_row_sums, bsr_matmul, get_num_threads, smooth_prolongator
 
         self.dtype = np.dtype(dtype)
         self._threads = get_num_threads()  # here, on the calling thread: it starts numba's (see BlockMatrix)
@@ -282,12 +282,14 @@ class SAPreconditioner:
                 # P = (I - omega D^-1 A) T with D the Gershgorin row weights
                 rowsum = abs_row_sums(A)  # no |A| copy of the blocks (0.5 GB at 2D 1e6)
                 w = np.divide(omega, rowsum, out=np.zeros_like(rowsum), where=rowsum > 0)
-                AT = bsr_matmul(A, T, self._threads)
-                nb = np.diff(AT.indptr)
-                AT.data *= np.repeat(w.reshape(-1, A.blocksize[0]), nb, axis=0)[:, :, None]
-                P = T - AT
-                del AT, T
-                P.sort_indices()  # sorted operands: the products below run 1.5x faster (measured)
+                P = bsr_matmul(A, T, self._threads)  # sorted rows: the products below run 1.5x faster (measured)
+                if not smooth_prolongator(P, w, T):  # in place; a node without its diagonal block: the general way
+                    AT = bsr_matmul(A, T, self._threads)
+                    AT.data *= np.repeat(w.reshape(-1, A.blocksize[0]), np.diff(AT.indptr), axis=0)[:, :, None]
+                    P = T - AT
+                    del AT
+                    P.sort_indices()
+                del T
                 AP = bsr_matmul(A, P, self._threads)
                 Ac = bsr_matmul(P, AP, self._threads, transpose_a=True)  # P^T A P, no P^T formed
                 del AP

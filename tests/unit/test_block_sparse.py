@@ -291,3 +291,50 @@ def test_a_rank_deficient_diagonal_block_gets_its_pseudo_inverse():
     inv = block_diagonal_inverse(M, np.float64)
     np.testing.assert_allclose(inv[2], np.linalg.pinv(np.outer(v, v)), rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(inv[0], np.linalg.inv(S[0:3, 0:3]), rtol=1e-12)
+
+
+@pytest.mark.parametrize("b", [2, 3, 6])
+def test_prolongator_smoothed_in_place_equals_scipys_difference(b):
+    """P = T - diag(w) A T written into A T's blocks: the numbers of scipy's ``T - AT``, to the bit."""
+    from grainpolar.block_sparse import bsr_matmul, smooth_prolongator
+
+    rng = np.random.default_rng(b)
+    A = _bsr(23, 23, b, b, rng, square=True)
+    agg = rng.integers(0, 7, 23)
+    agg[[4, 11]] = -1  # two nodes in no aggregate: empty rows of T
+    rows = np.flatnonzero(agg >= 0)
+    T = sp.bsr_matrix((rng.uniform(-1, 1, (rows.size, b, b)), agg[rows], np.r_[0, np.cumsum(agg >= 0)]),
+                      shape=(23 * b, 7 * b))
+    w = rng.uniform(0.1, 2.0, 23 * b)
+    AT = bsr_matmul(A, T)
+    ref = AT.copy()
+    ref.data *= np.repeat(w.reshape(-1, b), np.diff(ref.indptr), axis=0)[:, :, None]
+    ref = (T - ref).toarray()
+    assert smooth_prolongator(AT, w, T)
+    assert np.array_equal(AT.toarray(), ref)
+
+
+def test_prolongator_with_a_block_outside_the_pattern_says_so():
+    from grainpolar.block_sparse import smooth_prolongator
+
+    A = sp.bsr_matrix(np.kron(np.array([[0.0, 1.0], [1.0, 0.0]]), np.ones((2, 2))), blocksize=(2, 2))  # no diagonal
+    T = sp.bsr_matrix(np.kron(np.eye(2), np.ones((2, 2))), blocksize=(2, 2))
+    AT = sp.bsr_matrix(A.toarray() @ T.toarray(), blocksize=(2, 2))
+    AT.sort_indices()
+    assert not smooth_prolongator(AT, np.ones(4), T)
+
+
+@pytest.mark.parametrize("b", [2, 3, 6])
+def test_prescribed_rows_and_columns_zeroed_as_dense(b):
+    from grainpolar.block_sparse import zero_prescribed
+
+    rng = np.random.default_rng(7 + b)
+    K = _bsr(31, 31, b, b, rng, square=True)
+    cm = rng.random((31, b)) < 0.15
+    cm[5] = True  # a whole particle
+    ref = K.toarray()
+    flat = cm.ravel()
+    ref[flat, :] = 0.0
+    ref[:, flat] = 0.0
+    zero_prescribed(K, cm)
+    assert np.array_equal(K.toarray(), ref)

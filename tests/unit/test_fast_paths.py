@@ -152,3 +152,29 @@ def test_solve_auto_logs_choice(caplog):
         x, info = solve(K, f, dim=2, near_null=rigid_body_modes(p.centres), rtol=1e-10)
     assert info.method == "amg" and info.reason in caplog.text
     assert np.linalg.norm(K @ x - f) <= 1e-9 * np.linalg.norm(f)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("compiled", [False, True])
+def test_prescribed_dofs_solve_the_reduced_system(dim, compiled, monkeypatch):
+    """apply_dirichlet (numpy and compiled zeroing): the modified system's solution is the reduced system's."""
+    from grainpolar import assembly
+
+    monkeypatch.setattr(assembly, "_COMPILED_ROWS", 0 if compiled else 10**9)
+    p = _lattice(dim, 7 if dim == 2 else 4)
+    c = detect_contacts(p, 0.01)
+    K, pat = assemble_stiffness(p, c, Springs(kn=1e3, ks=400.0, gt=25.0))
+    rng = np.random.default_rng(dim)
+    n = K.shape[0]
+    cm = rng.random(n) < 0.2
+    cm[: K.blocksize[0]] = True  # a whole particle
+    values = np.where(cm, rng.uniform(-1, 1, n), 0.0)
+    f = rng.standard_normal(n)
+    dense = K.toarray()
+    rhs = assembly.apply_dirichlet(K, pat, f, cm, values)
+    x = np.linalg.solve(K.toarray(), rhs)
+    free = ~cm
+    ref = np.linalg.solve(dense[np.ix_(free, free)], f[free] - dense[np.ix_(free, cm)] @ values[cm])
+    np.testing.assert_allclose(x[cm], values[cm], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(x[free], ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
+    assert np.array_equal(K.toarray(), K.toarray().T)
