@@ -8,7 +8,13 @@ of its ``summary.json``; ``--report`` runs add the default command (with the
 report) at the sizes given.  The growth exponent is the slope of log(time)
 against log(N) between sizes; the memory-bandwidth bound of CG is the CG
 iterations times the matrix's bytes over the machine's streaming bandwidth
-(measured here by numpy copies).
+(measured here by numpy copies, one core), for the solve and for CG alone
+(the solve less the solver's setup).  Side by side in the same run
+(``--compare``): at 2D 1e5 the scipy SuperLU code a user would write on the
+same problem (``run.py``'s baseline: COO -> CSR, free-DOF slicing, ``spsolve``;
+its time leaves out reading and contact detection), at 2D 1e6 PARDISO and
+pyamg (smoothed aggregation + CG, the same rigid-body modes and rtol) on the
+same matrix, each with its setup and one solve.
 
 Usage::
 
@@ -123,12 +129,57 @@ def run_size(dim: int, n: int, repeats: int, report_repeats: int, tmp: Path) -> 
     return row
 
 
+def superlu_script(dim: int, n: int) -> dict:
+    """The scipy SuperLU code a user would write on the same problem (``run.py``'s baseline), in its own process."""
+    out = subprocess.run([sys.executable, str(HERE / "run.py"), "--baseline", json.dumps({"dim": dim, "n": n})],
+                         capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+_OTHER_SOLVERS = """
+import json, sys, time
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+from solver_crossover import _system
+from grainpolar import solvers
+K, B, f = _system(int(sys.argv[2]), int(sys.argv[3]))
+rows = {"dofs": K.shape[0]}
+def timed(name, make):
+    t = time.perf_counter(); x, its = make()(f); s = time.perf_counter() - t
+    rows[name] = {"seconds": s, "iterations": its, "relres": float(np.linalg.norm(K @ x - f) / np.linalg.norm(f))}
+    print(json.dumps({name: rows[name]}), file=sys.stderr, flush=True)
+timed("grainpolar_amg", lambda: solvers._SOLVERS["amg"](K, B, 1e-8))
+def pyamg_cg():
+    import pyamg
+    ml = pyamg.smoothed_aggregation_solver(K.tobsr(), B=B)  # its defaults, as a user would call it
+    def apply(rhs):
+        res = []
+        x = ml.solve(rhs, tol=1e-8, accel="cg", residuals=res)
+        return x, len(res) - 1
+    return apply
+timed("pyamg", pyamg_cg)
+if "pardiso" in solvers.available_solvers():
+    timed("pardiso", lambda: solvers._SOLVERS["pardiso"](K.tocsr(), B, 1e-8))
+print(json.dumps(rows))
+"""
+
+
+def other_solvers(dim: int, n: int) -> dict:
+    """PARDISO, pyamg (smoothed aggregation + CG) and the project's AMG on the same matrix, setup + one solve."""
+    out = subprocess.run([sys.executable, "-c", _OTHER_SOLVERS, str(HERE), str(dim), str(n)], capture_output=True,
+                         text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", nargs="+", default=DEFAULT_SIZES, help="DIM:N[:REPEATS]")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--repeats-million", type=int, default=3, help="runs of the sizes of 1e6 and more")
     ap.add_argument("--report", nargs="*", default=["2:1e5", "2:1e6"], help="sizes also run with the report")
+    ap.add_argument("--compare", nargs="*", default=["2:1e5", "2:1e6"],
+                    help="sizes compared with the other codes: the scipy SuperLU script below 1e6, "
+                         "PARDISO and pyamg on the same matrix from 1e6")
     ap.add_argument("--out", default=str(HERE / "results_whole_process.json"))
     args = ap.parse_args(argv)
     out = {"cpus": os.cpu_count(), "loadavg_start": os.getloadavg(), "bandwidth_gb_s": streaming_bandwidth() / 1e9,
@@ -144,6 +195,17 @@ def main(argv=None) -> int:
                 bound = row["iterations"] * matrix_bytes(dim, row["particles"], row["contacts"]) / (out["bandwidth_gb_s"] * 1e9)
                 row["cg_bandwidth_bound_s"] = bound
                 row["solve_over_bound"] = statistics.median(r["dem_timings"]["solve"] for r in row["runs"]) / bound
+                if all("solver_setup" in r["dem_timings"] for r in row["runs"]):  # CG alone, the setup left out
+                    row["cg_s"] = statistics.median(r["dem_timings"]["solve"] - r["dem_timings"]["solver_setup"]
+                                                    for r in row["runs"])
+                    row["cg_over_bound"] = row["cg_s"] / bound
+            if ":".join(parts[:2]) in args.compare:
+                if n < 1_000_000:
+                    base = superlu_script(dim, n)
+                    row["superlu_script"] = base
+                    row["wall_over_superlu_script"] = row["wall_s"] / base["scipy_total_s"]
+                else:
+                    row["other_solvers"] = other_solvers(dim, n)
             out["sizes"].append(row)
             print(json.dumps({k: v for k, v in row.items() if k != "runs"}), file=sys.stderr)
     for dim in (2, 3):  # growth of the wall time with N between consecutive sizes

@@ -67,6 +67,9 @@ class DemResult:
     seconds : float
     solve_info : SolveInfo
     timings : dict
+        Seconds per stage: ``boundary``, ``assembly``, ``constraints``,
+        ``solve`` (with the solver's setup in the first case), ``solver_setup``
+        (that setup alone, first case only), ``post``.
     settlement : grainpolar.case.Settlement or None
         Set by :func:`grainpolar.case.run_case` (the case's settlement rule).
     """
@@ -451,6 +454,8 @@ def _post_case(x, info, scale, f, timings, packing, contacts, springs, Kc, drop,
     nd = constrained.size
     ndof = dofs_per_particle(packing.dim)
     timings["solve"] = info.seconds
+    if "setup_seconds" in info.extra:  # the part of "solve" spent on the factor or the hierarchy
+        timings["solver_setup"] = info.extra["setup_seconds"]
     if not np.all(np.isfinite(x)):
         msg = f"the {info.method} solve returned NaN or infinite movements: the system is singular or a mechanism"
         raise SingularSystemError(msg)

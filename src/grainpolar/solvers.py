@@ -619,7 +619,7 @@ class PreparedSolver:
         t0 = time.perf_counter()
         f = np.asarray(f, dtype=float)
         x, its = self._apply(f)
-        extra = {}
+        extra = {}  # relative_residual (auto AMG), setup_seconds (first solve: included in seconds)
         if self.auto and self.method == "amg":
             nf = float(np.linalg.norm(f)) or 1.0
             relres = float(np.linalg.norm(f - self.K @ x)) / nf
@@ -633,6 +633,8 @@ class PreparedSolver:
                 self._apply = _SOLVERS[alt](self.K, self.near_null, self.rtol)
                 x, its = self._apply(f)
         seconds = time.perf_counter() - t0 + (self.setup_seconds if self._first else 0.0)
+        if self._first:
+            extra["setup_seconds"] = self.setup_seconds
         self._first = False
         return x, SolveInfo(method=self.method, reason=self.reason, seconds=seconds, iterations=its, extra=extra)
 
