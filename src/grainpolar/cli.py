@@ -577,7 +577,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     r = sub.add_parser("run", parents=[common], help="solve a case file and write its results")
-    r.add_argument("case", metavar="CASE.toml")
+    r.add_argument("case", metavar="CASE.toml", help="the case file: packing, springs, supports, loads, methods "
+                   "(see docs/user-guide.md)")
     r.add_argument("--out", metavar="DIR", help="output folder (default: the case's [output] dir)")
     r.add_argument("--force", action="store_true", help="replace an existing non-empty output folder")
     r.add_argument("--methods", metavar="M1,M2", help="comma-separated methods, overriding [solve] methods")
@@ -592,7 +593,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.set_defaults(func=cmd_report)
 
     t = sub.add_parser("tensor", parents=[common], help="print the assembly-average constitutive tensor A")
-    t.add_argument("packing", metavar="PACKING")
+    t.add_argument("packing", metavar="PACKING", help="packing file: CSV (id, x, y, [z,] r), LAMMPS dump, YADE, "
+                   "MercuryDPM (format from the suffix, or --format)")
     t.add_argument("--kn", type=float, required=True, help="normal contact spring k_n [force/length], > 0")
     t.add_argument("--ks", type=float, required=True, help="tangential contact spring k_s [force/length], >= 0")
     t.add_argument("--gt", type=float, default=0.0,
@@ -602,7 +604,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--gn", type=float, help="3D: twisting spring g_n [force*length/rad] (default: --gt)")
     t.add_argument("--gs", type=float, help="3D: rolling spring g_s [force*length/rad] (default: --gt)")
     t.add_argument("--tol", type=float, default=0.01, help="relative contact gap tolerance (default 0.01)")
-    t.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1]")
+    t.add_argument("--box", type=float, nargs="+", metavar="X",
+                   help="box x0 y0 [z0] x1 y1 [z1] [length] (default: the file's box, else the particles' bounding box)")
     t.add_argument("--format", help="packing file format (default: from the suffix)")
     t.add_argument("--json", action="store_true", help="print JSON {dim, components, A}")
     t.add_argument("--periodic", metavar="AXES", default="file", help=_PERIODIC_HELP)
@@ -612,10 +615,11 @@ def build_parser() -> argparse.ArgumentParser:
     t.set_defaults(func=cmd_tensor)
 
     k = sub.add_parser("pack", parents=[common], help="write a generated packing")
-    k.add_argument("kind", choices=list(_PACK_KINDS))
+    k.add_argument("kind", choices=list(_PACK_KINDS), help="what to generate: a lattice, a jammed random packing "
+                   "or a gravity deposit")
     k.add_argument("--out", required=True, metavar="FILE", help="packing file to write (format from its suffix)")
-    k.add_argument("--n", type=int, nargs="+", metavar="N", help="particle count (random) or counts per axis (lattices)")
-    k.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1]")
+    k.add_argument("--n", type=int, nargs="+", metavar="N", help="particle count (random, deposited) or counts per axis (lattices); required")
+    k.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1] [length] to fill")
     k.add_argument("--radius", type=float, help="particle radius [length units of --box] (lattices: default 0.5; "
                                                "random kinds: equal radii, scaled to jam in --box)")
     k.add_argument("--rmin", type=float, help="random kinds: radii uniform in [rmin, rmax]; only their ratio matters, "
@@ -639,9 +643,10 @@ def build_parser() -> argparse.ArgumentParser:
     k.set_defaults(func=cmd_pack)
 
     i = sub.add_parser("info", parents=[common], help="packing statistics")
-    i.add_argument("packing", metavar="PACKING")
+    i.add_argument("packing", metavar="PACKING", help="packing file (format from the suffix, or --format)")
     i.add_argument("--tol", type=float, default=0.01, help="relative contact gap tolerance (default 0.01)")
-    i.add_argument("--box", type=float, nargs="+", metavar="X", help="box x0 y0 [z0] x1 y1 [z1]")
+    i.add_argument("--box", type=float, nargs="+", metavar="X",
+                   help="box x0 y0 [z0] x1 y1 [z1] [length] (default: the file's box, else the particles' bounding box)")
     i.add_argument("--format", help="packing file format (default: from the suffix)")
     i.add_argument("--json", action="store_true", help="print the statistics as JSON")
     i.set_defaults(func=cmd_info)
@@ -709,7 +714,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .examples import EXAMPLES
 
     e = sub.add_parser("example", parents=[common], help="run a shipped example end to end (the paper's: chang-ma)")
-    e.add_argument("name", choices=list(EXAMPLES))
+    e.add_argument("name", choices=list(EXAMPLES), help="the example: " + ", ".join(EXAMPLES))
     e.add_argument("--out", metavar="DIR", help="output folder (default: the example's name)")
     e.add_argument("--force", action="store_true", help="replace an existing non-empty output folder")
     e.add_argument("--print-case", action="store_true", help="print the example's case file and exit")
@@ -825,6 +830,27 @@ def _abort_mpi_job() -> None:
         from mpi4py import MPI
 
         MPI.COMM_WORLD.Abort(1)
+
+
+def console() -> None:
+    """The ``grainpolar`` command: :func:`main`, then an exit without the interpreter's teardown.
+
+    After a run the interpreter's finalization (every module's objects destroyed one by one: numba's
+    loaded kernels, the arrays) took 0.25-0.3 s of a 2.9 s run at 2D 1e5 disks.  The exit handlers
+    still run (logging, multiprocessing, temporary folders, MPI) and the streams are flushed; every
+    output file is closed by then.  ``python -m grainpolar.cli`` and :func:`main` keep the normal exit.
+    """
+    import atexit
+    import os
+
+    code = main()
+    try:
+        atexit._run_exitfuncs()  # what a normal exit runs first (stable since Python 3.0)
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except BrokenPipeError:  # piped into head: nothing left to say
+        code = code or 1
+    os._exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover

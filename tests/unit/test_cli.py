@@ -389,3 +389,36 @@ def test_pack_random_disks_reproducible(tmp_path, capsys):
     assert code == 2 and "--box" in one_error_line(err)
     code, _, err = run(capsys, "pack", "square", "--out", a, "--n", 3, "--seed", 1)
     assert code == 2 and "--seed" in one_error_line(err)
+
+
+def test_every_argument_of_every_command_has_a_help_text():
+    """``--help`` describes every option and positional argument (issue 12, item 5)."""
+    import argparse
+
+    from grainpolar.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    missing = []
+    for name, p in [("grainpolar", parser), *sub.choices.items()]:
+        for a in p._actions:
+            if isinstance(a, (argparse._HelpAction, argparse._VersionAction, argparse._SubParsersAction)):
+                continue
+            if not a.help or a.help == argparse.SUPPRESS:
+                missing.append(f"{name} {'/'.join(a.option_strings) or a.dest}")
+    assert not missing, missing
+
+
+def test_console_exits_with_mains_code_after_the_exit_handlers(tmp_path):
+    """The ``grainpolar`` entry point skips the interpreter's teardown but not the exit handlers or the output."""
+    import subprocess
+    import sys
+
+    script = ("import atexit, sys; from grainpolar.cli import console; "
+              "atexit.register(lambda: print('handler ran', flush=True)); "
+              "sys.argv = ['grainpolar'] + sys.argv[1:]; console()")
+    ok = subprocess.run([sys.executable, "-c", script, "--version"], capture_output=True, text=True)
+    assert ok.returncode == 0 and "grainpolar" in ok.stdout and "handler ran" in ok.stdout
+    bad = subprocess.run([sys.executable, "-c", script, "run", str(tmp_path / "missing.toml")], capture_output=True,
+                         text=True)
+    assert bad.returncode == 2 and "case file not found" in bad.stderr and "handler ran" in bad.stdout
