@@ -292,6 +292,10 @@ def write_results(case_result, out_dir=None, force: bool = False, report: bool =
     content = list_files(summary(case_result), case_result, report)
     steps = write_steps(case_result, report)
     step = (lambda k: progress(steps[k], k, len(steps))) if progress is not None else (lambda k: None)
+    if report:
+        from .report.case import preload_pyplot
+
+        preload_pyplot()  # beside the tables' writing, before the figure workers fork
     with staged_folder(out, force, protect=inputs) as tmp:
         step(0)
         write_method_particles(tmp, case_result, content["table_format"]["format"])

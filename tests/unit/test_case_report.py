@@ -620,3 +620,31 @@ def test_the_arrow_key_of_the_displacements_does_not_cover_an_axis_label(out2d, 
                         assert not box.overlaps(label.get_window_extent(r)), (out.name, label.get_text())
         finally:
             F._plt().close(f.fig)
+
+
+def test_field_maps_split_in_two_builders_are_fig_fields_in_order(out2d):
+    """The report draws the field maps as two builders (one forked worker each): together fig_fields, same order."""
+    data = ReportData.load(out2d)
+    whole = [f.name for f in F.fig_fields(data)]
+    halves = [f.name for f in F.fig_movement_fields(data) + F.fig_stress_fields(data)]
+    assert halves == whole and len(whole) == 7
+    k = F.FIGURES.index(F.fig_movement_fields)
+    assert F.FIGURES[k + 1] is F.fig_stress_fields and F.fig_fields not in F.FIGURES
+
+
+def test_pyplot_warmed_in_a_thread_then_the_workers_fork(out2d, tmp_path, monkeypatch):
+    """preload_pyplot's thread is joined before the figure workers are forked; the figures are the ones
+    drawn in one process, and the longest builders are handed out first."""
+    from grainpolar.report import case as C
+
+    monkeypatch.setattr(C, "_WARMED", [])
+    monkeypatch.setattr(C, "_PYPLOT", [])
+    C.preload_pyplot()
+    assert len(C._PYPLOT) == 1
+    data = ReportData.load(out2d / DATA_FILE)
+    builders = [F.fig_settlement_profile, F.fig_force_chains, F.fig_stress_fields]
+    two = C.draw_figures(tmp_path / "two", data, workers=2, formats=("png",), builders=builders)
+    assert not C._PYPLOT and C._WARMED == [True]
+    one = C.draw_figures(tmp_path / "one", data, workers=1, formats=("png",), builders=builders)
+    assert [p[0].read_bytes() for p, _ in one] == [p[0].read_bytes() for p, _ in two]
+    assert sorted(builders, key=C._cost_rank) == [F.fig_stress_fields, F.fig_force_chains, F.fig_settlement_profile]

@@ -204,15 +204,17 @@ def start_figures(fig_dir, data: ReportData, *, formats=FIGURE_FORMATS, workers:
     workers = min(n, os.cpu_count() or 1) if workers is None else max(1, min(workers, n))
     if workers == 1 or "fork" not in mp.get_all_start_methods() or _FORKED:
         return FigureJob(fig_dir, data, formats, builders)  # drawn here, in collect
-    from ..plots import _pyplot
-
-    _pyplot()  # imported once, here, not in each worker (0.5 s of CPU apiece)
+    while _PYPLOT:  # a thread importing it (preload_pyplot) holds import locks: no fork before it ends
+        _PYPLOT.pop().join()
+    if not _WARMED:  # imported and warmed once, here, not in each worker (0.5 s of CPU apiece)
+        _warm_pyplot()
     # the children read it, nothing is pickled
     _FORKED.update(data=data, fig_dir=fig_dir, formats=formats, builders=builders)
     pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"))
     try:
-        # the builder of most figures first, so that the others fill the remaining workers
-        order = sorted(range(n), key=lambda k: getattr(builders[k], "__name__", "") not in _HEAVY)
+        # the longest builders first, so that the shorter ones fill the workers' remaining time
+        # (the workers take the next job when free; at 2D 1e6 the last one ended 0.6 s after the other)
+        order = sorted(range(n), key=lambda k: _cost_rank(builders[k]))
         jobs = {k: pool.submit(_draw_forked, k) for k in order}
     except BaseException:
         pool.shutdown(wait=True, cancel_futures=True)
@@ -221,8 +223,59 @@ def start_figures(fig_dir, data: ReportData, *, formats=FIGURE_FORMATS, workers:
     return FigureJob(fig_dir, data, formats, builders, pool, jobs)
 
 
+def _warm_pyplot() -> None:
+    """Import pyplot and draw a small figure with math text to PNG and SVG once.
+
+    What the first drawing of a process builds (the math-text parser's grammar,
+    the fonts, the tick machinery: 0.2-0.3 s) is then inherited by every forked
+    figure worker instead of being built again in each.
+    """
+    import io
+
+    from ..plots import _pyplot
+
+    plt = _pyplot()
+    fig = plt.figure(figsize=(2.0, 1.5))
+    ax = fig.add_subplot()
+    ax.plot([0.0, 1.0], [0.0, 1.0], marker="o")
+    ax.set_xlabel(r"$\sigma_{xx}$ [force/length]")
+    ax.set_title("title\nline")
+    for fmt in ("png", "svg"):
+        fig.savefig(io.BytesIO(), format=fmt, dpi=_DPI)
+    plt.close(fig)
+    _WARMED.append(True)
+
+
 _FORKED: dict = {}
-_HEAVY = ("fig_fields",)  # one figure per field: the longest builder
+_WARMED: list = []  # [True] once _warm_pyplot ran in this process
+_PYPLOT: list = []  # the thread of preload_pyplot, joined before the figure workers are forked
+
+
+def preload_pyplot() -> None:
+    """Start importing matplotlib's pyplot in a thread, for :func:`start_figures` (which waits for it).
+
+    The import takes about 0.4 s of one core.  Started before the result
+    tables and the report data are written (pyarrow, zlib and the file
+    writes release the GIL), it overlaps them instead of delaying the
+    figure workers (2D 1e6 disks: the report 2.5 -> 2.1 s).
+    """
+    import threading
+
+    if _WARMED or _PYPLOT:
+        return
+    thread = threading.Thread(target=_warm_pyplot, name="grainpolar-pyplot", daemon=True)
+    thread.start()
+    _PYPLOT.append(thread)
+#: the report's builders from the longest to the shortest (measured at 2D 1e6 disks: 1.1, 0.8, 0.5, 0.4,
+#: 0.2, 0.15 s of CPU); other builders (an example's own) come after these
+_BY_COST = ("fig_fields", "fig_stress_fields", "fig_movement_fields", "fig_differences", "fig_force_chains",
+            "fig_stress_depth", "fig_out_of_balance", "fig_displacements", "fig_surface_settlement",
+            "fig_settlement_profile")
+
+
+def _cost_rank(builder) -> int:
+    name = getattr(builder, "__name__", "")
+    return _BY_COST.index(name) if name in _BY_COST else len(_BY_COST)
 
 
 def _label(builder) -> str:
@@ -311,9 +364,10 @@ def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: boo
         from); the report is then drawn from its single-precision fields
         (:meth:`ReportData.single_precision`), as a redraw will be.
 
-    The figures are drawn by forked workers while this process writes the
-    ParaView files and the report data (at a million disks about 1.2 GB
-    of disk writes beside the drawing).
+    The report data is written first (beside the pyplot import of
+    :func:`preload_pyplot`, when started), then the figures are drawn by
+    forked workers while this process writes the ParaView files (at a
+    million disks about 0.3 GB of disk writes beside the drawing).
 
     Returns
     -------
@@ -330,12 +384,13 @@ def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: boo
     pv = []
     if save_data:
         data = data.single_precision()
+    if save_data:  # first: while the pyplot import of preload_pyplot, if any, ends beside it
+        out_dir.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        data.save(out_dir / DATA_FILE)
+        seconds["save data"] = time.perf_counter() - t0
     job = start_figures(out_dir / "figures", data, formats=formats, builders=builders)
     try:
-        if save_data:
-            t0 = time.perf_counter()
-            data.save(out_dir / DATA_FILE)
-            seconds["save data"] = time.perf_counter() - t0
         if paraview:
             t0 = time.perf_counter()
             pv = write_paraview(out_dir, data, progress=None if progress is None else

@@ -342,20 +342,32 @@ def comparison(data, view, panels: dict, label: str, unit: str, name: str, capti
 
 
 # ------------------------------------------------------------- figures
-def fig_fields(data) -> list[Figure]:
-    """Each field of :func:`quantities`, all methods side by side."""
+def fig_fields(data, kinds=None) -> list[Figure]:
+    """Each field of :func:`quantities` (of the unit kinds ``kinds``, default all), all methods side by side."""
     view = plane_view(data)
     normal = None
     if data.packing.dim == 3:
         normal = next(k for k in range(3) if _AX[k] not in view.axes)
     out = []
     for key, label, kind, get in quantities(data, normal):
+        if kinds is not None and kind not in kinds:
+            continue
         panels = {method_label(k): get(m)[view.rows] for k, m in data.results.items()}
         diverging = False if key == "couple" else None
         # the caption drops a trailing sign note "(tension +)", never a parenthesis inside the math
         caption = label.rsplit(" (", 1)[0] if label.endswith("+)") else label
         out.append(comparison(data, view, panels, label, _units(data, kind), f"field_{key}", caption, diverging))
     return out
+
+
+def fig_movement_fields(data) -> list[Figure]:
+    """The displacement and rotation maps of :func:`fig_fields`."""
+    return fig_fields(data, ("length", "angle"))
+
+
+def fig_stress_fields(data) -> list[Figure]:
+    """The stress and couple-stress maps of :func:`fig_fields` (the report's two halves: one forked worker each)."""
+    return fig_fields(data, ("stress", "couple"))
 
 
 #: inches under the displacement panels' x labels for the arrow key
@@ -808,8 +820,8 @@ def force_balance(data) -> list[dict]:
 
 
 #: Figure builders in report order.
-FIGURES = [fig_settlement_profile, fig_stress_depth, fig_surface_settlement, fig_displacements, fig_fields,
-           fig_differences, fig_out_of_balance, fig_force_chains]
+FIGURES = [fig_settlement_profile, fig_stress_depth, fig_surface_settlement, fig_displacements, fig_movement_fields,
+           fig_stress_fields, fig_differences, fig_out_of_balance, fig_force_chains]
 
 
 def all_figures(data, progress=None):
