@@ -1,10 +1,11 @@
 """Cost of the stepping DEM on a deposited strip footing: time, memory, solves per step.
 
-python benchmarks/stepping_footing_scale.py N [STEPS] [ROLLING] [RTOL] [MAX_ITER] [CSV]
+python benchmarks/stepping_footing_scale.py N [STEPS] [ROLLING] [RTOL] [MAX_ITER] [CSV] [MAX_DETACHED]
 
 A packing of N disks deposited under gravity (``deposited_disks``, width sqrt(N) * 1.2, seed 1),
 springs k_n = 1e5, k_s = 4e4, g_t = 1e3, no tension, friction 0.5, rolling ROLLING (default 0.1);
-gravity (density 1, g = 10) as a linear prestress stage with the law switched on, then a rough
+MAX_DETACHED: the fraction of particles that may be detached (default the solver's; 0: none, a step
+that would detach one is cut instead).  Gravity (density 1, g = 10) as a linear prestress stage with the law switched on, then a rough
 rigid footing on the top's first eighth pushed down by 2 % of the width in STEPS steps (default
 20); equilibrium to RTOL (default 1e-8) in at most MAX_ITER solves a step (default: the
 solver's).  Prints JSON: particles, contacts, DOFs, steps done, solves (total, per step: mean and
@@ -37,7 +38,9 @@ steps = int(sys.argv[2]) if len(sys.argv) > 2 else 20
 rolling = float(sys.argv[3]) if len(sys.argv) > 3 else 0.1
 rtol = float(sys.argv[4]) if len(sys.argv) > 4 else 1e-8
 options = {"max_iter": int(sys.argv[5])} if len(sys.argv) > 5 else {}
-csv = sys.argv[6] if len(sys.argv) > 6 else None
+csv = sys.argv[6] if len(sys.argv) > 6 and sys.argv[6] != "-" else None
+if len(sys.argv) > 7:
+    options["max_detached"] = float(sys.argv[7])
 width = 1.2 * np.sqrt(n)
 t0 = time.perf_counter()
 p = deposited_disks(n, width, seed=1)
