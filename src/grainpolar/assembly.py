@@ -488,7 +488,9 @@ def assemble_spring_stiffness(pattern: BlockPattern, contacts, springs, out: np.
     per-contact springs, to a few ulps with equal scalar tangential springs,
     whose K^c is formed as ``k_s I + (k_n - k_s) n n^T``), without the (C, b, b)
     array of K^c: each chunk's K^c is built in cache from the contact frames
-    and the spring constants (scalars are not spread per contact).
+    and the spring constants (scalars are not spread per contact).  From
+    ``_COMPILED_ROWS`` nodes on, :func:`grainpolar._assembly_kernels.spring_blocks`
+    makes the same blocks (to rounding) block row by block row on every core.
 
     Parameters
     ----------
@@ -498,6 +500,10 @@ def assemble_spring_stiffness(pattern: BlockPattern, contacts, springs, out: np.
     springs : Springs
     out : ndarray, shape (n_blocks, b, b), optional
     """
+    if pattern.n >= _COMPILED_ROWS and contacts.n:  # compiled, row by row on every core (2D 1e6: 0.5 -> 0.17 s)
+        from ._assembly_kernels import spring_blocks
+
+        return spring_blocks(pattern, contacts, springs, out)
     d = contacts.dim
     b = 3 if d == 2 else 6
     v = springs.values(contacts.n, d, broadcast=False)
@@ -615,9 +621,10 @@ def apply_dirichlet(K: sp.bsr_matrix, pattern: BlockPattern, f: np.ndarray, cons
     return rhs
 
 
-#: Block rows from which :func:`apply_dirichlet` zeroes with the compiled kernel
-#: (:func:`grainpolar.block_sparse.zero_prescribed`, one pass on every core: 2D 1e6
-#: disks 0.23 -> 0.05 s); below, numpy, and a small case does not load numba (0.5 s).
+#: Block rows from which :func:`assemble_spring_stiffness` and :func:`apply_dirichlet` use
+#: compiled kernels (:mod:`grainpolar._assembly_kernels`, 2D 1e6 disks 0.5 -> 0.17 s warm;
+#: :func:`grainpolar.block_sparse.zero_prescribed`, 0.23 -> 0.05 s); below, numpy, and a
+#: small case does not load numba (0.5 s).
 _COMPILED_ROWS = 20000
 
 

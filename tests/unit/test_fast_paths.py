@@ -178,3 +178,27 @@ def test_prescribed_dofs_solve_the_reduced_system(dim, compiled, monkeypatch):
     np.testing.assert_allclose(x[cm], values[cm], rtol=1e-12, atol=0)
     np.testing.assert_allclose(x[free], ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
     assert np.array_equal(K.toarray(), K.toarray().T)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("per_contact", [False, True])
+def test_compiled_spring_assembly_equals_the_dense_galerkin_sum(dim, per_contact, monkeypatch):
+    """The compiled row-by-row assembly (large systems) against sum_c B_c^T K^c B_c written out densely."""
+    from grainpolar import assembly
+
+    monkeypatch.setattr(assembly, "_COMPILED_ROWS", 0)
+    p = _lattice(dim, 7 if dim == 2 else 4)
+    c = detect_contacts(p, 0.01)
+    rng = np.random.default_rng(dim)
+    kn = rng.uniform(5e2, 2e3, c.n) if per_contact else 1e3
+    springs = Springs(kn=kn, ks=400.0, gt=25.0, **({"kt": 300.0, "gn": 5.0, "gs": 7.0} if dim == 3 else {}))
+    K, _ = assemble_stiffness(p, c, springs)
+    Kc = contact_stiffness(c, springs)
+    Bi, Bj = contact_operator(c)
+    b = K.blocksize[0]
+    dense = np.zeros(K.shape)
+    for k in range(c.n):
+        rows = np.r_[c.i[k] * b:c.i[k] * b + b, c.j[k] * b:c.j[k] * b + b]
+        B = np.hstack([Bi[k], Bj[k]])
+        dense[np.ix_(rows, rows)] += B.T @ Kc[k] @ B
+    np.testing.assert_allclose(K.toarray(), dense, rtol=0, atol=1e-12 * np.abs(dense).max())
