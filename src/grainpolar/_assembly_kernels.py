@@ -91,7 +91,13 @@ def _transformed(A, D, Qa, Qq, out, k, sign, add, transpose, d, r):
 
 
 @njit(inline="always")
-def _rows(indptr, sc, frame, arm_i, arm_j, springs, out, lo, hi, d, r):
+def _fr(normal, tangents, f, c, x):
+    """Component x of frame vector f (0: the normal, 1, 2: the tangents) of contact c."""
+    return normal[c, x] if f == 0 else tangents[c, f - 1, x]
+
+
+@njit(inline="always")
+def _rows(indptr, sc, normal, tangents, arm_i, arm_j, springs, out, lo, hi, d, r):
     A = np.empty((d, d))
     D = np.zeros((r, r))
     Qa = np.empty((d, r))
@@ -118,7 +124,7 @@ def _rows(indptr, sc, frame, arm_i, arm_j, springs, out, lo, hi, d, r):
                 for y in range(d):
                     s = 0.0
                     for f in range(d):
-                        s += springs[f, w] * (frame[f, c, x] * frame[f, c, y])
+                        s += springs[f, w] * (_fr(normal, tangents, f, c, x) * _fr(normal, tangents, f, c, y))
                     A[x, y] = s
             if d == 2:
                 D[0, 0] = springs[2, w]
@@ -127,7 +133,7 @@ def _rows(indptr, sc, frame, arm_i, arm_j, springs, out, lo, hi, d, r):
                     for y in range(3):
                         s = 0.0
                         for f in range(3):
-                            s += springs[3 + f, w] * (frame[f, c, x] * frame[f, c, y])
+                            s += springs[3 + f, w] * (_fr(normal, tangents, f, c, x) * _fr(normal, tangents, f, c, y))
                         D[x, y] = s
             # K_ij = -E(r)^T K^c E(r^c) from both rows (row j stores its transpose: the matrix is exactly
             # symmetric); the diagonal gains E(a)^T K^c E(a) with a the row's own contact vector
@@ -146,13 +152,13 @@ def _rows(indptr, sc, frame, arm_i, arm_j, springs, out, lo, hi, d, r):
 
 
 @njit(parallel=True, cache=True, nogil=True)
-def _spring_blocks(indptr, sc, frame, arm_i, arm_j, springs, out, bounds):
-    d = frame.shape[2]
+def _spring_blocks(indptr, sc, normal, tangents, arm_i, arm_j, springs, out, bounds):
+    d = normal.shape[1]
     for t in prange(bounds.size - 1):
         if d == 2:
-            _rows(indptr, sc, frame, arm_i, arm_j, springs, out, bounds[t], bounds[t + 1], 2, 1)
+            _rows(indptr, sc, normal, tangents, arm_i, arm_j, springs, out, bounds[t], bounds[t + 1], 2, 1)
         else:
-            _rows(indptr, sc, frame, arm_i, arm_j, springs, out, bounds[t], bounds[t + 1], 3, 3)
+            _rows(indptr, sc, normal, tangents, arm_i, arm_j, springs, out, bounds[t], bounds[t + 1], 3, 3)
 
 
 def spring_blocks(pattern, contacts, springs, out: np.ndarray | None = None) -> np.ndarray:
@@ -178,16 +184,12 @@ def spring_blocks(pattern, contacts, springs, out: np.ndarray | None = None) -> 
     table = np.empty((len(names), width))
     for q, k in enumerate(names):
         table[q] = v[k]  # a scalar fills its row
-    frame = np.empty((d, C, d))
-    frame[0] = contacts.normal
-    for k in range(d - 1):
-        frame[1 + k] = contacts.tangents[:, k]
     if out is None:
         out = np.empty((pattern.n_blocks, b, b))
     indptr = np.ascontiguousarray(pattern.indptr, dtype=np.int64)
     n = pattern.n
     chunks = 1 if n < PARALLEL_BLOCKS else get_num_threads()
     bounds = chunk_bounds(indptr, chunks)
-    _spring_blocks(indptr, slot_contacts(pattern, C), frame, np.ascontiguousarray(contacts.arm_i, dtype=float),
-                   np.ascontiguousarray(contacts.arm_j, dtype=float), table, out, bounds)
+    f = [np.ascontiguousarray(a, dtype=float) for a in (contacts.normal, contacts.tangents, contacts.arm_i, contacts.arm_j)]
+    _spring_blocks(indptr, slot_contacts(pattern, C), *f, table, out, bounds)
     return out

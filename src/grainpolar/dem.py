@@ -420,6 +420,7 @@ def _solve(packing, contacts, springs, supports, load_cases, side_tolerance, sol
     uc, cm = u_c[kept_dofs], constrained[kept_dofs]
     f0 = fs[0][kept_dofs]
     rhs0 = apply_dirichlet(K, pattern, f0, cm, uc)  # K now holds the prescribed rows
+    del pattern  # its slot maps (2D 1e6: 56 MB) are not needed by the solve, where the peak is
     near_null = rigid_body_modes(sub.centres)
     near_null[cm] = 0.0
     timings["constraints"] = time.perf_counter() - t0
