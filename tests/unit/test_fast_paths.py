@@ -48,12 +48,8 @@ def test_closed_form_assembly_matches_matrix_products(dim, kind):
         np.testing.assert_allclose(new, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
 
 
-@pytest.mark.parametrize("dim", [2, 3])
-def test_assembly_matches_dense_galerkin_sum(dim):
-    p = _lattice(dim, 6 if dim == 2 else 4)
-    c = detect_contacts(p, 0.01)
-    springs = Springs(kn=1e3, ks=400.0, gt=25.0)
-    K, _ = assemble_stiffness(p, c, springs)
+def _dense_galerkin(c, springs, K) -> np.ndarray:
+    """``sum_c B_c^T K^c B_c`` written out densely, the shape of K."""
     Kc = contact_stiffness(c, springs)
     Bi, Bj = contact_operator(c)
     b = K.blocksize[0]
@@ -62,6 +58,16 @@ def test_assembly_matches_dense_galerkin_sum(dim):
         idx = np.r_[c.i[k] * b : c.i[k] * b + b, c.j[k] * b : c.j[k] * b + b]
         B = np.concatenate([Bi[k], Bj[k]], axis=1)
         dense[np.ix_(idx, idx)] += B.T @ Kc[k] @ B
+    return dense
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_assembly_matches_dense_galerkin_sum(dim):
+    p = _lattice(dim, 6 if dim == 2 else 4)
+    c = detect_contacts(p, 0.01)
+    springs = Springs(kn=1e3, ks=400.0, gt=25.0)
+    K, _ = assemble_stiffness(p, c, springs)
+    dense = _dense_galerkin(c, springs, K)
     np.testing.assert_allclose(K.toarray(), dense, rtol=0, atol=1e-12 * np.abs(dense).max())
     # rigid-body modes are in the null space of the unsupported stiffness
     R = rigid_body_modes(p.centres)
@@ -193,12 +199,5 @@ def test_compiled_spring_assembly_equals_the_dense_galerkin_sum(dim, per_contact
     kn = rng.uniform(5e2, 2e3, c.n) if per_contact else 1e3
     springs = Springs(kn=kn, ks=400.0, gt=25.0, **({"kt": 300.0, "gn": 5.0, "gs": 7.0} if dim == 3 else {}))
     K, _ = assemble_stiffness(p, c, springs)
-    Kc = contact_stiffness(c, springs)
-    Bi, Bj = contact_operator(c)
-    b = K.blocksize[0]
-    dense = np.zeros(K.shape)
-    for k in range(c.n):
-        rows = np.r_[c.i[k] * b:c.i[k] * b + b, c.j[k] * b:c.j[k] * b + b]
-        B = np.hstack([Bi[k], Bj[k]])
-        dense[np.ix_(rows, rows)] += B.T @ Kc[k] @ B
+    dense = _dense_galerkin(c, springs, K)
     np.testing.assert_allclose(K.toarray(), dense, rtol=0, atol=1e-12 * np.abs(dense).max())
