@@ -543,7 +543,16 @@ def _petsc(K, near_null, rtol):
 #:
 #: The supernodal factor is 2-9x faster above 1e4 DOFs, but AMG still wins there:
 #: the crossovers stay where they were for both bindings.
-DIRECT_LIMIT = {2: 12_000, 3: 1_200}
+#:
+#: Those are solves in a process whose compiled AMG kernels are loaded.  A fresh
+#: process (``grainpolar run``, what users time) pays about 0.45 s to import numba
+#: and load the kernels on its first AMG solve, so there the direct solver wins up
+#: to about 5e4 DOFs in 2D and 8e3 in 3D (whole ``grainpolar run``, fresh processes,
+#: two runs each, AMG against CHOLMOD: 2D 29853 DOFs 1.60-1.75 / 1.31-1.38 s,
+#: 2D 50820 DOFs 1.62-1.69 / 1.62-1.63 s, 3D 8232 DOFs 1.44-1.59 / 1.46-1.49 s;
+#: the direct runs used 80 MB less).  The limits sit below those crossovers: a
+#: process that solves many mid-size systems loses at most about 0.4 s a solve.
+DIRECT_LIMIT = {2: 40_000, 3: 6_000}
 
 
 def choose_solver(n_dofs: int, dim: int) -> tuple[str, str]:

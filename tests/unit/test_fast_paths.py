@@ -148,7 +148,7 @@ def test_auto_choice_and_reason():
 
 
 def test_solve_auto_logs_choice(caplog):
-    p = _lattice(2, 70, shuffle=False)
+    p = _lattice(2, 120, shuffle=False)  # 43200 DOFs, above DIRECT_LIMIT[2]
     c = detect_contacts(p, 0.01)
     K, _ = assemble_stiffness(p, c, Springs(kn=1e3, ks=400.0, gt=25.0))
     n = K.shape[0]
