@@ -257,7 +257,7 @@ def preload_pyplot() -> None:
     The import takes about 0.4 s of one core.  Started before the result
     tables and the report data are written (pyarrow, zlib and the file
     writes release the GIL), it overlaps them instead of delaying the
-    figure workers (2D 1e6 disks: the report 2.5 -> 2.1 s).
+    figure workers (2D 1e6 disks: about 0.25 s of the report's 2.3 s).
     """
     import threading
 
@@ -266,6 +266,8 @@ def preload_pyplot() -> None:
     thread = threading.Thread(target=_warm_pyplot, name="grainpolar-pyplot", daemon=True)
     thread.start()
     _PYPLOT.append(thread)
+
+
 #: the report's builders from the longest to the shortest (measured at 2D 1e6 disks: 1.1, 0.8, 0.5, 0.4,
 #: 0.2, 0.15 s of CPU); other builders (an example's own) come after these
 _BY_COST = ("fig_fields", "fig_stress_fields", "fig_movement_fields", "fig_differences", "fig_force_chains",
@@ -382,9 +384,8 @@ def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: boo
     builders = list(figure_builders) + list(FIGURES)
     total = len(builders) + 2 + (1 if paraview else 0)
     pv = []
-    if save_data:
-        data = data.single_precision()
     if save_data:  # first: while the pyplot import of preload_pyplot, if any, ends beside it
+        data = data.single_precision()
         out_dir.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
         data.save(out_dir / DATA_FILE)
