@@ -173,7 +173,7 @@ def spring_blocks(pattern, contacts, springs, out: np.ndarray | None = None) -> 
     springs : Springs
     out : ndarray, shape (n_blocks, b, b), optional
     """
-    from .block_sparse import PARALLEL_BLOCKS, chunk_bounds, get_num_threads
+    from .block_sparse import _chunk_count, chunk_bounds
 
     d = contacts.dim
     b = 3 if d == 2 else 6
@@ -187,9 +187,7 @@ def spring_blocks(pattern, contacts, springs, out: np.ndarray | None = None) -> 
     if out is None:
         out = np.empty((pattern.n_blocks, b, b))
     indptr = np.ascontiguousarray(pattern.indptr, dtype=np.int64)
-    n = pattern.n
-    chunks = 1 if n < PARALLEL_BLOCKS else get_num_threads()
-    bounds = chunk_bounds(indptr, chunks)
+    bounds = chunk_bounds(indptr, _chunk_count(pattern.n, None))  # the block kernels' rule: one chunk a thread
     f = [np.ascontiguousarray(a, dtype=float) for a in (contacts.normal, contacts.tangents, contacts.arm_i, contacts.arm_j)]
     _spring_blocks(indptr, slot_contacts(pattern, C), *f, table, out, bounds)
     return out
