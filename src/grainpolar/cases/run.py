@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import forked
+from .. import _numba_preload, forked
 from ..boundary import PointLoad, PressureLoad, load_names, pressure_forces, side_axis
 from ..contacts import Contacts
 from ..packing import Packing
@@ -246,6 +246,7 @@ def run_case(case: Case, methods=None, progress=None, report_inputs: bool = Fals
 
     report(steps[0], 0, total)
     t0 = time.perf_counter()
+    _preload_kernels(case)
     packing = case.packing()
     case.validate(packing)
     seconds["read"] = time.perf_counter() - t0
@@ -271,6 +272,16 @@ def run_case(case: Case, methods=None, progress=None, report_inputs: bool = Fals
             pending.cancel()
     report("done", total, total)
     return out
+
+
+def _preload_kernels(case: Case) -> None:
+    """Import numba on a thread while a large packing is read (:mod:`grainpolar._numba_preload`)."""
+    try:
+        large = case.packing_file.stat().st_size >= _numba_preload.PRELOAD_BYTES
+    except OSError:  # the read names the file
+        return
+    if large:
+        _numba_preload.start()
 
 
 def _solve_methods(case, packing, contacts, methods, out, steps, report, progress) -> None:
