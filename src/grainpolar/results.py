@@ -95,7 +95,8 @@ def summary(case_result) -> dict:
 
     Keys: ``case``, ``title``, ``created``, ``versions``, ``dim``,
     ``n_particles``, ``n_contacts``, ``coordination`` (2C/N),
-    ``solid_fraction``, ``box``, ``springs``, ``seconds`` and
+    ``solid_fraction``, ``n_watched`` (pairs watched with ``[contact]
+    reach``, not counted in ``n_contacts``), ``box``, ``springs``, ``seconds`` and
     ``results.<method>`` with ``settlement``, ``settlement_particle``,
     ``settlement_id``, ``settlement_rule``, ``settlement_weighted`` (load-weighted,
     ``sum f.u / sum |f|``), ``dofs``, ``seconds``,
@@ -107,6 +108,8 @@ def summary(case_result) -> dict:
     """
     cr = case_result
     p, c, case = cr.packing, cr.contacts, cr.case
+    watched = case.watched(p) if hasattr(case, "watched") else None
+    n_watched = 0 if watched is None else int(watched.sum())
     s = case.spec.springs
     springs = {k: getattr(s, k) for k in ("kn", "ks", "gt", "kt", "gn", "gs") if getattr(s, k) is not None}
     out = {
@@ -116,9 +119,10 @@ def summary(case_result) -> dict:
         "versions": _versions(),
         "dim": int(p.dim),
         "n_particles": int(p.n),
-        "n_contacts": int(c.n),
-        "coordination": float(2.0 * c.n / p.n) if p.n else 0.0,
+        "n_contacts": int(c.n - n_watched),
+        "coordination": float(2.0 * (c.n - n_watched) / p.n) if p.n else 0.0,
         "solid_fraction": float(p.solid_fraction),
+        "n_watched": n_watched,
         "box": [float(v) for v in p.extent],
         "springs": springs,
         "seconds": {k: float(v) for k, v in cr.seconds.items()},

@@ -279,7 +279,8 @@ def test_cli_writes_the_final_contacts_with_their_states(footing_run):
     with open(footing_run / "dem_contacts.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert list(rows[0]) == ["id_i", "id_j", "fx", "fy", "m", "fn", "fs", "open", "sliding", "rolling", "twisting",
-                             "state"]
+                             "watched", "state"]
+    assert {r["watched"] for r in rows} == {"0"}  # no [contact] reach: every row is a contact of the packing
     steps = list(csv.DictReader(open(footing_run / "dem_steps.csv")))
     assert sum(r["state"] == "slip" for r in rows) == int(steps[-1]["sliding"]) > 0
     assert {r["state"] for r in rows} <= {"stick", "slip", "open", "rolling"}
@@ -381,3 +382,32 @@ def test_the_stepping_solvers_and_the_case_file_share_the_default_max_iter():
     fns = [stepping_solve.solve_steps, mfem_stepping.mfem_step_system, mfem_stepping.solve_mfem_steps]
     for fn in fns:
         assert inspect.signature(fn).parameters["max_iter"].default == stepping_solve.DEFAULT_MAX_ITER, fn
+
+
+def test_a_reach_watches_the_near_pairs_and_writes_them(tmp_path):
+    """[contact] reach: the pairs within it join the contacts as watched pairs, in every output (report included)."""
+    from grainpolar.contacts import detect_contacts
+    from grainpolar.generate import deposited_disks
+
+    p = deposited_disks(150, 12.0, seed=3)
+    write_packing(tmp_path / "dep.csv", p)
+    law = "friction = 0.5\ntension = false\nrolling = 0.1\nreach = 0.2"
+    text = HEAD.replace("hex.csv", "dep.csv") + WALLS + FOOTING.replace("friction = 0.3", law) + '[output]\ndir = "out"\n'
+    case = write(tmp_path, text, "reach.toml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main(["run", str(case), "--force", "-q"]) == 0
+    out = tmp_path / "out"
+    own, near = detect_contacts(p, 0.01).n, detect_contacts(p, 0.2).n
+    s = json.loads((out / "summary.json").read_text())
+    assert s["n_contacts"] == own and s["n_watched"] == near - own > 0
+    rows = list(csv.DictReader(open(out / "dem_contacts.csv")))
+    watched = [r for r in rows if r["watched"] == "1"]
+    assert len(rows) == near and len(watched) == near - own
+    assert {r["state"] for r in watched} <= {"apart", "stick", "slip", "rolling"} and "apart" in {r["state"] for r in watched}
+    assert "apart" not in {r["state"] for r in rows if r["watched"] == "0"}
+    steps = list(csv.DictReader(open(out / "dem_steps.csv")))
+    closed = sum(r["state"] != "apart" for r in watched)
+    assert int(steps[-1]["new_contacts"]) == closed
+    assert int(steps[-1]["open"]) == sum(r["state"] == "open" for r in rows)
+    assert (out / "report.html").stat().st_size > 0 and (out / "figures" / "contact_states_dem.png").is_file()

@@ -143,8 +143,28 @@ class Case:
                 raise InputFileError(self.contacts_file, str(exc)) from None
         else:
             c = detect_contacts(packing, self.spec.packing.contact_tolerance)
+        watched = None
+        reach = self.spec.contact.reach if self.spec.contact is not None else 0.0
+        if reach > 0:  # the pairs that become contacts when their gap closes, after the packing's contacts
+            from ..laws.gaps import with_watched_pairs
+
+            self.contact_law(packing)  # its error (a reach with tension) before the pairs are searched
+            c, watched = with_watched_pairs(packing, c, reach)
         self._cache[key] = c
+        self._cache[("watched", id(packing))] = watched
         return c
+
+    def watched(self, packing: Packing | None = None):
+        """The contacts of :meth:`contacts` that are watched pairs (``[contact] reach``): bool (C,), or None."""
+        packing = self.packing() if packing is None else packing
+        self.contacts(packing)
+        return self._cache[("watched", id(packing))]
+
+    def packing_contacts(self, packing: Packing | None = None) -> Contacts:
+        """The packing's own contacts: :meth:`contacts` without the watched pairs."""
+        c = self.contacts(packing)
+        w = self.watched(packing)
+        return c if w is None else c.subset(~w)
 
     def _dim(self, packing: Packing | None) -> int:
         return (self.packing() if packing is None else packing).dim
@@ -343,7 +363,7 @@ class Case:
         hertz = self._hertz(c)
         try:
             law = ContactLaw(springs, friction=c.friction, tension=c.tension, rolling=c.rolling, twisting=c.twisting,
-                             hertz=hertz)
+                             hertz=hertz, reach=c.reach)
         except ParameterError as exc:
             raise self.error(f"contact: {exc}") from None
         return law

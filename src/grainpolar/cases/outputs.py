@@ -83,11 +83,13 @@ def contact_columns(dim: int) -> list[str]:
     ``id_i, id_j`` (particle ids), the force and moment on particle ``i``
     (global: 2D ``fx fy m``, 3D ``fx fy fz mx my mz``), ``fn`` (normal
     force, tension positive), ``fs`` (size of the tangential force), the
-    flags ``open sliding rolling twisting`` (0/1) and ``state``
-    (stick, slip, open or rolling).
+    flags ``open sliding rolling twisting`` (0/1), ``watched`` (1: a pair
+    that was not a contact of the packing, watched with ``[contact] reach``)
+    and ``state`` (stick, slip, open or rolling; apart: a watched pair whose
+    gap has not closed).
     """
     comps = ["fx", "fy", "m"] if dim == 2 else ["fx", "fy", "fz", "mx", "my", "mz"]
-    return ["id_i", "id_j"] + comps + ["fn", "fs", "open", "sliding", "rolling", "twisting", "state"]
+    return ["id_i", "id_j"] + comps + ["fn", "fs", "open", "sliding", "rolling", "twisting", "watched", "state"]
 
 
 def contact_table(packing, contacts, res) -> dict:
@@ -100,7 +102,8 @@ def contact_table(packing, contacts, res) -> dict:
     ids = np.asarray(packing.ids, dtype=np.int64)
     arrays = [ids[contacts.i], ids[contacts.j]] + [F[:, k] for k in range(F.shape[1])]
     arrays += [local[:, 0], np.linalg.norm(local[:, components(d)["tangential"]], axis=1)]
-    arrays += [np.asarray(f).astype(np.int64) for f in (res.open, res.sliding, res.rolling, res.twisting)]
+    watched = np.zeros(contacts.n, bool) if getattr(res, "watched", None) is None else res.watched
+    arrays += [np.asarray(f).astype(np.int64) for f in (res.open, res.sliding, res.rolling, res.twisting, watched)]
     arrays.append(np.asarray(contact_state_names(res.state_codes)).astype(str))
     return dict(zip(contact_columns(d), arrays, strict=True))
 

@@ -193,7 +193,8 @@ def _report_inputs(case: Case, packing, contacts) -> dict:
 
     # the first pressure's side: the one the report's settlement figures draw (report.figures.load_geometry)
     first = next((ld for ld in case.loads(packing) if isinstance(ld, PressureLoad)), None)
-    return report_inputs(packing, contacts, case.springs(packing), () if first is None else (first.side,))
+    return report_inputs(packing, contacts, case.springs(packing), () if first is None else (first.side,),
+                         tensor_contacts=case.packing_contacts(packing))
 
 
 def run_case(case: Case, methods=None, progress=None, report_inputs: bool = False) -> CaseResult:

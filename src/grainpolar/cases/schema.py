@@ -202,6 +202,8 @@ class ContactSpec(_Model):
     tension: bool = True  # false: contacts open and carry nothing in tension
     rolling: Annotated[float, Field(ge=0.0)] | None = None  # eta: |m_r| <= eta r* f_n
     twisting: Annotated[float, Field(ge=0.0)] | None = None  # eta_t (3D)
+    # pairs within (1 + reach)(r_i + r_j) that are not contacts become contacts when their gap closes (0: none)
+    reach: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.0
     # normal and tangential stiffness: "linear" ([springs] kn, ks) or "hertz-mindlin" (young, poisson; no tension)
     model: Literal["linear", "hertz-mindlin"] = "linear"
     young: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = None  # Young's modulus E of the particles

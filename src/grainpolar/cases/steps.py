@@ -27,8 +27,9 @@ from ..stepping import GravityLoad, gravity_vector, solve_steps
 __all__ = ["SteppedResult", "solve_case_steps", "contact_state_names", "CONTACT_STATES", "footing_stages",
            "stage_pressure_loads"]
 
-#: Contact states of the state map and of ``<method>_contacts.csv``'s ``state`` column, by code.
-CONTACT_STATES = ("stick", "slip", "open", "rolling")
+#: Contact states of the state map and of ``<method>_contacts.csv``'s ``state`` column, by code
+#: ("apart": a watched pair, ``[contact] reach``, whose gap has not closed: not a contact, not drawn).
+CONTACT_STATES = ("stick", "slip", "open", "rolling", "apart")
 
 
 @dataclass(repr=False)
@@ -48,6 +49,8 @@ class SteppedResult(DemResult):
         Indices of the stages that push a footing (their rows make the load-settlement curve and its peak).
     kept_steps : dict of int -> ndarray (N, ndof)
         Movements at the steps ``[output] steps`` / ``every`` ask for (the ``step`` column, from 1).
+    watched : ndarray of bool, shape (C,), or None
+        The case's contacts that are watched pairs (``[contact] reach``), None without a reach.
     """
 
     steps: object = None
@@ -59,14 +62,17 @@ class SteppedResult(DemResult):
     stage_names: list = field(default_factory=list)
     footing_stages: list = field(default_factory=list)
     kept_steps: dict = field(default_factory=dict)
+    watched: np.ndarray | None = None
 
     @property
     def state_codes(self) -> np.ndarray:
-        """Per contact, shape (C,): 0 stick, 1 slip, 2 open, 3 rolling (open wins, then slip, then rolling)."""
+        """Per contact, shape (C,): 0 stick, 1 slip, 2 open, 3 rolling (open wins, then slip, then rolling), 4 apart."""
         code = np.zeros(self.open.size, dtype=np.int8)
         code[self.rolling | self.twisting] = 3
         code[self.sliding] = 1
         code[self.open] = 2
+        if self.watched is not None:
+            code[self.watched & self.open] = 4
         return code
 
     def peak_increment(self):
@@ -170,11 +176,13 @@ def solve_case_steps(case, packing: Packing, contacts: Contacts, progress=None, 
             progress(f"step {row['step']} (stage {s} {names[s]!r}, load factor {row['load_factor']:.4g}): "
                      f"{row['iterations']} iterations")
 
+    watched = case.watched(packing)  # the case's contacts hold its watched pairs ([contact] reach)
     if method == "dem":
         res = solve_steps(packing, contacts, law, stages, side_tolerance=case.side_tolerance, solver=case.solver,
                           rtol=case.stepping_rtol, max_iter=spec_solve.max_iter, newton=spec_solve.newton,
                           iteration=spec_solve.iteration, mechanisms=spec_solve.mechanisms,
-                          max_detached=spec_solve.max_detached, keep_movements=keep, progress=on_step)
+                          max_detached=spec_solve.max_detached, keep_movements=keep, progress=on_step,
+                          watched=watched)
     else:
         from ..mfem.stepping import solve_mfem_steps
 
@@ -182,7 +190,7 @@ def solve_case_steps(case, packing: Packing, contacts: Contacts, progress=None, 
         res = solve_mfem_steps(packing, contacts, law, mesh, stages,
                                kinematics=spec.kinematics if spec else "affine", rotation=method == "mfem",
                                rtol=case.stepping_rtol, max_iter=spec_solve.max_iter, iteration=spec_solve.iteration,
-                               keep_movements=keep, progress=on_step)
+                               keep_movements=keep, progress=on_step, watched=watched)
     removed = np.asarray(res.removed, dtype=bool)
     U, F = res.movements, res.forces
     D = relative_movements(contacts, U)
@@ -214,7 +222,8 @@ def solve_case_steps(case, packing: Packing, contacts: Contacts, progress=None, 
         seconds=time.perf_counter() - t0, solve_info=None,
         timings={"stepping": float(res.seconds)}, extra={k: res.extra[k] for k in ("soft_elements", "kinematics", "rotation") if k in res.extra},
         steps=res, local_forces=local, stage_names=names,
-        footing_stages=[k for k, st in enumerate(stages) if st.footing is not None], kept_steps=kept_steps, **flags,
+        footing_stages=[k for k, st in enumerate(stages) if st.footing is not None], kept_steps=kept_steps,
+        watched=watched, **flags,
     )
 
 

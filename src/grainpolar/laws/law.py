@@ -99,6 +99,14 @@ class ContactLaw:
         first step's equilibrium includes these forces (see
         :func:`grainpolar.laws.update.update_local`).  A Hertz contact opens at
         zero overlap and never pulls (``tension`` is false).
+    reach : float
+        Pairs that are not contacts of the packing but whose centres are
+        within ``(1 + reach)(r_i + r_j)`` are watched (``tension=False``,
+        springs only; :func:`grainpolar.laws.gaps.with_watched_pairs`): each
+        carries nothing until its gap ``g`` closes (its normal movement reaches
+        ``-g``), then acts by this law, and opens again when its particles
+        part.  0 (default): the contact network is fixed, and particles may
+        pass through neighbours they had no contact with.
     """
 
     springs: Springs
@@ -107,6 +115,7 @@ class ContactLaw:
     rolling: float | None = None
     twisting: float | None = None
     hertz: HertzMindlin | None = None
+    reach: float = 0.0
 
     def __post_init__(self):
         if not isinstance(self.springs, Springs):
@@ -128,6 +137,14 @@ class ContactLaw:
                 msg = ("contact law hertz: a Hertz-Mindlin contact carries no tension (its force is zero at zero "
                        "overlap); leave tension out or set it False")
                 raise ParameterError(msg)
+        reach = _coefficient(self.reach, "reach", False)
+        if not math.isfinite(reach):
+            raise ParameterError(f"contact law reach: expected a finite number >= 0, got {self.reach!r}")
+        object.__setattr__(self, "reach", reach)
+        if reach > 0 and (self.tension or self.hertz is not None):
+            msg = ("contact law reach: watched pairs close when their gap does and open again, so they need "
+                   "tension = false and linear springs (not hertz)")
+            raise ParameterError(msg)
 
     @property
     def linear(self) -> bool:
@@ -135,8 +152,16 @@ class ContactLaw:
         return (self.tension and self.hertz is None and math.isinf(self.friction) and math.isinf(self.rolling)
                 and math.isinf(self.twisting))
 
-    def bind(self, packing: Packing, contacts: Contacts) -> "BoundLaw":
+    def bind(self, packing: Packing, contacts: Contacts, watched=None) -> "BoundLaw":
         """Per-contact constants of this law for a packing's contacts.
+
+        Parameters
+        ----------
+        packing : Packing
+        contacts : Contacts
+        watched : ndarray of bool, shape (C,), optional
+            The contacts that are watched pairs (see ``reach``): their normal
+            movement is counted from their gap, ``max(contacts.gap, 0)``.
 
         Raises
         ------
@@ -176,6 +201,7 @@ class ContactLaw:
             rstar=rstar,
             overlap0=overlap0,
             overlap_scale=scale,
+            gap=None if watched is None else np.where(np.asarray(watched, bool), np.maximum(contacts.gap, 0.0), 0.0),
         )
 
 
@@ -204,6 +230,10 @@ class BoundLaw:
         (:func:`grainpolar.laws.hertz.hertz_constants`).
     overlap_scale : float or None
         Hertz-Mindlin only: that scale ``s`` [length].
+    gap : ndarray, shape (C,), or None
+        Springs without tension only: the gap ``g >= 0`` a contact closes at
+        (watched pairs; 0 for the packing's contacts) [length]; the normal
+        force is ``k_n (u_n + g)`` while ``u_n + g <= 0``.  None: all 0.
     """
 
     dim: int
@@ -216,10 +246,15 @@ class BoundLaw:
     rstar: np.ndarray
     overlap0: np.ndarray | None = None
     overlap_scale: float | None = None
+    gap: np.ndarray | None = None
 
     @property
     def n(self) -> int:
         return self.stiffness.shape[0]
+
+    def normal_opening(self, total: np.ndarray) -> np.ndarray:
+        """``u_n + g`` of each contact (the gap counted in) from the movements ``total`` (C, m) [length], (C,)."""
+        return total[:, 0] if self.gap is None else total[:, 0] + self.gap
 
     @property
     def hertz(self) -> bool:

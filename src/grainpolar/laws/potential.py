@@ -6,7 +6,8 @@ normal force instead of the current one), one step of the return mapping of
 :mod:`grainpolar.laws.update` is the gradient of a convex, continuously
 differentiable, piecewise quadratic function of the contact movements:
 
-* normal: ``(1/2) k_n u_n^2``, with ``tension=False`` only for ``u_n <= 0``;
+* normal: ``(1/2) k_n u_n^2``, with ``tension=False`` only for ``u_n <= 0``
+  (``u_n + g`` for a watched pair of gap ``g``);
 * each cone, elastic movement ``e = D - D_p,old`` (``q`` components, one
   stiffness ``k``): ``(1/2) k |e|^2`` while ``k |e| <= g``, else
   ``g |e| - g^2 / (2k)``.
@@ -132,6 +133,7 @@ def frozen_potential(law: BoundLaw, state: ContactState, total: np.ndarray, g: d
         if kt_frozen is None:
             kt_frozen = k[:, parts["tangential"][0]] * root
     else:
+        u = law.normal_opening(total)  # a watched pair's gap counted in
         closed = np.ones(C, dtype=bool) if law.tension else u <= 0.0
         energy = np.where(closed, 0.5 * k[:, 0] * u * u, 0.0)
         forces[:, 0] = np.where(closed, k[:, 0] * u, 0.0)

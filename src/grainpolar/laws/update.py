@@ -6,6 +6,8 @@ and the step's increment of relative movement:
 1. normal: ``f_n = k_n u_n``; with ``tension=False`` a contact with
    ``u_n > 0`` is open: no force, no moment, zero tangent, and its elastic
    tangential and rotational movements are reset (it closes again unloaded);
+   a watched pair (``law.gap``, see ``ContactLaw.reach``) counts its gap in:
+   ``f_n = k_n (u_n + g)``, open while ``u_n + g > 0``;
 2. each cone (sliding ``(f_s[, f_t])``, rolling ``m_r``, twisting ``m_n``)
    by elastic predictor ``f_tr = k (e_old + de)`` and radial return
    ``f = f_tr cap / |f_tr|`` when ``|f_tr| > cap``, ``cap = c p`` with
@@ -131,8 +133,9 @@ def update_local(law: BoundLaw, state: ContactState, d_local: np.ndarray):
         dlog = np.where(pos, -0.5 / np.where(pos, delta, 1.0), 0.0)  # k_t ~ sqrt(delta_0 - u_n)
         sliding = _cone(D, Dp, F, Kt, k, tang, law.friction, p, dp_dn, closed, k[:, tang] * root[:, None], dlog)
     else:
-        fn = k[:, 0] * D[:, 0]
-        closed = np.ones(C, dtype=bool) if law.tension else D[:, 0] <= 0.0
+        un = law.normal_opening(D)  # a watched pair's gap counted in
+        fn = k[:, 0] * un
+        closed = np.ones(C, dtype=bool) if law.tension else un <= 0.0
         F[:, 0] = np.where(closed, fn, 0.0)
         Kt[:, 0, 0] = np.where(closed, k[:, 0], 0.0)
         p_raw = -fn
@@ -210,6 +213,8 @@ def reference_state(law: BoundLaw) -> ContactState:
     if law.hertz:
         st.forces[:, 0] = -hertz_normal(law.stiffness[:, 0], law.overlap_scale, law.overlap0)[0]
         st.open[:] = law.overlap0 <= 0.0
+    elif law.gap is not None:
+        st.open[:] = law.gap > 0.0  # a watched pair is open until its gap closes
     return st
 
 
@@ -232,7 +237,7 @@ def stored_energy(law: BoundLaw, state: ContactState) -> np.ndarray:
         return normal + 0.5 * np.einsum("ca,ca,ca->c", k[:, 1:], e[:, 1:], e[:, 1:])
     if not law.tension:
         e = e.copy()
-        e[:, 0] = np.minimum(e[:, 0], 0.0)
+        e[:, 0] = np.minimum(law.normal_opening(e), 0.0)  # the normal plastic movement stays 0
     return 0.5 * np.einsum("ca,ca,ca->c", law.stiffness, e, e)
 
 
@@ -295,7 +300,7 @@ def dissipation(law: BoundLaw, old: ContactState, new: ContactState) -> dict[str
         return out
     opening = np.where(new.open, work[:, 1:].sum(axis=1), 0.0)
     if not law.tension:
-        gap = np.maximum(new.total[:, 0], 0.0) - np.maximum(old.total[:, 0], 0.0)
-        opening = opening + fm[:, 0] * gap
+        opened = np.maximum(law.normal_opening(new.total), 0.0) - np.maximum(law.normal_opening(old.total), 0.0)
+        opening = opening + fm[:, 0] * opened
     out["opening"] = opening
     return out

@@ -38,8 +38,8 @@ from ..laws import ContactLaw, components
 from ..micropolar import fabric_operator, particle_stresses
 from ..packing import Packing
 from ..solvers import PreparedSolver
-from ..stepping.iteration import StepSystem, contact_frame_operator
-from ..stepping.solve import DEFAULT_MAX_ITER, run_stages
+from ..stepping.iteration import StepSystem, contact_frame_operator, linear_law
+from ..stepping.solve import DEFAULT_MAX_ITER, contact_network, run_stages
 from ..stepping.space import Space
 from ..stepping.stages import GravityLoad, checked_stages, gravity_vector
 from ..stepping.system import assemble_tangent
@@ -152,10 +152,12 @@ class MfemStepSystem(StepSystem):
     rotation : bool
     rtol, max_iter, iteration, floor, move_limit
         As for :class:`StepSystem`.
+    watched : ndarray of bool, shape (C,), optional
+        The contacts that are watched pairs (:func:`grainpolar.laws.gaps.with_watched_pairs`).
     """
 
     def __init__(self, packing: Packing, contacts: Contacts, law: ContactLaw, mesh: Mesh, cell, shape, dshape,
-                 kinematics: str, rotation: bool, rtol, max_iter, iteration, floor, move_limit=0.25):
+                 kinematics: str, rotation: bool, rtol, max_iter, iteration, floor, move_limit=0.25, watched=None):
         d = packing.dim
         self.packing, self.mesh, self.kinematics, self.rotation = packing, mesh, kinematics, rotation
         self.contacts_full = contacts
@@ -168,8 +170,12 @@ class MfemStepSystem(StepSystem):
         self.cell = cell
         solved = incidence_contacts(contacts) if kinematics == "affine" else contacts
         self.contacts = solved
-        self.law = law.bind(packing, solved)
-        self.linear_law = ContactLaw(law.springs).bind(packing, solved)
+        if watched is not None:  # the incidences of a watched pair are watched
+            watched = np.asarray(watched, bool)
+            watched = np.concatenate([watched, watched]) if kinematics == "affine" else watched
+        self.watched = watched
+        self.law = law.bind(packing, solved, watched=watched)
+        self.linear_law = linear_law(law, packing, solved, watched)
         self.linear_only = law.linear
         if kinematics == "affine":  # each incidence carries half the contact: sum_a V^a A^a has (1/2) L^T K L
             self.law = replace(self.law, stiffness=0.5 * self.law.stiffness)
@@ -355,7 +361,7 @@ class NodalSpace(Space):
 
 def mfem_step_system(packing: Packing, contacts: Contacts, law: ContactLaw, mesh: Mesh, kinematics: str = "affine",
                      rotation: bool = True, rtol: float = 1e-8, max_iter: int = DEFAULT_MAX_ITER, iteration: str = "merit",
-                     tangent_floor: float = 1e-9) -> MfemStepSystem:
+                     tangent_floor: float = 1e-9, watched=None) -> MfemStepSystem:
     """The particles located in the mesh (no element empty) and the :class:`MfemStepSystem` on them."""
     cell, xi = locate(mesh, packing.centres)
     counts = np.bincount(cell, minlength=mesh.num_cells)
@@ -366,13 +372,13 @@ def mfem_step_system(packing: Packing, contacts: Contacts, law: ContactLaw, mesh
     shape = mesh.element.shape(xi)
     dshape = mesh.physical_grad(cell, xi)
     return MfemStepSystem(packing, contacts, law, mesh, cell, shape, dshape, kinematics, rotation, rtol, max_iter,
-                          iteration, tangent_floor)
+                          iteration, tangent_floor, watched=watched)
 
 
 def solve_mfem_steps(packing: Packing, contacts: Contacts, law: ContactLaw, mesh: Mesh, stages,
                      kinematics: str = "affine", rotation: bool = True, rtol: float = 1e-8, max_iter: int = DEFAULT_MAX_ITER,
                      tangent_floor: float = 1e-9, iteration: str = "merit", keep_movements: bool = False,
-                     progress=None):
+                     progress=None, watched=None):
     """MFEM with a nonlinear contact law along stages of load steps.
 
     Parameters
@@ -386,8 +392,9 @@ def solve_mfem_steps(packing: Packing, contacts: Contacts, law: ContactLaw, mesh
     kinematics : {"affine", "interpolated"}
     rotation : bool
         False: ``mfem-no-rotation`` (nodal rotations removed).
-    rtol, max_iter, tangent_floor, iteration, keep_movements, progress
-        As for :func:`grainpolar.stepping.solve_steps`.
+    rtol, max_iter, tangent_floor, iteration, keep_movements, progress, watched
+        As for :func:`grainpolar.stepping.solve_steps` (with ``law.reach > 0`` and no ``watched``,
+        the pairs within the reach are appended here: ``extra["network"]``, ``extra["watched"]``).
 
     Returns
     -------
@@ -404,12 +411,15 @@ def solve_mfem_steps(packing: Packing, contacts: Contacts, law: ContactLaw, mesh
         msg = f"the mesh is {mesh.dim}D but the packing is {packing.dim}D"
         raise MeshError(msg)
     stages = checked_stages(stages)
+    contacts, watched = contact_network(packing, contacts, law, watched)
     sysm = mfem_step_system(packing, contacts, law, mesh, kinematics, rotation, rtol, max_iter, iteration,
-                            tangent_floor)
+                            tangent_floor, watched)
     space = NodalSpace(packing, sysm)
     res = run_stages(space, sysm, law, stages, "stop", keep_movements, progress)
     res.seconds = time.perf_counter() - t_start
     res.extra.update(nodal=res.extra["unknowns"].reshape(mesh.num_nodes, sysm.ndof), mesh=mesh,
                      stresses=particle_stresses(packing, contacts, res.forces), soft_elements=space.soft,
                      kinematics=kinematics, rotation=rotation, factorizations=sysm.solver.factorizations)
+    if watched is not None:
+        res.extra.update(network=contacts, watched=watched)
     return res

@@ -152,7 +152,7 @@ class ReportData:
         if tensor is None:
             from ..micropolar import assembly_tensor
 
-            tensor = assembly_tensor(p, cr.contacts, case.springs(p))
+            tensor = assembly_tensor(p, case.packing_contacts(p), case.springs(p))  # the watched pairs left out
         loads = []
         for ld in case.loads(p):
             if isinstance(ld, PressureLoad):
@@ -365,7 +365,7 @@ def geometry_from_centres(packing, contacts) -> bool:
         gap, contacts.gap, rtol=1e-12, atol=1e-12 * packing.radii.max()))
 
 
-def report_inputs(packing, contacts, springs, sides=()) -> dict:
+def report_inputs(packing, contacts, springs, sides=(), tensor_contacts=None) -> dict:
     """What a case's report needs that its solution does not change.
 
     ``grainpolar run`` computes it in a forked process while the DEM solves
@@ -375,6 +375,9 @@ def report_inputs(packing, contacts, springs, sides=()) -> dict:
     ----------
     sides : sequence of str
         Sides whose surface envelope the figures draw (a pressure load's).
+    tensor_contacts : Contacts, optional
+        The contacts of the tensor when not all of ``contacts`` (a case's
+        watched pairs are not contacts of the packing); default ``contacts``.
 
     Returns
     -------
@@ -387,7 +390,7 @@ def report_inputs(packing, contacts, springs, sides=()) -> dict:
     from ..boundary import surface_envelope
     from ..micropolar import assembly_tensor
 
-    return {"tensor": assembly_tensor(packing, contacts, springs),
+    return {"tensor": assembly_tensor(packing, contacts if tensor_contacts is None else tensor_contacts, springs),
             "geometry_from_centres": geometry_from_centres(packing, contacts),
             "surface_rows": {side: surface_envelope(packing, side)[0] for side in dict.fromkeys(sides)}}
 

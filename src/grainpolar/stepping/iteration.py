@@ -50,7 +50,7 @@ from ..laws import (
 from ..packing import Packing
 from .system import TangentSolver
 
-__all__ = ["Converged", "StepFailed", "Runaway", "StepSystem", "ITERATIONS", "contact_frame_operator"]
+__all__ = ["Converged", "StepFailed", "Runaway", "StepSystem", "ITERATIONS", "contact_frame_operator", "linear_law"]
 
 #: a merit iteration whose best out-of-balance has not fallen by 1 % for this many solves has stalled
 STALL_SOLVES = 10
@@ -108,6 +108,16 @@ def _floor(law: BoundLaw, state: ContactState, Kl: np.ndarray, floor: float) -> 
     return K
 
 
+def linear_law(law: ContactLaw, packing: Packing, contacts: Contacts, watched=None) -> BoundLaw:
+    """The linear springs of ``law`` (a linear stage's law), with no stiffness at the watched pairs."""
+    bound = ContactLaw(law.springs).bind(packing, contacts)
+    if watched is None or not np.any(watched):
+        return bound
+    k = bound.stiffness.copy()
+    k[np.asarray(watched, bool)] = 0.0  # not a contact yet: a linear (tension) spring at a gap would pull it shut
+    return replace(bound, stiffness=k)
+
+
 def contact_frame_operator(contacts: Contacts, frame: np.ndarray, n_particles: int) -> sp.csr_matrix:
     """Sparse ``L`` with ``D_loc = L U``: the contacts' relative movements (eqns 1, 2) in their frames.
 
@@ -157,10 +167,12 @@ class StepSystem:
         Largest movement of one update, as a fraction of the mean radius.
     krylov : bool, optional
         GMRES for the non-symmetric solves (default: above the direct crossover).
+    watched : ndarray of bool, shape (C,), optional
+        The contacts that are watched pairs (:func:`grainpolar.laws.gaps.with_watched_pairs`).
     """
 
     def __init__(self, packing: Packing, contacts: Contacts, law: ContactLaw, keep_rows, solver, rtol, max_iter,
-                 iteration, floor, move_limit=0.25, krylov=None):
+                 iteration, floor, move_limit=0.25, krylov=None, watched=None):
         self.keep_rows = keep_rows
         self.new_index = np.full(packing.n, -1)
         self.new_index[keep_rows] = np.arange(keep_rows.size)
@@ -168,13 +180,14 @@ class StepSystem:
         self.contacts_full = contacts.subset(~drop_c) if drop_c.any() else contacts
         self.packing = packing.subset(keep_rows) if keep_rows.size < packing.n else packing
         self.contacts = self.contacts_full.renumber(self.new_index) if keep_rows.size < packing.n else contacts
-        self.law = law.bind(self.packing, self.contacts)
+        self.watched = None if watched is None else np.asarray(watched, bool)[~drop_c]
+        self.law = law.bind(self.packing, self.contacts, watched=self.watched)
         differs = self.law.isotropic_cones() if iteration == "merit" else None
         if differs:
             msg = (f"iteration 'merit' needs circular cones (ks = kt with friction, gs = gt with rolling), got {differs}; "
                    "use iteration='newton' for elliptical ones")
             raise ParameterError(msg)
-        self.linear_law = ContactLaw(law.springs).bind(self.packing, self.contacts)
+        self.linear_law = linear_law(law, self.packing, self.contacts, self.watched)
         self.linear_only = law.linear
         self.active = self.law  # the law of the stage being solved
         self.ndof = dofs_per_particle(packing.dim)

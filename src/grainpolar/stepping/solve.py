@@ -54,7 +54,7 @@ from .space import ParticleSpace
 from .stages import checked_stages
 from .table import StepTable
 
-__all__ = ["DEFAULT_MAX_ITER", "SteppingResult", "MechanismWarning", "solve_steps", "run_stages"]
+__all__ = ["DEFAULT_MAX_ITER", "SteppingResult", "MechanismWarning", "solve_steps", "run_stages", "contact_network"]
 
 #: Linear solves a step may take before it is cut.  30 was too few (a deposited 1000-disk footing stalled on
 #: steps that converged in 40-70).  160 takes fewer solves on the deposited footings of
@@ -153,6 +153,31 @@ def _removed(packing, contacts, stages, side_tolerance, min_contacts):
     return drop
 
 
+def contact_network(packing, contacts, law, watched=None):
+    """The contacts and watched pairs to solve (the DEM's and MFEM's stepping alike).
+
+    Returns
+    -------
+    contacts : Contacts
+        ``contacts``, followed by the pairs within ``law.reach`` when ``watched`` is not given.
+    watched : ndarray of bool, shape (C,), or None
+        None when there are no watched pairs.
+    """
+    if watched is not None:
+        watched = np.asarray(watched, dtype=bool)
+        if watched.shape != (contacts.n,):
+            raise ParameterError(f"watched: expected a bool mask of shape ({contacts.n},), got shape {watched.shape}")
+        if watched.any() and (law.tension or law.hertz is not None):
+            raise ParameterError("watched pairs need a contact law with tension = false and linear springs")
+        return contacts, (watched if watched.any() else None)
+    if law.reach > 0:
+        from ..laws.gaps import with_watched_pairs
+
+        contacts, watched = with_watched_pairs(packing, contacts, law.reach)
+        return contacts, (watched if watched.any() else None)
+    return contacts, None
+
+
 def solve_steps(
     packing: Packing,
     contacts: Contacts,
@@ -171,6 +196,7 @@ def solve_steps(
     min_contacts: int | None = None,
     max_detached: float = 0.01,
     progress=None,
+    watched=None,
 ) -> SteppingResult:
     """Solve the static DEM with a nonlinear contact law along stages of load steps.
 
@@ -238,6 +264,11 @@ def solve_steps(
         disks (3 %) at the law's switch-on.
     progress : callable, optional
         Called after each step with the row (a dict).
+    watched : ndarray of bool, shape (C,), optional
+        The contacts that are watched pairs (:func:`grainpolar.laws.gaps.with_watched_pairs`: they
+        carry nothing until their gap closes); the others decide which particles are rattlers.
+        Default, with ``law.reach > 0``: the pairs within the reach are appended to ``contacts`` here,
+        and ``extra["network"]`` (the contacts ``forces`` refers to) and ``extra["watched"]`` say which.
 
     Returns
     -------
@@ -259,13 +290,18 @@ def solve_steps(
         raise ParameterError(msg)
     if min_contacts is None:
         min_contacts = 1 if law.linear else packing.dim
-    drop = _removed(packing, contacts, stages, side_tolerance, int(min_contacts))
+    contacts, watched = contact_network(packing, contacts, law, watched)
+    drop = _removed(packing, contacts if watched is None else contacts.subset(~watched), stages, side_tolerance,
+                    int(min_contacts))
     keep_rows = np.flatnonzero(~drop)
     scheme = "merit" if iteration == "merit" else ("newton" if newton == "full" else "modified")
-    sysm = StepSystem(packing, contacts, law, keep_rows, solver, rtol, max_iter, scheme, tangent_floor, krylov=krylov)
+    sysm = StepSystem(packing, contacts, law, keep_rows, solver, rtol, max_iter, scheme, tangent_floor, krylov=krylov,
+                      watched=watched)
     space = ParticleSpace(packing, contacts, drop, sysm, side_tolerance, max_detached)
     res = run_stages(space, sysm, law, stages, mechanisms, keep_movements, progress)
     res.removed = drop
+    if watched is not None:
+        res.extra.update(network=contacts, watched=watched)
     res.seconds = time.perf_counter() - t_start
     return res
 
@@ -296,6 +332,9 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
     n = space.n
     C = sysm.contacts.n
     state = initial_state(C, packing.dim)
+    watched = getattr(sysm, "watched", None)
+    if watched is not None:
+        state.open[:] = watched  # a watched pair is open until its gap closes
     cur = Converged(np.zeros(n), state, np.zeros((C, ndof)), np.zeros(n), 0, 0.0)
     table = StepTable()
     history = []
@@ -373,11 +412,14 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
             stored = float(stored_energy(sysm.active, new.state).sum())
             lf, load, settlement = record(t_new, new, f_ext)
             step_no += 1
+            is_open = new.state.open
             row = dict(
                 step=step_no, stage=s_idx, load_factor=lf, settlement=settlement, load=load,
                 iterations=new.iterations, residual=new.residual, sliding=int(new.state.sliding.sum()),
-                open=int(new.state.open.sum()), rolling=int(new.state.rolling.sum()),
-                twisting=int(new.state.twisting.sum()), cuts=cuts, detached=len(detached), work=energy["work"], stored_energy=stored,
+                open=int(is_open.sum()) if watched is None else int((is_open & ~watched).sum()),
+                rolling=int(new.state.rolling.sum()), twisting=int(new.state.twisting.sum()), cuts=cuts,
+                new_contacts=0 if watched is None else int((watched & ~is_open).sum()),
+                detached=len(detached), work=energy["work"], stored_energy=stored,
                 dissipated_energy=energy["friction"] + energy["rolling"] + energy["twisting"] + energy["opening"],
                 friction_dissipation=energy["friction"], rolling_dissipation=energy["rolling"],
                 twisting_dissipation=energy["twisting"], opening_loss=energy["opening"],

@@ -22,10 +22,11 @@ COLUMNS = (
     ("iterations", "Newton iterations (linear solves) of the step"),
     ("residual", "out-of-balance force / load scale at convergence"),
     ("sliding", "contacts sliding"),
-    ("open", "contacts open"),
+    ("open", "contacts open (of the packing's contacts; watched pairs are not counted)"),
     ("rolling", "contacts rolling on their limit"),
     ("twisting", "contacts twisting on their limit (3D)"),
     ("cuts", "times the step was halved before it converged"),
+    ("new_contacts", "watched pairs in contact (their gap closed; 0 without a reach)"),
     ("detached", "particles detached so far (no static equilibrium on their contacts), cumulative"),
     ("work", "work of the loads and prescribed movements, cumulative [force*length]"),
     ("stored_energy", "elastic energy in the contacts [force*length]"),
@@ -37,7 +38,7 @@ COLUMNS = (
     ("seconds", "wall time of the step [s]"),
 )
 
-_INT = {"step", "stage", "iterations", "sliding", "open", "rolling", "twisting", "cuts", "detached"}
+_INT = {"step", "stage", "iterations", "sliding", "open", "rolling", "twisting", "cuts", "new_contacts", "detached"}
 
 
 @dataclass
