@@ -411,3 +411,13 @@ def test_a_reach_watches_the_near_pairs_and_writes_them(tmp_path):
     assert int(steps[-1]["new_contacts"]) == closed
     assert int(steps[-1]["open"]) == sum(r["state"] == "open" for r in rows)
     assert (out / "report.html").stat().st_size > 0 and (out / "figures" / "contact_states_dem.png").is_file()
+
+
+def test_a_reach_with_tension_is_a_case_error_naming_the_table(tmp_path):
+    write_packing(tmp_path / "hex.csv", hexagonal_lattice(6, 6))
+    text = HEAD + WALLS + FOOTING.replace("friction = 0.3", "friction = 0.3\nreach = 0.1")
+    case = load_case(write(tmp_path, text, "bad.toml"))
+    with pytest.raises(CaseError, match=r"contact: contact law reach: .*tension = false"):
+        case.contacts()
+    assert main(["run", str(write(tmp_path, text, "bad2.toml")), "--out", str(tmp_path / "o"), "-q"]) == 2
+    assert not (tmp_path / "o").exists()  # nothing half-written
