@@ -69,6 +69,19 @@ def test_without_a_reach_the_disk_passes_through_its_neighbour(dim):
     assert np.all(res.table["new_contacts"] == 0) and "network" not in res.extra
 
 
+def test_a_linear_stage_leaves_the_watched_pairs_apart():
+    """A linear stage gives them no stiffness; they count as new contacts only once their gap has closed."""
+    p, c, sup = _row(2)
+    law = ContactLaw(gp.Springs(KN, KS, GT), tension=False, friction=0.5, reach=0.2)
+    push = RigidFooting(0.25, side="right", particles=np.array([2]), rough=False)
+    stages = [Stage(1, supports=sup, law="linear"), Stage(5, supports=sup, footing=push)]
+    T = solve_steps(p, c, law, stages, rtol=1e-12, min_contacts=1).table
+    assert T["new_contacts"][0] == 0 and T["new_contacts"][-1] == 1
+    foot = T["stage"] == 1
+    np.testing.assert_allclose(T["load"][foot], KN * np.maximum(T["settlement"][foot] - GAP, 0.0), rtol=1e-9,
+                               atol=1e-9)
+
+
 def test_a_pair_beyond_the_reach_is_not_watched():
     res = _push(2, reach=0.04)  # the gap is 0.1 of a diameter sum 2: 0.05 > 0.04
     np.testing.assert_allclose(res.table["load"], 0.0, atol=1e-9)

@@ -413,12 +413,14 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
             lf, load, settlement = record(t_new, new, f_ext)
             step_no += 1
             is_open = new.state.open
+            # watched pairs in contact by their gap, not the flag: a linear stage's springs close every contact
+            closed_w = 0 if watched is None else int((watched & (sysm.law.normal_opening(new.state.total) <= 0)).sum())
             row = dict(
                 step=step_no, stage=s_idx, load_factor=lf, settlement=settlement, load=load,
                 iterations=new.iterations, residual=new.residual, sliding=int(new.state.sliding.sum()),
                 open=int(is_open.sum()) if watched is None else int((is_open & ~watched).sum()),
                 rolling=int(new.state.rolling.sum()), twisting=int(new.state.twisting.sum()), cuts=cuts,
-                new_contacts=0 if watched is None else int((watched & ~is_open).sum()),
+                new_contacts=closed_w,
                 detached=len(detached), work=energy["work"], stored_energy=stored,
                 dissipated_energy=energy["friction"] + energy["rolling"] + energy["twisting"] + energy["opening"],
                 friction_dissipation=energy["friction"], rolling_dissipation=energy["rolling"],
