@@ -122,7 +122,8 @@ class Case:
         return p
 
     def contacts(self, packing: Packing | None = None) -> Contacts:
-        """The contacts: the explicit list of ``packing.contacts``, else detected.
+        """The contacts: the explicit list of ``packing.contacts``, else detected; with ``[contact] reach``
+        also the watched pairs (:meth:`watched` says which), sorted by pair with them.
 
         Parameters
         ----------
@@ -145,7 +146,7 @@ class Case:
             c = detect_contacts(packing, self.spec.packing.contact_tolerance)
         watched = None
         reach = self.spec.contact.reach if self.spec.contact is not None else 0.0
-        if reach > 0:  # the pairs that become contacts when their gap closes, after the packing's contacts
+        if reach > 0:  # the pairs that become contacts when their gap closes, joined to the contacts (sorted by pair)
             from ..laws.gaps import with_watched_pairs
 
             self.contact_law(packing)  # its error (a reach with tension) before the pairs are searched
