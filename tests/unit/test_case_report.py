@@ -505,6 +505,8 @@ def test_run_case_computes_the_report_inputs_beside_the_solve(tmp_path, monkeypa
     started = []
     real = forked.start
     monkeypatch.setattr(forked, "start", lambda fn, *a: started.append(fn) or real(fn, *a))
+    # a case's contacts have the centres' geometry by construction (contacts_from_pairs): not checked (0.35 s at 1e6)
+    monkeypatch.setattr(D, "geometry_from_centres", lambda *a: pytest.fail("the geometry was checked"))
     res = run_case(case, report_inputs=True)
     assert len(started) == 1
     expected = micropolar.assembly_tensor(res.packing, res.contacts, case.springs(res.packing))
@@ -512,7 +514,6 @@ def test_run_case_computes_the_report_inputs_beside_the_solve(tmp_path, monkeypa
     assert res.report_inputs["geometry_from_centres"] is True
     assert run_case(case).report_inputs is None and len(started) == 1
     monkeypatch.setattr(micropolar, "assembly_tensor", lambda *a: pytest.fail("the tensor was computed again"))
-    monkeypatch.setattr(D, "geometry_from_centres", lambda *a: pytest.fail("the geometry was checked again"))
     data = ReportData.from_case_result(res)
     assert np.array_equal(data.tensor, res.report_inputs["tensor"]) and data.geometry_from_centres is True
     data.save(tmp_path / DATA_FILE)
@@ -525,6 +526,30 @@ def test_run_case_computes_the_report_inputs_beside_the_solve(tmp_path, monkeypa
     monkeypatch.setattr(boundary, "surface_envelope", lambda *a, **k: pytest.fail("the envelope was found again"))
     (fig,) = F.fig_settlement_profile(data)
     assert fig.fig.axes[0].lines[0].get_xdata().size == rows.size
+
+
+@pytest.mark.parametrize("how", ["detected", "listed", "watched"])
+def test_a_cases_contacts_have_the_centres_geometry(tmp_path, how):
+    """What lets run_case skip the geometry check: detected, listed and watched contacts are the centres'."""
+    from grainpolar.case import load_case
+    from grainpolar.report import data as D
+
+    shutil.copy(DATA / "packing.csv", tmp_path / "packing.csv")
+    text = CASE_2D.replace('["dem", "mfem"]', '["dem"]')
+    if how == "listed":
+        from grainpolar.contacts import detect_contacts
+        from grainpolar.io import read_packing
+
+        c = detect_contacts(read_packing(tmp_path / "packing.csv"), 0.05)
+        (tmp_path / "pairs.csv").write_text("i,j\n" + "".join(f"{a},{b}\n" for a, b in zip(c.j, c.i)))
+        text = text.replace('file = "packing.csv"', 'file = "packing.csv"\ncontacts = "pairs.csv"')
+    elif how == "watched":
+        text += "\n[contact]\ntension = false\nfriction = 0.5\nreach = 0.3\n"
+    (tmp_path / "case.toml").write_text(text)
+    case = load_case(tmp_path / "case.toml")
+    contacts = case.contacts()
+    assert how != "watched" or case.watched().any()
+    assert D.geometry_from_centres(case.packing(), contacts)
 
 
 def test_report_data_keeps_the_normals_that_the_centres_do_not_give(tmp_path):

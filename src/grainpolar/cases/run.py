@@ -193,8 +193,9 @@ def _report_inputs(case: Case, packing, contacts) -> dict:
 
     # the first pressure's side: the one the report's settlement figures draw (report.figures.load_geometry)
     first = next((ld for ld in case.loads(packing) if isinstance(ld, PressureLoad)), None)
+    # the case's contacts come from contacts_from_pairs (detected, listed or watched): their geometry is the centres'
     return report_inputs(packing, contacts, case.springs(packing), () if first is None else (first.side,),
-                         tensor_contacts=case.packing_contacts(packing))
+                         tensor_contacts=case.packing_contacts(packing), from_centres=True)
 
 
 def run_case(case: Case, methods=None, progress=None, report_inputs: bool = False) -> CaseResult:

@@ -365,7 +365,7 @@ def geometry_from_centres(packing, contacts) -> bool:
         gap, contacts.gap, rtol=1e-12, atol=1e-12 * packing.radii.max()))
 
 
-def report_inputs(packing, contacts, springs, sides=(), tensor_contacts=None) -> dict:
+def report_inputs(packing, contacts, springs, sides=(), tensor_contacts=None, from_centres=None) -> dict:
     """What a case's report needs that its solution does not change.
 
     ``grainpolar run`` computes it in a forked process while the DEM solves
@@ -378,6 +378,11 @@ def report_inputs(packing, contacts, springs, sides=(), tensor_contacts=None) ->
     tensor_contacts : Contacts, optional
         The contacts of the tensor when not all of ``contacts`` (a case's
         watched pairs are not contacts of the packing); default ``contacts``.
+    from_centres : bool, optional
+        Whether the contacts' normals and gaps are the centres' when the caller
+        knows (a case's contacts are made by
+        :func:`~grainpolar.contacts.contacts_from_pairs` from the centres);
+        default: checked (:func:`geometry_from_centres`, 0.35 s at 3e6 contacts).
 
     Returns
     -------
@@ -391,7 +396,7 @@ def report_inputs(packing, contacts, springs, sides=(), tensor_contacts=None) ->
     from ..micropolar import assembly_tensor
 
     return {"tensor": assembly_tensor(packing, contacts if tensor_contacts is None else tensor_contacts, springs),
-            "geometry_from_centres": geometry_from_centres(packing, contacts),
+            "geometry_from_centres": geometry_from_centres(packing, contacts) if from_centres is None else bool(from_centres),
             "surface_rows": {side: surface_envelope(packing, side)[0] for side in dict.fromkeys(sides)}}
 
 
