@@ -1,7 +1,7 @@
 """MFEM with contact laws against the stepping DEM on a deposited strip footing: peak, cost, solves.
 
 python benchmarks/mfem_stepping_footing.py N [STEPS] [MESHES] [--kinematics affine|interpolated] [--no-dem]
-    [--settlement FRACTION]
+    [--settlement FRACTION] [--reach R]
 
 The packing, law and stages of ``stepping_footing_scale.py`` (N deposited disks, friction 0.5,
 rolling 0.1, no tension; gravity as a linear prestress stage, the law switched on; a rough footing
@@ -12,7 +12,8 @@ the DEM and by MFEM (affine kinematics, with rotation) on structured meshes give
 its interval).  Prints
 JSON: per method the seconds, solves, the peak footing load and the settlement at it, the final
 load, why it stopped; and the ratios MFEM / DEM of peak and cost (``--no-dem``: MFEM alone, for
-sizes the stepping DEM cannot reach in the time at hand).
+sizes the stepping DEM cannot reach in the time at hand).  ``--reach R``: both methods watch the pairs
+within ``(1 + R)(r_i + r_j)``, which become contacts when their gap closes (``ContactLaw(reach=R)``).
 """
 import json
 import sys
@@ -38,6 +39,9 @@ run_dem = "--no-dem" not in flags
 fraction = float(flags[flags.index("--settlement") + 1]) if "--settlement" in flags else 0.02
 if "--settlement" in flags:
     args.remove(flags[flags.index("--settlement") + 1])
+reach = float(flags[flags.index("--reach") + 1]) if "--reach" in flags else 0.0
+if "--reach" in flags:
+    args.remove(flags[flags.index("--reach") + 1])
 n = int(args[0])
 steps = int(args[1]) if len(args) > 1 else 10
 meshes = args[2] if len(args) > 2 else "4x4:1,8x8:1,16x16:1,8x8:2,6x6:3"
@@ -48,7 +52,7 @@ sup = [Support({"ux": 0.0, "uy": 0.0, "rot": 0.0}, side="bottom"), Support({"ux"
        Support({"ux": 0.0}, side="right")]
 stages = [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=sup, law="linear", release=1),
           Stage(steps, supports=sup, footing=RigidFooting(fraction * width, side="top", start=0, stop=width / 8))]
-law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1)
+law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1, reach=reach)
 warnings.simplefilter("ignore")
 
 
@@ -59,11 +63,12 @@ def summary(res, seconds):
     return {"seconds": round(seconds, 2), "steps_done": int(on.sum()), "solves": int(T["iterations"].sum()),
             "peak_load": float(T["load"][on][k]) if k is not None else None,
             "settlement_at_peak": float(T["settlement"][on][k]) if k is not None else None,
-            "final_load": float(T["load"][-1]) if len(T) else None, "stopped": res.stopped}
+            "final_load": float(T["load"][-1]) if len(T) else None, "stopped": res.stopped,
+            "new_contacts": int(T["new_contacts"][-1]) if len(T) else 0}
 
 
 out = {"particles": int(p.n), "contacts": int(c.n), "footing_steps": steps, "settlement": fraction * width,
-       "kinematics": kinematics}
+       "kinematics": kinematics, "reach": reach}
 out["dem"] = {"peak_load": None, "seconds": None}
 if run_dem:
     t0 = time.perf_counter()
