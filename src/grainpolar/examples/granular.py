@@ -4,8 +4,9 @@ Both examples use the same packing statistics (disks deposited under gravity
 by :func:`grainpolar.generate.deposited_disks`, radii uniform in
 [0.4, 0.6]), the same springs and the same two contact laws (friction 0.5,
 no tension, with rolling resistance ``eta = 0.1`` and with free rolling
-``eta = 0``), so the friction angle measured by the biaxial test is that of
-the footing's packing.  Each law's run is a case file (``[contact]`` and
+``eta = 0``; neighbours within :data:`REACH` become contacts when their gap
+closes), so the friction angle measured by the biaxial test is that of the
+footing's packing.  Each law's run is a case file (``[contact]`` and
 ``[[stage]]`` tables) solved by :func:`grainpolar.case.run_case` and written
 by :func:`grainpolar.cases.outputs.write_stepped_results` with its report,
 as ``grainpolar run`` does.
@@ -49,6 +50,9 @@ KN, KS, GT = 1e5, 4e4, 1e3
 FRICTION = 0.5
 #: law label -> rolling coefficient eta (0: the rolling moment is always zero, free rolling)
 LAWS = {"rolling-0.1": 0.1, "rolling-0": 0.0}
+#: pairs within (1 + REACH)(r_i + r_j) become contacts when their gap closes: on the fixed network the
+#: 1000-disk deposited footing pushed disks through neighbours by up to 1.7 radii (docs/verification.md)
+REACH = 0.1
 DENSITY, G = 1.0, 10.0
 CONTACT_TOLERANCE = 0.01
 SIDE_TOLERANCE = 0.05
@@ -152,7 +156,7 @@ def solve_tables(rtol: float, out: str) -> str:
 def law_tables(eta: float) -> str:
     """The ``[springs]`` and ``[contact]`` tables of a law."""
     return (f"[springs]\nkn = {KN!r}\nks = {KS!r}\ngt = {GT!r}\n\n"
-            f"[contact]\nfriction = {FRICTION!r}\ntension = false\nrolling = {eta!r}\n")
+            f"[contact]\nfriction = {FRICTION!r}\ntension = false\nrolling = {eta!r}\nreach = {REACH!r}\n")
 
 
 def run_law_case(case_path, out_dir, progress=None, report: bool = True):
