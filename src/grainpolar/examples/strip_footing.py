@@ -1,4 +1,4 @@
-"""A rough rigid strip footing on a gravity-loaded deposited packing, pushed past its peak (half model).
+"""A rough rigid strip footing on a gravity-loaded deposited packing, pushed in under displacement control (half model).
 
 The packing (:mod:`grainpolar.examples.granular`: disks deposited under
 gravity, radii 0.4-0.6) fills a box of half-width ``W``; ``x = 0`` is the
