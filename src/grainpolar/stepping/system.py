@@ -11,6 +11,7 @@ the lower blocks come from a second pass with ``K^c`` transposed, since
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.sparse.linalg import LinearOperator, gmres
 
 from ..assembly import BlockPattern, apply_dirichlet, assemble_contact_stiffness, block_pattern
@@ -19,7 +20,7 @@ from ..errors import SingularSystemError
 from ..kinematics import rigid_body_modes
 from ..solvers import PreparedSolver, SAPreconditioner, pcg
 
-__all__ = ["assemble_tangent", "TangentSolver", "KRYLOV_LIMIT"]
+__all__ = ["assemble_tangent", "TangentSolver", "OrderedLU", "KRYLOV_LIMIT"]
 
 
 def assemble_tangent(pattern: BlockPattern, contacts: Contacts, tangent: np.ndarray, symmetric: bool):
@@ -46,6 +47,71 @@ def assemble_tangent(pattern: BlockPattern, contacts: Contacts, tangent: np.ndar
                                            coupled=True, symmetric=False)
         data[pattern.lower] = lower[pattern.lower]
     return pattern.matrix(data)
+
+
+class OrderedLU:
+    """SuperLU of tangents on one fixed pattern, its fill-reducing ordering found once.
+
+    The first factorization orders the columns by minimum degree on ``A^T + A``
+    (as :func:`grainpolar.solvers` ``"superlu"``); its column permutation is
+    kept, with the gather that writes a BSR tangent's values straight into the
+    symmetrically permuted CSC matrix, and every later tangent is factored in
+    that order (``permc_spec="NATURAL"``).  The fill is the same; the ordering
+    and the BSR -> CSC conversion are not redone (1e4 deposited disks, 3e4
+    DOFs: 0.155 -> 0.13 s a factorization).
+
+    Parameters
+    ----------
+    K : scipy.sparse.bsr_matrix
+        The first tangent; later ones must have its block structure.
+    """
+
+    method = "superlu"
+
+    def __init__(self, K):
+        self.structure = (K.indptr, K.indices)
+        self.lu = self._factor(sp.csc_matrix(K), "MMD_AT_PLUS_A")
+        self.permuted = False
+        n = K.shape[0]
+        inv = np.empty(n, dtype=np.int64)
+        inv[self.lu.perm_c] = np.arange(n)  # column k of A is column perm_c[k] of A Pc: A Pc = A[:, inv]
+        self.inv = inv
+        # where each stored value of a BSR tangent goes in P A P^T (CSC): convert the values' own positions
+        marks = K.copy()
+        marks.data = np.arange(1, K.data.size + 1, dtype=np.float64).reshape(K.data.shape)
+        placed = sp.csc_matrix(marks)[inv][:, inv].tocsc()
+        placed.sort_indices()
+        self.indptr, self.indices = placed.indptr, placed.indices
+        self.gather = placed.data.astype(np.int64) - 1
+
+    @staticmethod
+    def _factor(A, order):
+        from scipy.sparse.linalg import splu
+
+        try:
+            return splu(A, permc_spec=order, diag_pivot_thresh=0.01, options={"SymmetricMode": True})
+        except RuntimeError as exc:
+            raise SingularSystemError(f"SuperLU: the stiffness matrix is singular ({exc})") from exc
+
+    def refactor(self, K) -> "OrderedLU":
+        """Factor a tangent of the same structure in the kept ordering."""
+        if K.indptr is not self.structure[0] and not (np.array_equal(K.indptr, self.structure[0])
+                                                       and np.array_equal(K.indices, self.structure[1])):
+            raise ValueError("OrderedLU.refactor: the tangent's block structure is not the first one's")
+        n = K.shape[0]
+        A = sp.csc_matrix((K.data.ravel()[self.gather], self.indices, self.indptr), shape=(n, n))
+        self.lu = self._factor(A, "NATURAL")
+        self.permuted = True
+        return self
+
+    def solve(self, f):
+        """``(x, None)`` with ``K x = f`` for the last factored tangent."""
+        f = np.asarray(f, dtype=np.float64)
+        if not self.permuted:  # the first factor is of K itself
+            return self.lu.solve(f), None
+        x = np.empty_like(f)
+        x[self.inv] = self.lu.solve(f[self.inv])
+        return x, None
 
 
 #: DOFs above which the non-symmetric solves go to GMRES by default.  Measured on lattice footings: at
@@ -98,6 +164,7 @@ class TangentSolver:
         self.cycle = None  # AMG V-cycle of the preconditioning tangent
         self.cycle_K = None
         self.K = None
+        self.lu = None  # the kept-ordering SuperLU of the tangents (OrderedLU)
         self.last_iterations = 0
 
     def _assemble(self, tangent, symmetric, constrained, r, du_c):
@@ -151,10 +218,11 @@ class TangentSolver:
         # contacts makes even the symmetric ones too ill-conditioned for AMG + CG to reach 1e-12 (measured at
         # 1.5e4 DOFs: 7e-10 to 1e-8, then redone by CHOLMOD, every solve)
         if not symmetric or (self.method == "auto" and not self.krylov):
-            method = "superlu"
+            # the pattern never changes: SuperLU's ordering is found on the first tangent and kept (OrderedLU)
+            self.lu = OrderedLU(K) if self.lu is None else self.lu.refactor(K)
+            self.prepared = self.lu
         else:
-            method = self.method
-        self.prepared = PreparedSolver(K, method, self.dim, self._near_null(constrained), 1e-12)
+            self.prepared = PreparedSolver(K, self.method, self.dim, self._near_null(constrained), 1e-12)
         self.factorizations += 1
         return rhs
 
