@@ -90,6 +90,7 @@ def fig_contact_states(contacts, stepped: dict, packing) -> list[Figure]:
         plt = _plt()
         fig, ax = plt.subplots(figsize=(6.4, 5.0), layout="constrained")
         counts = {}
+        # zip stops at the drawn states: "apart" (a watched pair not in contact, CONTACT_STATES[4]) has no colour
         for k, (state, colour) in enumerate(zip(CONTACT_STATES, STATE_COLOURS)):
             sel = keep & (code == k)
             counts[state] = int((code[~(res.removed[i] | res.removed[j])] == k).sum())

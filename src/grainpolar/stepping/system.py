@@ -57,8 +57,9 @@ class OrderedLU:
     kept, with the gather that writes a BSR tangent's values straight into the
     symmetrically permuted CSC matrix, and every later tangent is factored in
     that order (``permc_spec="NATURAL"``).  The fill is the same; the ordering
-    and the BSR -> CSC conversion are not redone (1e4 deposited disks, 3e4
-    DOFs: 0.155 -> 0.13 s a factorization).
+    and the BSR -> CSC conversion are not redone (the tangents of a 1e4-disk
+    footing step, 3e4 DOFs: 0.19-0.25 -> 0.16-0.17 s a factorization; the
+    2000-disk footing 12-16 % faster in all).
 
     Parameters
     ----------
