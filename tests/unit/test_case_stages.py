@@ -411,6 +411,14 @@ def test_a_reach_watches_the_near_pairs_and_writes_them(tmp_path):
     assert int(steps[-1]["new_contacts"]) == closed
     assert int(steps[-1]["open"]) == sum(r["state"] == "open" for r in rows)
     assert (out / "report.html").stat().st_size > 0 and (out / "figures" / "contact_states_dem.png").is_file()
+    from grainpolar.report.data import ReportData
+    from grainpolar.report.steps import folder_step_report
+
+    data = ReportData.load(out)
+    builders, _ = folder_step_report(out, data)
+    (states,) = [f for b in builders for f in b(data) if f.name == "contact_states_dem"]
+    assert set(states.data) == {"stick", "slip", "open", "rolling"}  # the pairs still apart are not drawn
+    assert sum(states.data.values()) == sum(r["state"] != "apart" for r in rows)
 
 
 def test_a_reach_with_tension_is_a_case_error_naming_the_table(tmp_path):
