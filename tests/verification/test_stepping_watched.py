@@ -120,7 +120,7 @@ def test_the_frozen_potential_counts_the_gap_in(dim):
     assert closing.any() and (watched & new.open).any()
     np.testing.assert_allclose(new.forces[closing, 0], KN * (total[closing, 0] + law.gap[closing]), rtol=1e-12)
     g = caps(law, new.forces[:, 0], ~new.open)
-    E, F, H, flags = frozen_potential(law, state, total, g)
+    _, F, _, _ = frozen_potential(law, state, total, g)
     np.testing.assert_allclose(F, new.forces, rtol=1e-10, atol=1e-10)
     h = 1e-7
     for comp in range(total.shape[1]):

@@ -19,7 +19,7 @@ import warnings
 
 import numpy as np
 
-from ..contacts import ContactWarning, Contacts, contacts_from_pairs, detect_contacts
+from ..contacts import Contacts, ContactWarning, contacts_from_pairs, detect_contacts
 from ..packing import Packing
 
 __all__ = ["with_watched_pairs"]

@@ -94,7 +94,7 @@ class OrderedLU:
         except RuntimeError as exc:
             raise SingularSystemError(f"SuperLU: the stiffness matrix is singular ({exc})") from exc
 
-    def refactor(self, K) -> "OrderedLU":
+    def refactor(self, K) -> OrderedLU:
         """Factor a tangent of the same structure in the kept ordering."""
         if K.indptr is not self.structure[0] and not (np.array_equal(K.indptr, self.structure[0])
                                                        and np.array_equal(K.indices, self.structure[1])):
