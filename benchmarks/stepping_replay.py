@@ -42,13 +42,14 @@ def capture(n: int, steps: int, path: str) -> None:
         try:
             return step(self, start, f_ext, cm, uc, guess)
         except it.StepFailed:
-            held = self.solver.prepared, self.solver.cycle  # factors do not pickle: dropped, refactored on replay
-            self.solver.prepared = self.solver.cycle = None
+            # factors do not pickle: dropped, refactored on replay (the kept ordering too: found again)
+            held = self.solver.prepared, self.solver.cycle, self.solver.lu
+            self.solver.prepared = self.solver.cycle = self.solver.lu = None
             try:
                 with open(path, "wb") as fh:
                     pickle.dump((self, start, f_ext, cm, uc, guess), fh)
             finally:
-                self.solver.prepared, self.solver.cycle = held
+                self.solver.prepared, self.solver.cycle, self.solver.lu = held
             raise
 
     it.StepSystem.step = kept
