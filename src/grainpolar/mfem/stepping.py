@@ -394,7 +394,7 @@ def solve_mfem_steps(packing: Packing, contacts: Contacts, law: ContactLaw, mesh
         False: ``mfem-no-rotation`` (nodal rotations removed).
     rtol, max_iter, tangent_floor, iteration, keep_movements, progress, watched
         As for :func:`grainpolar.stepping.solve_steps` (with ``law.reach > 0`` and no ``watched``,
-        the pairs within the reach are appended here: ``extra["network"]``, ``extra["watched"]``).
+        the pairs within the reach are joined to the contacts here: ``extra["network"]``, ``extra["watched"]``).
 
     Returns
     -------

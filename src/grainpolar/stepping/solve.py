@@ -159,7 +159,7 @@ def contact_network(packing, contacts, law, watched=None):
     Returns
     -------
     contacts : Contacts
-        ``contacts``, followed by the pairs within ``law.reach`` when ``watched`` is not given.
+        ``contacts``, joined by the pairs within ``law.reach`` (sorted by pair) when ``watched`` is not given.
     watched : ndarray of bool, shape (C,), or None
         None when there are no watched pairs.
     """
@@ -267,7 +267,7 @@ def solve_steps(
     watched : ndarray of bool, shape (C,), optional
         The contacts that are watched pairs (:func:`grainpolar.laws.gaps.with_watched_pairs`: they
         carry nothing until their gap closes); the others decide which particles are rattlers.
-        Default, with ``law.reach > 0``: the pairs within the reach are appended to ``contacts`` here,
+        Default, with ``law.reach > 0``: the pairs within the reach are joined to ``contacts`` here,
         and ``extra["network"]`` (the contacts ``forces`` refers to) and ``extra["watched"]`` say which.
 
     Returns
