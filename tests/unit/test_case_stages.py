@@ -401,6 +401,7 @@ def test_a_reach_watches_the_near_pairs_and_writes_them(tmp_path):
     own, near = detect_contacts(p, 0.01).n, detect_contacts(p, 0.2).n
     s = json.loads((out / "summary.json").read_text())
     assert s["n_contacts"] == own and s["n_watched"] == near - own > 0
+    assert f"({near}, {near - own} of them watched pairs" in s["files"]["dem_contacts.csv"]
     rows = list(csv.DictReader(open(out / "dem_contacts.csv")))
     watched = [r for r in rows if r["watched"] == "1"]
     assert len(rows) == near and len(watched) == near - own

@@ -184,8 +184,10 @@ def write_stepped_results(case_result, out_dir=None, force: bool = False, report
         entry["stepping"] = stepping_summary(res)
         entry["files"] |= {"steps": f"{name}_steps.csv", "contacts": f"{name}_contacts{suffix}"}
         content["files"][f"{name}_steps.csv"] = f"method {name}: one row per converged step"
+        w = getattr(res, "watched", None)
+        watched = "" if w is None else f", {int(np.sum(w))} of them watched pairs ([contact] reach)"
         content["files"][f"{name}_contacts{suffix}"] = (
-            f"method {name}: the final contacts, one row per contact ({case_result.contacts.n}); "
+            f"method {name}: the final contacts, one row per contact ({case_result.contacts.n}{watched}); "
             f"columns {', '.join(contact_columns(case_result.packing.dim))}")
         if res.kept_steps:
             entry["files"]["paraview_steps"] = f"paraview/steps_{name}.pvd"
