@@ -402,6 +402,8 @@ def test_a_reach_watches_the_near_pairs_and_writes_them(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["n_contacts"] == own and s["n_watched"] == near - own > 0
     assert f"({near}, {near - own} of them watched pairs" in s["files"]["dem_contacts.csv"]
+    over = s["results"]["dem"]["stepping"]["overlapping_pairs"]  # pairs outside the network that came to overlap
+    assert over["count"] >= 0 and (over["count"] == 0) == (over["largest_over_radius"] == 0.0)
     rows = list(csv.DictReader(open(out / "dem_contacts.csv")))
     watched = [r for r in rows if r["watched"] == "1"]
     assert len(rows) == near and len(watched) == near - own

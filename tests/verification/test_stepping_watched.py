@@ -182,3 +182,22 @@ def test_rows_held_only_by_watched_pairs_settle_on_them_and_mfem_on_the_particle
     fixed = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1)
     alone = solve_steps(P, c, fixed, stages, rtol=1e-10)
     assert len(alone.table) == 0 and "singular" in alone.stopped  # the rows have nothing to rest on
+
+
+@pytest.mark.parametrize("reach", [0.0, 0.2])
+def test_the_pairs_a_solution_makes_overlap_are_found_and_warned_about(reach):
+    """Without a reach the pushed disk ends 0.15 into its neighbour (s - g = 0.25 - 0.1, radius 1): found and warned."""
+    from grainpolar.cases.steps import OverlapWarning, _overlaps
+    from grainpolar.laws.gaps import overlapping_pairs
+
+    res = _push(2, reach=reach)
+    network = res.extra.get("network", res.contacts)
+    law = ContactLaw(gp.Springs(KN, KS, GT), tension=False, reach=reach)
+    if reach == 0:
+        found = overlapping_pairs(_row(2)[0], network, res.movements)
+        assert found["count"] == 1 and found["rows"] == [1, 2]
+        assert found["largest"] == pytest.approx(0.25 - GAP, rel=1e-9)
+        with pytest.warns(OverlapWarning, match=r"1 pair\(s\) .* by up to 0\.15 .*give \[contact\] reach"):
+            _overlaps(_row(2)[0], network, res.movements, law, "dem")
+    else:  # the pair became a contact: nothing overlaps outside the network
+        assert overlapping_pairs(_row(2)[0], network, res.movements)["count"] == 0

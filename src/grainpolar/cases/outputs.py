@@ -54,7 +54,9 @@ def stepping_summary(res) -> dict:
     over the footing stages, or without a footing the largest applied load),
     ``curve`` (``"footing"`` or ``"loads"``), ``final_load``, ``final_settlement``, ``iterations``
     (total), ``cuts``, ``sliding``/``open``/``rolling``/``twisting`` (final
-    counts), ``work``, ``stored_energy``, ``dissipated_energy`` and ``seconds``.
+    counts), ``work``, ``stored_energy``, ``dissipated_energy``, ``seconds`` and
+    ``overlapping_pairs`` (``count``, ``largest_over_radius``: pairs outside the contact network
+    that the solution makes overlap, see :class:`~grainpolar.cases.steps.OverlapWarning`).
     """
     sr = res.steps
     T = sr.table
@@ -74,6 +76,9 @@ def stepping_summary(res) -> dict:
                    sliding=int(last["sliding"]), open=int(last["open"]), rolling=int(last["rolling"]),
                    twisting=int(last["twisting"]), work=_num(last["work"]), stored_energy=_num(last["stored_energy"]),
                    dissipated_energy=_num(last["dissipated_energy"]))
+    overlaps = (getattr(res, "extra", None) or {}).get("overlaps")
+    if overlaps is not None:
+        out["overlapping_pairs"] = {"count": int(overlaps["count"]), "largest_over_radius": _num(overlaps["largest"])}
     return out
 
 

@@ -25,7 +25,7 @@ from ..packing import Packing
 from ..stepping import GravityLoad, gravity_vector, solve_steps
 
 __all__ = ["SteppedResult", "solve_case_steps", "contact_state_names", "CONTACT_STATES", "footing_stages",
-           "stage_pressure_loads"]
+           "stage_pressure_loads", "OverlapWarning"]
 
 #: Contact states of the state map and of ``<method>_contacts.csv``'s ``state`` column, by code
 #: ("apart": a watched pair, ``[contact] reach``, whose gap has not closed: not a contact, not drawn).
@@ -193,6 +193,7 @@ def solve_case_steps(case, packing: Packing, contacts: Contacts, progress=None, 
                                keep_movements=keep, progress=on_step, watched=watched)
     removed = np.asarray(res.removed, dtype=bool)
     U, F = res.movements, res.forces
+    overlaps = _overlaps(packing, contacts, U, law, method)
     D = relative_movements(contacts, U)
     S = particle_stresses(packing, contacts, F)
     f_ext = _final_loads(packing, stages, res.table, removed)
@@ -220,11 +221,41 @@ def solve_case_steps(case, packing: Packing, contacts: Contacts, progress=None, 
         energy=float(T.rows[-1]["stored_energy"]) if len(T) else 0.0,
         out_of_balance=net, removed=removed, dofs=int((~removed).sum() * ndof),
         seconds=time.perf_counter() - t0, solve_info=None,
-        timings={"stepping": float(res.seconds)}, extra={k: res.extra[k] for k in ("soft_elements", "kinematics", "rotation") if k in res.extra},
+        timings={"stepping": float(res.seconds)},
+        extra={k: res.extra[k] for k in ("soft_elements", "kinematics", "rotation") if k in res.extra}
+        | {"overlaps": overlaps},
         steps=res, local_forces=local, stage_names=names,
         footing_stages=[k for k, st in enumerate(stages) if st.footing is not None], kept_steps=kept_steps,
         watched=watched, **flags,
     )
+
+
+class OverlapWarning(UserWarning):
+    """Particles that are not in contact came to overlap: the contact network did not grow where they met."""
+
+
+def _overlaps(packing, contacts, U, law, method) -> dict:
+    """Pairs the solution makes overlap outside the contact network (:func:`~grainpolar.laws.gaps.overlapping_pairs`).
+
+    Warned about (:class:`OverlapWarning`): on the 1000-disk deposited footing the fixed network let the
+    footing push disks through neighbours by up to 1.68 radii, and the load was 0.43 of the one with
+    contacts that form (``[contact] reach``).
+    """
+    import warnings
+
+    from ..laws.gaps import OVERLAP_SEARCH, overlapping_pairs
+
+    found = overlapping_pairs(packing, contacts, U)
+    if found["count"]:
+        a, b = found["rows"]
+        hint = ("give [contact] reach (e.g. 0.1: pairs within 1.1 (r_i + r_j) become contacts when their gap "
+                "closes)" if law.reach == 0 else
+                f"pairs beyond the reach {law.reach:g} are not watched: a larger reach watches them")
+        msg = (f"{method}: {found['count']} pair(s) of particles that are not in contact overlap at the end, by up "
+               f"to {found['largest']:.3g} of the smaller radius (particles {packing.ids[a]} and "
+               f"{packing.ids[b]}); {hint} (pairs within {1 + OVERLAP_SEARCH:g} (r_i + r_j) checked)")
+        warnings.warn(msg, OverlapWarning, stacklevel=3)
+    return found
 
 
 def footing_stages(case) -> bool:
