@@ -404,6 +404,7 @@ def test_a_reach_watches_the_near_pairs_and_writes_them(tmp_path):
     assert f"({near}, {near - own} of them watched pairs" in s["files"]["dem_contacts.csv"]
     over = s["results"]["dem"]["stepping"]["overlapping_pairs"]  # pairs outside the network that came to overlap
     assert over["count"] >= 0 and (over["count"] == 0) == (over["largest_over_radius"] == 0.0)
+    assert f"outside the contact network that overlap at the end: {over['count']}" in (out / "report.md").read_text()
     rows = list(csv.DictReader(open(out / "dem_contacts.csv")))
     watched = [r for r in rows if r["watched"] == "1"]
     assert len(rows) == near and len(watched) == near - own

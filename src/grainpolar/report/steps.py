@@ -167,6 +167,11 @@ def steps_section(name: str, info: dict) -> Section:
         text += f"The run stopped before the end of its last stage: {info['stopped']}."
     else:
         text += "Every stage ran to its end."
+    over = info.get("overlapping_pairs")
+    if over is not None:  # particles passing through neighbours the contact network does not hold apart
+        text += (f"  Pairs of particles outside the contact network that overlap at the end: {over['count']}"
+                 + (f" (the deepest by {over['largest_over_radius']:.3g} of the smaller radius; [contact] reach "
+                    "lets such pairs become contacts)." if over["count"] else "."))
     return Section(f"Load steps ({method_label(name)})", text, table)
 
 
