@@ -26,7 +26,7 @@ import scipy.sparse as sp
 
 from .errors import ParameterError, SingularSystemError
 
-__all__ = ["SolveInfo", "PreparedSolver", "solve", "register_solver", "available_solvers", "choose_solver", "SAPreconditioner", "pcg", "tentative_prolongator", "cholmod_binding"]
+__all__ = ["SolveInfo", "PreparedSolver", "solve", "register_solver", "available_solvers", "choose_solver", "SAPreconditioner", "pcg", "tentative_prolongator", "cholmod_binding", "superlu_factor"]
 
 log = logging.getLogger(__name__)
 
@@ -148,20 +148,33 @@ def _cholmod_sksparse(K):
     return apply
 
 
-@register_solver("superlu")
-def _superlu(K, near_null, rtol):
+def superlu_factor(A, permc_spec: str = "MMD_AT_PLUS_A"):
+    """SuperLU of a CSC matrix of the contact graph (``scipy.sparse.linalg.splu``), its options chosen here.
+
+    The contact graph's matrices are structurally symmetric (and the stepping's tangents nearly
+    symmetric in value): minimum degree on A^T + A fills in a third less than the default COLAMD and
+    factors twice as fast (3e4 DOFs: 0.49 s against 0.91 s), and SuperLU's symmetric mode (diagonal
+    pivots unless one is below 1 % of its column) halves it again (a 390-disk footing's tangents:
+    19 -> 10 ms).  ``permc_spec="NATURAL"`` for a matrix already in such an order
+    (:class:`grainpolar.stepping.system.OrderedLU`).
+
+    Raises
+    ------
+    SingularSystemError
+        When SuperLU finds the matrix singular.
+    """
     from scipy.sparse.linalg import splu
 
     try:
-        # the contact graph's matrices are structurally symmetric (and the stepping's tangents nearly symmetric
-        # in value): minimum degree on A^T + A fills in a third less than the default COLAMD and factors twice
-        # as fast (3e4 DOFs: 0.49 s against 0.91 s), and SuperLU's symmetric mode (diagonal pivots unless one
-        # is below 1 % of its column) halves it again (a 390-disk footing's tangents: 19 -> 10 ms)
-        lu = splu(sp.csc_matrix(K), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.01,
-                  options={"SymmetricMode": True})
+        return splu(A, permc_spec=permc_spec, diag_pivot_thresh=0.01, options={"SymmetricMode": True})
     except RuntimeError as exc:
         msg = f"SuperLU: the stiffness matrix is singular ({exc})"
         raise SingularSystemError(msg) from exc
+
+
+@register_solver("superlu")
+def _superlu(K, near_null, rtol):
+    lu = superlu_factor(sp.csc_matrix(K))
     return lambda f: (lu.solve(f), None)
 
 

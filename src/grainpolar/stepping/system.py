@@ -18,7 +18,7 @@ from ..assembly import BlockPattern, apply_dirichlet, assemble_contact_stiffness
 from ..contacts import Contacts
 from ..errors import SingularSystemError
 from ..kinematics import rigid_body_modes
-from ..solvers import PreparedSolver, SAPreconditioner, pcg
+from ..solvers import PreparedSolver, SAPreconditioner, pcg, superlu_factor
 
 __all__ = ["assemble_tangent", "TangentSolver", "OrderedLU", "KRYLOV_LIMIT"]
 
@@ -53,7 +53,7 @@ class OrderedLU:
     """SuperLU of tangents on one fixed pattern, its fill-reducing ordering found once.
 
     The first factorization orders the columns by minimum degree on ``A^T + A``
-    (as :func:`grainpolar.solvers` ``"superlu"``); its column permutation is
+    (:func:`grainpolar.solvers.superlu_factor`); its column permutation is
     kept, with the gather that writes a BSR tangent's values straight into the
     symmetrically permuted CSC matrix, and every later tangent is factored in
     that order (``permc_spec="NATURAL"``).  The fill is the same; the ordering
@@ -71,7 +71,7 @@ class OrderedLU:
 
     def __init__(self, K):
         self.structure = (K.indptr, K.indices)
-        self.lu = self._factor(sp.csc_matrix(K), "MMD_AT_PLUS_A")
+        self.lu = superlu_factor(sp.csc_matrix(K))
         self.permuted = False
         n = K.shape[0]
         inv = np.empty(n, dtype=np.int64)
@@ -85,15 +85,6 @@ class OrderedLU:
         self.indptr, self.indices = placed.indptr, placed.indices
         self.gather = placed.data.astype(np.int64) - 1
 
-    @staticmethod
-    def _factor(A, order):
-        from scipy.sparse.linalg import splu
-
-        try:
-            return splu(A, permc_spec=order, diag_pivot_thresh=0.01, options={"SymmetricMode": True})
-        except RuntimeError as exc:
-            raise SingularSystemError(f"SuperLU: the stiffness matrix is singular ({exc})") from exc
-
     def refactor(self, K) -> OrderedLU:
         """Factor a tangent of the same structure in the kept ordering."""
         if K.indptr is not self.structure[0] and not (np.array_equal(K.indptr, self.structure[0])
@@ -101,7 +92,7 @@ class OrderedLU:
             raise ValueError("OrderedLU.refactor: the tangent's block structure is not the first one's")
         n = K.shape[0]
         A = sp.csc_matrix((K.data.ravel()[self.gather], self.indices, self.indptr), shape=(n, n))
-        self.lu = self._factor(A, "NATURAL")
+        self.lu = superlu_factor(A, "NATURAL")
         self.permuted = True
         return self
 
