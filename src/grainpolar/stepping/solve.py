@@ -332,9 +332,9 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
     n = space.n
     C = sysm.contacts.n
     state = initial_state(C, packing.dim)
-    watched = getattr(sysm, "watched", None)
-    if watched is not None:
-        state.open[:] = watched  # a watched pair is open until its gap closes
+    watched = sysm.watched
+    if sysm.law.gap is not None:  # a watched pair is open until its gap closes (the rule of reference_state)
+        state.open[:] = sysm.law.gap > 0.0
     cur = Converged(np.zeros(n), state, np.zeros((C, ndof)), np.zeros(n), 0, 0.0)
     table = StepTable()
     history = []
