@@ -10,6 +10,8 @@ from grainpolar import _numba_preload
 from grainpolar.case import load_case, run_case
 from grainpolar.io import write_packing
 
+from casefiles import HEAD, write  # noqa: E402
+
 # In a fresh interpreter: numba is not imported yet by the test process.
 _THREADS_PROBE = """
 import sys
@@ -78,25 +80,11 @@ def test_a_fork_after_a_preloaded_amg_solve_says_nothing():
 
 
 def _case(tmp_path, n):
+    """The shared strip case's head (no box: the lattice sets it) and a pressure on the top, on an n x n lattice."""
     tmp_path.mkdir()
     write_packing(tmp_path / "packing.csv", gp.generate.hexagonal_lattice(n, n, 0.5))
-    (tmp_path / "case.toml").write_text("""
-[packing]
-file = "packing.csv"
-[springs]
-kn = 1000.0
-ks = 400.0
-gt = 25.0
-[[support]]
-side = "bottom"
-ux = 0.0
-uy = 0.0
-[[load]]
-kind = "pressure"
-side = "top"
-value = 10.0
-""")
-    return load_case(tmp_path / "case.toml")
+    head = HEAD.replace("box = [0.0, 0.0, 5.0, 4.5]\n", "")
+    return load_case(write(tmp_path, head + '\n[[load]]\nkind = "pressure"\nside = "top"\nvalue = 10.0\n'))
 
 
 def test_run_case_preloads_for_a_large_packing_file_only(tmp_path, monkeypatch):
