@@ -108,7 +108,7 @@ def summary(case_result) -> dict:
     """
     cr = case_result
     p, c, case = cr.packing, cr.contacts, cr.case
-    watched = case.watched(p) if hasattr(case, "watched") else None
+    watched = case.watched(p)
     n_watched = 0 if watched is None else int(watched.sum())
     s = case.spec.springs
     springs = {k: getattr(s, k) for k in ("kn", "ks", "gt", "kt", "gn", "gs") if getattr(s, k) is not None}

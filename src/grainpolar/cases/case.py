@@ -145,18 +145,24 @@ class Case:
         else:
             c = detect_contacts(packing, self.spec.packing.contact_tolerance)
         watched = None
-        reach = self.spec.contact.reach if self.spec.contact is not None else 0.0
-        if reach > 0:  # the pairs that become contacts when their gap closes, joined to the contacts (sorted by pair)
+        if self.reach > 0:  # the pairs that become contacts when their gap closes, joined to the contacts (sorted by pair)
             from ..laws.gaps import with_watched_pairs
 
             self.contact_law(packing)  # its error (a reach with tension) before the pairs are searched
-            c, watched = with_watched_pairs(packing, c, reach)
+            c, watched = with_watched_pairs(packing, c, self.reach)
         self._cache[key] = c
         self._cache[("watched", id(packing))] = watched
         return c
 
+    @property
+    def reach(self) -> float:
+        """``[contact] reach`` (0 without the table)."""
+        return self.spec.contact.reach if self.spec.contact is not None else 0.0
+
     def watched(self, packing: Packing | None = None):
         """The contacts of :meth:`contacts` that are watched pairs (``[contact] reach``): bool (C,), or None."""
+        if self.reach == 0:  # none, and no contact search for them (an MPI run's root has its own contacts)
+            return None
         packing = self.packing() if packing is None else packing
         self.contacts(packing)
         return self._cache[("watched", id(packing))]
