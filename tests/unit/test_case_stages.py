@@ -433,3 +433,13 @@ def test_a_reach_with_tension_is_a_case_error_naming_the_table(tmp_path):
         case.contacts()
     assert main(["run", str(write(tmp_path, text, "bad2.toml")), "--out", str(tmp_path / "o"), "-q"]) == 2
     assert not (tmp_path / "o").exists()  # nothing half-written
+
+
+def test_without_a_reach_the_watched_pairs_search_nothing(tmp_path, monkeypatch):
+    """summary() asks for them after every run: an MPI root, whose contacts are distributed, must not detect again."""
+    from grainpolar.cases import case as case_module
+
+    write_packing(tmp_path / "hex.csv", hexagonal_lattice(6, 6))
+    case = load_case(write(tmp_path, HEAD + WALLS + STRIP, "linear.toml"))
+    monkeypatch.setattr(case_module, "detect_contacts", lambda *a, **k: pytest.fail("contacts detected"))
+    assert case.reach == 0 and case.watched() is None
