@@ -15,8 +15,8 @@ no page or cache warmed by another size helps it): it writes the packing as
 CSV, reads it back, detects the contacts, solves a strip-load problem with
 :func:`grainpolar.dem.solve_dem` (rtol 1e-8) and then times the assembly on
 its own (contacts per second, peak extra memory by tracemalloc against the
-size of the final matrix).  Small sizes report the median of 3 runs; the 2D
-1e6 case runs once unless ``--repeats-large 3``.
+size of the final matrix).  Every size reports the median of 3 runs (the 2D
+1e6 case and MFEM: ``--repeats-large``, 1 for a quicker look).
 
 The baseline is what a user would write with scipy: per-contact
 ``B^T K^c B`` blocks by matrix products, COO triplets -> CSR, the free rows
@@ -312,19 +312,25 @@ def _machine() -> dict:
     return info
 
 
-def main(argv=None) -> int:
+def parser() -> argparse.ArgumentParser:
+    """The command line; without options: every size, medians of 3 (what docs/performance.md documents)."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="only the 1e4 sizes, one run each")
     ap.add_argument("--no-write", action="store_true", help="do not write benchmarks/results.json")
     ap.add_argument("--repeats", type=int, default=3, help="runs of each small size (median reported)")
-    ap.add_argument("--repeats-large", type=int, default=1, help="runs of the 2D 1e6 size")
+    ap.add_argument("--repeats-large", type=int, default=3,
+                    help="runs of the 2D 1e6 size and of MFEM against the DEM (median reported)")
     ap.add_argument("--cases", default=None, help="comma-separated case names (default: all)")
     ap.add_argument("--solver", default="auto")
     ap.add_argument("--output", default=str(HERE / "results.json"))
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--baseline", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--mfem", default=None, help=argparse.SUPPRESS)
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
 
     if args.worker is not None:
         print(json.dumps(worker(json.loads(args.worker))))
@@ -346,7 +352,7 @@ def main(argv=None) -> int:
             "contact_tolerance": TOL,
             "solver": args.solver,
             "repeats": 1 if args.quick else args.repeats,
-            "repeats_large": args.repeats_large,
+            "repeats_large": 1 if args.quick else args.repeats_large,
             "quick": args.quick,
         },
         "loadavg_start": list(os.getloadavg()),

@@ -21,7 +21,7 @@ import os
 import sys
 import threading
 
-__all__ = ["PRELOAD_BYTES", "start", "join"]
+__all__ = ["PRELOAD_BYTES", "start", "join", "loaded"]
 
 #: a packing file at least this large is read beside the preload: about 16,000 disks or 13,000
 #: spheres as written by :func:`grainpolar.io.write_packing`, where the compiled assembly (2D, from
@@ -30,6 +30,7 @@ PRELOAD_BYTES = 1 << 20
 
 _THREAD: list = []  # the preload's thread, once started
 _FORK_HOOK: list = []  # [True] once the fork hook is registered
+_DONE: list = []  # [True] once the preload has loaded the registries
 
 
 def _load() -> None:
@@ -41,6 +42,7 @@ def _load() -> None:
         with global_compiler_lock:  # what numba's own first compile does, under the lock it takes for it
             cpu_target.typing_context.refresh()
             cpu_target.target_context.refresh()
+        _DONE.append(True)
     except Exception:  # noqa: BLE001  (an optimisation only: the first kernel does it instead)
         pass
 
@@ -62,3 +64,12 @@ def join() -> None:
     """Wait for the preload thread, if one was started (a no-op on the thread itself)."""
     if _THREAD and _THREAD[0] is not threading.current_thread():
         _THREAD[0].join()
+
+
+def loaded() -> bool:
+    """Whether this process has paid numba's first load (about 0.45 s): the preload ended, or the kernels are in use.
+
+    :func:`grainpolar.solvers.choose_solver` takes the direct solver further when it has not (a fresh
+    process's first AMG solve pays it).  The kernel modules import :mod:`grainpolar.block_sparse`.
+    """
+    return bool(_DONE) or "grainpolar.block_sparse" in sys.modules

@@ -563,20 +563,36 @@ def _petsc(K, near_null, rtol):
 #: to about 5e4 DOFs in 2D and 8e3 in 3D (whole ``grainpolar run``, fresh processes,
 #: two runs each, AMG against CHOLMOD: 2D 29853 DOFs 1.60-1.75 / 1.31-1.38 s,
 #: 2D 50820 DOFs 1.62-1.69 / 1.62-1.63 s, 3D 8232 DOFs 1.44-1.59 / 1.46-1.49 s;
-#: the direct runs used 80 MB less).  The limits sit below those crossovers: a
-#: process that solves many mid-size systems loses at most about 0.4 s a solve.
+#: the direct runs used 80 MB less).  These limits sit below those crossovers.
 DIRECT_LIMIT = {2: 40_000, 3: 6_000}
+#: The limits once numba's load is paid (:func:`grainpolar._numba_preload.loaded`: a large packing's
+#: preload, or a compiled kernel already used, e.g. MFEM after the DEM): the in-process crossovers of the
+#: table above (2D about 9000 DOFs, 3D below 1536).  With the fresh-process limits there, MFEM's 28812
+#: nodal DOFs at 2D 1e6 went to CHOLMOD (0.72 s) instead of AMG (0.07-0.09 s): DEM / MFEM 12.7 -> 10.3.
+DIRECT_LIMIT_WARM = {2: 12_000, 3: 1_200}
 
 
-def choose_solver(n_dofs: int, dim: int) -> tuple[str, str]:
+def choose_solver(n_dofs: int, dim: int, warm: bool | None = None) -> tuple[str, str]:
     """Pick a back end by size: returns ``(name, reason)``.
 
     Direct sparse Cholesky for small systems (exact, no setup to amortize);
     smoothed-aggregation AMG with the rigid-body modes and CG above the
     measured crossover (see :data:`DIRECT_LIMIT`), earlier in 3D where the
     factor fills in faster.
+
+    Parameters
+    ----------
+    n_dofs, dim : int
+    warm : bool, optional
+        Whether the AMG kernels' one-time load is paid in this process
+        (:data:`DIRECT_LIMIT_WARM`); default: :func:`grainpolar._numba_preload.loaded`.
     """
-    limit = DIRECT_LIMIT.get(dim, DIRECT_LIMIT[3])
+    if warm is None:
+        from ._numba_preload import loaded
+
+        warm = loaded()
+    limits = DIRECT_LIMIT_WARM if warm else DIRECT_LIMIT
+    limit = limits.get(dim, limits[3])
     if n_dofs <= limit:
         return "cholmod", f"{n_dofs} DOFs <= {limit} ({dim}D): sparse direct Cholesky is fastest (measured)"
     return "amg", (

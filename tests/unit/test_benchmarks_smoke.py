@@ -27,6 +27,7 @@ def test_quick_benchmark_runs_and_reports():
     for key in ("machine", "settings", "cases", "baseline", "targets", "total_s"):
         assert key in out
     assert out["settings"]["quick"] is True and out["settings"]["rtol"] == 1e-8
+    assert out["settings"]["repeats"] == 1 and out["settings"]["repeats_large"] == 1
     assert set(out["cases"]) == {"2d_1e4", "3d_1e4"}
     for name, case in out["cases"].items():
         med = case["median"]
@@ -50,3 +51,16 @@ def test_quick_benchmark_runs_and_reports():
     assert abs(mf["settlement_error"]) < 0.05  # MFEM settles within 5 % of the DEM even at 1e4 disks
     assert mf["solution_s"] > 0 and mf["dem_solution_s"] > 0
     assert out["targets"]["mfem_ratio"]["measured"] is None  # judged at 1e6 only
+
+
+@pytest.mark.skipif(not SCRIPT.exists(), reason="benchmarks/run.py not in this checkout")
+def test_the_documented_command_gives_medians_of_three_at_every_size():
+    """docs/performance.md: `python benchmarks/run.py` reports medians of 3, the 2D 1e6 size and MFEM included
+    (issue 16: `--repeats-large` defaulted to 1, and the MFEM table showed a first run)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("benchmarks_run", SCRIPT)
+    run = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(run)
+    args = run.parser().parse_args([])
+    assert args.repeats == 3 and args.repeats_large == 3 and not args.quick

@@ -140,11 +140,23 @@ def test_amg_pcg_matches_direct(dim):
 
 
 def test_auto_choice_and_reason():
-    name, reason = choose_solver(DIRECT_LIMIT[2], 2)
+    name, reason = choose_solver(DIRECT_LIMIT[2], 2, warm=False)
     assert name == "cholmod" and "DOFs" in reason
-    name, reason = choose_solver(DIRECT_LIMIT[2] + 1, 2)
+    name, reason = choose_solver(DIRECT_LIMIT[2] + 1, 2, warm=False)
     assert name == "amg" and "measured" in reason
-    assert choose_solver(DIRECT_LIMIT[3] + 1, 3)[0] == "amg"
+    assert choose_solver(DIRECT_LIMIT[3] + 1, 3, warm=False)[0] == "amg"
+
+
+def test_auto_takes_amg_earlier_once_the_kernels_are_loaded(monkeypatch):
+    """MFEM's 28812 nodal DOFs at 2D 1e6, after the DEM loaded numba: AMG (0.07 s), not CHOLMOD (0.72 s)."""
+    from grainpolar import _numba_preload
+    from grainpolar.solvers import DIRECT_LIMIT_WARM
+
+    assert choose_solver(28812, 2, warm=True)[0] == "amg" and choose_solver(28812, 2, warm=False)[0] == "cholmod"
+    assert choose_solver(DIRECT_LIMIT_WARM[3] + 1, 3, warm=True)[0] == "amg"
+    for state in (True, False):  # by default the process's own state decides
+        monkeypatch.setattr(_numba_preload, "loaded", lambda state=state: state)
+        assert choose_solver(28812, 2)[0] == ("amg" if state else "cholmod")
 
 
 def test_solve_auto_logs_choice(caplog):
