@@ -151,6 +151,32 @@ def test_energy_balance_at_every_step_on_a_random_packing():
     np.testing.assert_allclose(T["work"], T["stored_energy"] + T["dissipated_energy"], rtol=1e-8)
 
 
+def test_a_step_out_of_solves_at_the_smallest_cut_is_tried_once_more_with_a_longer_budget():
+    """Gravity on 100 frictional disks in one step that cannot be cut needs 15 solves.
+
+    With ``max_iter`` 6 the run used to stop there and call it a limit point;
+    the last try with LAST_CHANCE x 6 = 24 solves reaches equilibrium.  With
+    ``max_iter`` 2 (8 in the last try) it still stops, and says so.
+    """
+    from grainpolar.stepping.solve import LAST_CHANCE
+
+    assert LAST_CHANCE * 6 >= 15 > LAST_CHANCE * 2
+    p = random_disks(100, (0, 0, 20, 5), seed=2)
+    c = gp.detect_contacts(p, 0.01)
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), friction=0.5)
+    stages = [Stage(1, loads=[GravityLoad(1.0, 10.0)], supports=_supports(2), max_cuts=0)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = solve_steps(p, c, law, stages, rtol=1e-11, max_iter=6)
+        short = solve_steps(p, c, law, stages, rtol=1e-11, max_iter=2)
+    T = res.table
+    assert res.stopped is None and res.limit is None and len(T) == 1
+    assert 6 < T["iterations"][0] <= LAST_CHANCE * 6
+    np.testing.assert_allclose(T["work"], T["stored_energy"] + T["dissipated_energy"], rtol=1e-8)
+    assert short.limit is not None and len(short.table) == 0
+    assert f"after {LAST_CHANCE * 2} solves" in short.stopped and "tried last" in short.stopped
+
+
 def test_non_symmetric_tangent_assembly_equals_the_dense_sum():
     p = random_disks(30, (0, 0, 6, 6), seed=4)
     c = gp.detect_contacts(p, 0.01)

@@ -64,6 +64,13 @@ __all__ = ["DEFAULT_MAX_ITER", "SteppingResult", "MechanismWarning", "solve_step
 #: default until it is known which curve is right (docs/performance.md)
 DEFAULT_MAX_ITER = 80
 
+#: A step that fails at the smallest cut is tried once more with this many times ``max_iter`` solves before the
+#: run stops (or a limit point is declared): a step out of solves is not yet a step without equilibrium.  The
+#: 2000-disk footing with watched pairs stopped at 0.96 of its stage on a step at 1e-3 after 81 solves, where
+#: a particle was still falling; with 320 solves the fall is found and the particle detached
+#: (docs/performance.md).  Runs that never reach the smallest cut are unchanged.
+LAST_CHANCE = 4
+
 
 class MechanismWarning(UserWarning):
     """Particles that had no static equilibrium were detached from the model."""
@@ -357,6 +364,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
         dt = dt_nom
         dt_min = dt_nom / 2**max_cuts
         cuts = 0
+        last_chance = False  # the step at the smallest cut is being tried with LAST_CHANCE x max_iter solves
         while t < 1.0 - 1e-12:
             dt = min(dt, 1.0 - t)
             t_new = 1.0 if 1.0 - (t + dt) < 1e-12 else t + dt
@@ -367,6 +375,9 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
             guess = None
             if extrapolate and last_increment is not None:  # the path goes on as it went: the last increment, scaled
                 guess = cur.U + last_increment[0] * (dt / last_increment[1])
+            budget = sysm.max_iter
+            if last_chance:
+                sysm.max_iter = LAST_CHANCE * budget
             try:
                 new = sysm.step(cur, f_ext, cm | fixed, np.where(fixed, cur.U, uc), guess)
             except Runaway as exc:
@@ -380,12 +391,20 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                 failed = exc
             else:
                 failed = None
+            finally:
+                sysm.max_iter = budget
             if failed is not None:
                 exc = failed
                 if dt / 2 < dt_min * (1 - 1e-9):
+                    if not last_chance and LAST_CHANCE > 1 and not isinstance(exc, Runaway):
+                        last_chance = True
+                        log.info("step at the smallest cut failed (%s): tried again with %d solves", exc,
+                                 LAST_CHANCE * sysm.max_iter)
+                        continue
                     lf, ld, dc = record(t, None, None)
+                    again = f", tried last with {LAST_CHANCE} x max_iter solves" if last_chance else ""
                     reason = (f"stage {s_idx}, load factor {lf:.6g}: {exc}, at the smallest step (1/{round(1 / dt_min)} "
-                              f"of the stage, {max_cuts} halvings of its {n_steps} step(s))")
+                              f"of the stage, {max_cuts} halvings of its {n_steps} step(s){again})")
                     if dc:
                         stopped = reason
                     else:
@@ -435,6 +454,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                       new.iterations, new.residual)
             last_increment = (new.U - cur.U, dt)
             cur, f_prev, t = new, f_ext, t_new
+            last_chance = False
             if keep_movements:
                 history.append(space.movements(cur.U))
             if cuts and dt < dt_nom:
