@@ -238,7 +238,8 @@ def _warm_pyplot() -> None:
     fig = plt.figure(figsize=(2.0, 1.5))
     ax = fig.add_subplot()
     ax.plot([0.0, 1.0], [0.0, 1.0], marker="o")
-    ax.set_xlabel(r"$\sigma_{xx}$ [force/length]")
+    # every kind of glyph the figures' labels use: Greek, italic, digits and brackets in math text
+    ax.set_xlabel(r"$(\sigma_{xx} + \omega_z)^{1/2}$ [force/length]")
     ax.set_title("title\nline")
     for fmt in ("png", "svg"):
         fig.savefig(io.BytesIO(), format=fmt, dpi=_DPI)
