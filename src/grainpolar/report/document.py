@@ -164,13 +164,15 @@ def packing_statistics(packing, contacts=None) -> dict:
 
 def collect_versions() -> dict:
     """Versions of grainpolar, python, numpy, scipy (those of ``summary.json``), matplotlib and meshio, and the platform."""
+    from importlib import metadata
+
     from ..results import _versions
 
     out = dict(_versions())
     for name in ("matplotlib", "meshio"):
-        try:
-            out[name] = __import__(name).__version__
-        except ImportError:  # optional
+        try:  # from the installed metadata: importing them here took 0.2 s where the figures were drawn elsewhere
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:  # optional
             pass
     out["platform"] = platform.platform()
     return out
