@@ -286,6 +286,16 @@ def write_results(case_result, out_dir=None, force: bool = False, report: bool =
         cannot be written, or a result holds NaN or infinity (naming the
         method and the field).  Nothing is left behind on failure.
     """
+    early = getattr(case_result, "figure_workers", None)  # forked while the case solved (report.early)
+    try:
+        return _write_results(case_result, out_dir, force, report, progress, early)
+    finally:
+        if early is not None:  # drawn with (write_case_report closes them), or not wanted
+            early.close()
+            case_result.figure_workers = None
+
+
+def _write_results(case_result, out_dir, force, report, progress, early) -> Path:
     from .cases.outputs import is_stepped, write_stepped_results
 
     if is_stepped(case_result):  # a nonlinear case: also the steps, the contacts and their report figures
@@ -296,7 +306,7 @@ def write_results(case_result, out_dir=None, force: bool = False, report: bool =
     content = list_files(summary(case_result), case_result, report)
     steps = write_steps(case_result, report)
     step = (lambda k: progress(steps[k], k, len(steps))) if progress is not None else (lambda k: None)
-    if report:
+    if report and early is None:
         from .report.case import preload_pyplot
 
         preload_pyplot()  # beside the tables' writing, before the figure workers fork
@@ -308,11 +318,11 @@ def write_results(case_result, out_dir=None, force: bool = False, report: bool =
         if case_path is not None and Path(case_path).is_file():
             shutil.copyfile(case_path, tmp / "case.toml")
         if report:
-            _write_report(tmp, case_result, step, len(steps))
+            _write_report(tmp, case_result, step, len(steps), early)
     return out
 
 
-def _write_report(tmp: Path, case_result, step, n_steps: int) -> None:
+def _write_report(tmp: Path, case_result, step, n_steps: int, early=None) -> None:
     """The report data, ParaView files, figures and report of :func:`write_results` (``report=True``)."""
     from .report.case import write_case_report
     from .report.data import ReportData
@@ -324,4 +334,4 @@ def _write_report(tmp: Path, case_result, step, n_steps: int) -> None:
     def sub(label, index, total):  # ParaView, then one step per figure builder, then the document
         step(min(first + 1 + index, n_steps - 1))
 
-    write_case_report(tmp, data, progress=sub, save_data=True)  # DATA_FILE written beside the figure drawing
+    write_case_report(tmp, data, progress=sub, save_data=True, early=early)  # DATA_FILE written beside the figure drawing

@@ -68,6 +68,10 @@ class CaseResult:
         (:func:`grainpolar.report.data.report_inputs`: the assembly tensor,
         whether the centres give the contacts' geometry), when
         :func:`run_case` was asked for it; else None.
+    figure_workers : grainpolar.report.early.EarlyFigures or None
+        The report's figure workers, forked when the solve began
+        (``report_inputs=True``, a linear case); :func:`~grainpolar.results.write_results`
+        hands them the report data, or closes them.
     """
 
     case: Case
@@ -77,6 +81,7 @@ class CaseResult:
     settlements: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
     report_inputs: dict | None = None
+    figure_workers: object = field(default=None, repr=False, compare=False)
 
     def settlement(self, method: str) -> float | None:
         """The settlement of a method's result."""
@@ -218,7 +223,11 @@ def run_case(case: Case, methods=None, progress=None, report_inputs: bool = Fals
         (``CaseResult.report_inputs``: the assembly tensor, ...), in a forked
         process while the methods solve: the solves keep one core busy, this
         takes the other (at 1e6 disks 0.9-1.2 s that the report would
-        otherwise add after the solve).
+        otherwise add after the solve).  In a linear case the report's
+        figure workers are forked then too (``CaseResult.figure_workers``,
+        :mod:`grainpolar.report.early`): pass the result to
+        :func:`~grainpolar.results.write_results` with ``report=True``, which
+        closes them.
 
     Returns
     -------
@@ -263,12 +272,23 @@ def run_case(case: Case, methods=None, progress=None, report_inputs: bool = Fals
 
         case._cache[("mfem-mesh",)] = case_mesh(case, packing)
     out = CaseResult(case=case, packing=packing, contacts=contacts, seconds=seconds)
+    # (at the caller's priority: niced, the tensor came after the solve and the report waited for it, 5 triples
+    # at 2D 1e6 disks: the report's share 23.7 % against 18.8 %)
     pending = forked.start(_report_inputs, case, packing, contacts) if report_inputs else None
+    if report_inputs and not case.nonlinear:  # a stepped case's report has its own figures, made after the solve
+        from ..report import early
+
+        out.figure_workers = early.start(packing, contacts)
     try:
         _solve_methods(case, packing, contacts, methods, out, steps, report, progress)
         if pending is not None:
             out.report_inputs = pending.result()
             pending = None
+    except BaseException:
+        if out.figure_workers is not None:  # no report to draw
+            out.figure_workers.close()
+            out.figure_workers = None
+        raise
     finally:
         if pending is not None:  # a method failed: the report's inputs are not wanted
             pending.cancel()

@@ -333,7 +333,8 @@ def write_document(out_dir, data: ReportData, figures, *, title=None, summary=No
 
 def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: bool = True, formats=FIGURE_FORMATS,
                       title: str | None = None, summary: str | None = None, findings=(), sections=(),
-                      extra_figures=(), notes=(), tables=None, figure_builders=(), save_data: bool = False) -> dict:
+                      extra_figures=(), notes=(), tables=None, figure_builders=(), save_data: bool = False,
+                      early=None) -> dict:
     """Draw every figure of a case and write the report (and the ParaView files) into ``out_dir``.
 
     Parameters
@@ -366,6 +367,11 @@ def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: boo
         Also write ``report_data.npz`` (what ``grainpolar report`` redraws
         from); the report is then drawn from its single-precision fields
         (:meth:`ReportData.single_precision`), as a redraw will be.
+    early : grainpolar.report.early.EarlyFigures, optional
+        Figure workers forked while the case solved (:func:`grainpolar.report.early.start`):
+        they draw the figures when they can (the report's own builders,
+        the packing they inherited), else the figures are drawn as without
+        them; closed in either case.
 
     The report data is written first (beside the pyplot import of
     :func:`preload_pyplot`, when started), then the figures are drawn by
@@ -385,13 +391,28 @@ def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: boo
     builders = list(figure_builders) + list(FIGURES)
     total = len(builders) + 2 + (1 if paraview else 0)
     pv = []
-    if save_data:  # first: while the pyplot import of preload_pyplot, if any, ends beside it
+    if save_data:
         data = data.single_precision()
         out_dir.mkdir(parents=True, exist_ok=True)
+    job = None
+    if early is not None:
+        try:
+            if early.usable(data, builders):  # the workers draw while this process writes the data file
+                job = early.submit(out_dir / "figures", data, formats, builders)
+        finally:
+            if job is None:
+                early.close()
+    if save_data:  # before the usual workers: while the pyplot import of preload_pyplot, if any, ends beside it
         t0 = time.perf_counter()
-        data.save(out_dir / DATA_FILE)
+        try:
+            data.save(out_dir / DATA_FILE)
+        except BaseException:
+            if job is not None:
+                job.close()
+            raise
         seconds["save data"] = time.perf_counter() - t0
-    job = start_figures(out_dir / "figures", data, formats=formats, builders=builders)
+    if job is None:
+        job = start_figures(out_dir / "figures", data, formats=formats, builders=builders)
     try:
         if paraview:
             t0 = time.perf_counter()
