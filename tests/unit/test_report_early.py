@@ -39,6 +39,17 @@ def case(tmp_path):
     return load_case(write(tmp_path, CASE))
 
 
+@pytest.fixture()
+def sigpipes():
+    """SIGPIPEs this process receives: a library's handler (PETSc's, once petsc4py is imported) aborts on one."""
+    import signal
+
+    got = []
+    old = signal.signal(signal.SIGPIPE, lambda *a: got.append(a[0]))
+    yield got
+    signal.signal(signal.SIGPIPE, old)
+
+
 def _alive(procs) -> bool:
     return any(p.is_alive() for p in procs)
 
@@ -54,7 +65,7 @@ def _pngs(folder):
     return {p.name: p.read_bytes() for p in sorted(folder.glob("*.png"))}
 
 
-def test_workers_forked_at_the_solve_draw_the_report_and_are_closed(case, tmp_path):
+def test_workers_forked_at_the_solve_draw_the_report_and_are_closed(case, tmp_path, sigpipes):
     res = run_case(case, report_inputs=True)
     workers = res.figure_workers
     assert isinstance(workers, early.EarlyFigures) and workers.workers >= 1
@@ -69,9 +80,10 @@ def test_workers_forked_at_the_solve_draw_the_report_and_are_closed(case, tmp_pa
     assert len(usual) == 15
     assert _pngs(tmp_path / "usual") == drawn
     assert not list((out / "figures").glob("*.tmp"))
+    assert sigpipes == []
 
 
-def test_no_workers_without_the_report_or_in_a_result_not_written(case, tmp_path):
+def test_no_workers_without_the_report_or_in_a_result_not_written(case, tmp_path, sigpipes):
     assert run_case(case).figure_workers is None
     res = run_case(case, report_inputs=True)
     procs = list(res.figure_workers._procs)
@@ -82,9 +94,11 @@ def test_no_workers_without_the_report_or_in_a_result_not_written(case, tmp_path
     del res  # dropped unwritten: the workers' pipes close and they end
     gc.collect()
     assert _ended(procs)
+    assert sigpipes == []
 
 
-def test_dead_workers_leave_their_figures_to_the_caller(case, tmp_path):
+def test_dead_workers_leave_their_figures_to_the_caller(case, tmp_path, sigpipes):
+    """Nothing is written to a dead worker's pipe (the SIGPIPE crashed the suite once PETSc was imported)."""
     res = run_case(case, report_inputs=True)
     data = ReportData.from_case_result(res).single_precision()
     workers = res.figure_workers
@@ -97,6 +111,8 @@ def test_dead_workers_leave_their_figures_to_the_caller(case, tmp_path):
     assert [p[0].name for p, _ in drawn] == ["settlement_profile.png", "force_chains.png"]
     usual = draw_figures(tmp_path / "usual", data, formats=("png",), builders=builders, workers=1)
     assert [p[0].read_bytes() for p, _ in drawn] == [p[0].read_bytes() for p, _ in usual]
+    workers.close()
+    assert sigpipes == []
 
 
 def test_an_example_s_own_builders_are_drawn_the_usual_way(case, tmp_path):

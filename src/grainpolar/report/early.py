@@ -162,6 +162,7 @@ class EarlyFigures:
             self._conns.append(send)
             self._outs.append(out_r)
             self._procs.append(p)
+        self._submitted = False
         # dropped without close() (a case result never written): the workers' pipes close, and they end
         self._finalizer = weakref.finalize(self, _close_pipes, list(self._conns))
         self._tmp = None
@@ -209,10 +210,13 @@ class EarlyFigures:
                 os.setpriority(os.PRIO_PROCESS, p.pid, mine)
             except OSError:  # not permitted (an unprivileged user cannot raise a priority): they draw at NICE
                 pass
-        for conn in self._conns:
+        self._submitted = True
+        for conn, p in zip(self._conns, self._procs):
+            if not p.is_alive():  # died: its builders are drawn by the others or here (no write to a dead pipe)
+                continue
             try:
                 conn.send(msg)
-            except (BrokenPipeError, OSError):  # a worker that died: its builders are drawn by the others or here
+            except OSError:  # pragma: no cover - died just now
                 pass
         for k in sorted(range(len(builders)), key=lambda k: _cost_rank(builders[k])):
             self._jobs.put(k)
@@ -222,20 +226,24 @@ class EarlyFigures:
         return FigureJob(fig_dir, data, formats, builders, pool=_Collector(self), jobs=results)
 
     def close(self) -> None:
-        """Stop the workers (those waiting for data end at once) and remove the shared file."""
+        """Stop the workers and remove the shared file.
+
+        Nothing is written to a worker here: a pipe whose reader has ended
+        raises SIGPIPE, which a library's signal handler (PETSc's, once
+        petsc4py is imported) turns into an abort.  Workers that were given
+        no data are killed (they were only warming pyplot or waiting); those
+        drawing have their builders' end of the queue and end by themselves.
+        """
         self._finalizer.detach()
         for conn in self._conns:
-            try:
-                conn.send(None)
-            except (BrokenPipeError, OSError):
-                pass
             conn.close()
         self._conns = []
         for p in self._procs:
-            p.join(timeout=5)
-            if p.is_alive():  # pragma: no cover - a stuck worker
+            if self._submitted:
+                p.join(timeout=5)
+            if p.is_alive():
                 p.kill()
-                p.join()
+            p.join()
         self._procs = []
         for out in self._outs:
             out.close()
