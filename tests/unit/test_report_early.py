@@ -128,3 +128,16 @@ def test_an_example_s_own_builders_are_drawn_the_usual_way(case, tmp_path):
     info = write_case_report(tmp_path / "rep", data, figure_builders=[fig_own], paraview=False, early=workers)
     assert _ended(procs)
     assert len(info["figures"]) == 16 and (tmp_path / "rep" / "report.html").is_file()
+
+
+def test_without_room_in_memory_the_arrays_go_to_the_temporary_folder(case, tmp_path, monkeypatch):
+    """A container's /dev/shm is often 64 MB: a folder that cannot take the file is skipped."""
+    monkeypatch.setattr(early, "SHARED_DIRS", ("/proc", None))  # /proc takes no new folder
+    res = run_case(case, report_inputs=True)
+    out = write_results(res, tmp_path / "out", report=True)
+    assert len(_pngs(out / "figures")) == 15
+    monkeypatch.setattr(early, "SHARED_DIRS", ("/proc",))  # nowhere: drawn the usual way
+    res = run_case(case, report_inputs=True)
+    procs = list(res.figure_workers._procs)
+    out = write_results(res, tmp_path / "out2", report=True)
+    assert _ended(procs) and _pngs(out / "figures") == _pngs(tmp_path / "out" / "figures")

@@ -19,6 +19,7 @@ An example adds its own pages with ``sections=`` / ``findings=`` /
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 
@@ -26,6 +27,8 @@ import numpy as np
 
 from .data import DATA_FILE, ReportData
 from .document import Section, collect_versions, write_report
+
+log = logging.getLogger(__name__)
 
 __all__ = ["write_case_report", "render_folder", "draw_figures", "start_figures", "FigureJob", "write_document",
            "write_paraview", "report_tables", "FIGURE_FORMATS"]
@@ -399,6 +402,8 @@ def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: boo
         try:
             if early.usable(data, builders):  # the workers draw while this process writes the data file
                 job = early.submit(out_dir / "figures", data, formats, builders)
+        except Exception as exc:  # noqa: BLE001  (no shared file, data that does not pickle: drawn the usual way)
+            log.debug("figure workers of the solve not used: %s", exc)
         finally:
             if job is None:
                 early.close()

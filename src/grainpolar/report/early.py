@@ -49,6 +49,8 @@ __all__ = ["EarlyFigures", "start"]
 
 #: arrays at least this large go through the shared file, not the pickle
 _SHARED_BYTES = 1 << 16
+#: where the solution's arrays go for the workers, in order: memory (tmpfs), else the default temporary folder
+SHARED_DIRS = ("/dev/shm", None)
 #: the workers' niceness while they warm pyplot beside the solve, on the cores it leaves idle (2D 1e6
 #: disks: the solve's time unchanged within its noise, 10.95 s against 11.21 s); :meth:`EarlyFigures.submit`
 #: gives them back the caller's priority to draw, where that is permitted
@@ -188,20 +190,7 @@ class EarlyFigures:
         fh = io.BytesIO()
         pickler = _Pickler(fh, self._inherited)
         pickler.dump(data)
-        spans, offset = [], 0
-        path = None
-        if pickler.buffers:
-            shm = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
-            self._tmp = tempfile.TemporaryDirectory(prefix="grainpolar-report-", dir=shm)
-            path = os.path.join(self._tmp.name, "arrays")
-            with open(path, "wb") as out:
-                for b in pickler.buffers:
-                    pad = -offset % 64  # each array aligned (a bool array's odd length would misalign the next)
-                    out.write(b"\0" * pad)
-                    offset += pad
-                    out.write(b)
-                    spans.append((offset, offset + b.nbytes))
-                    offset += b.nbytes
+        path, spans = self._share(pickler.buffers) if pickler.buffers else (None, [])
         names = [b.__name__ for b in builders]
         msg = (fh.getvalue(), path, spans, str(fig_dir), tuple(formats), names)
         mine = os.getpriority(os.PRIO_PROCESS, 0)
@@ -224,6 +213,32 @@ class EarlyFigures:
             self._jobs.put(None)
         results = _Results(self, fig_dir, data, formats, builders)
         return FigureJob(fig_dir, data, formats, builders, pool=_Collector(self), jobs=results)
+
+    def _share(self, buffers) -> tuple[str, list]:
+        """Write the out-of-band buffers to one file (in the first of :data:`SHARED_DIRS` with room): path, spans."""
+        error = None
+        for where in SHARED_DIRS:
+            tmp = None
+            try:
+                tmp = tempfile.TemporaryDirectory(prefix="grainpolar-report-", dir=where)
+                path = os.path.join(tmp.name, "arrays")
+                spans, offset = [], 0
+                with open(path, "wb") as out:
+                    for b in buffers:
+                        pad = -offset % 64  # each array aligned (a bool array's odd length would misalign the next)
+                        out.write(b"\0" * pad)
+                        offset += pad
+                        out.write(b)
+                        spans.append((offset, offset + b.nbytes))
+                        offset += b.nbytes
+            except OSError as exc:  # no such folder, no room (a container's /dev/shm is often 64 MB)
+                error = exc
+                if tmp is not None:
+                    tmp.cleanup()
+                continue
+            self._tmp = tmp
+            return path, spans
+        raise error
 
     def close(self) -> None:
         """Stop the workers and remove the shared file.
