@@ -29,8 +29,8 @@ way; when a worker dies, the others are stopped and what is missing is drawn
 in the caller.
 
 At 2D 1e6 disks (``grainpolar run``, fresh output folders, interleaved) the
-report's stage went from 2.77 to 2.14-2.21 s (medians of 5-6 runs) and its
-share of the whole run from 25-28 % to 18.8-18.9 % (docs/performance.md).
+report's stage went from 2.77 to 2.05-2.21 s (medians of 4-6 runs) and its
+share of the whole run from 25-28 % to 19.5 % (median of 15 pairs; docs/performance.md).
 """
 
 from __future__ import annotations
