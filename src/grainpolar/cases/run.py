@@ -272,8 +272,8 @@ def run_case(case: Case, methods=None, progress=None, report_inputs: bool = Fals
 
         case._cache[("mfem-mesh",)] = case_mesh(case, packing)
     out = CaseResult(case=case, packing=packing, contacts=contacts, seconds=seconds)
-    # (at the caller's priority: niced, the tensor came after the solve and the report waited for it, 5 triples
-    # at 2D 1e6 disks: the report's share 23.7 % against 18.8 %)
+    # at this process's priority, unlike the figure workers: niced, its tensor came after the solve and the report
+    # waited for it (2D 1e6 disks, 5 triples: the report's share 23.7 % against 18.8 %)
     pending = forked.start(_report_inputs, case, packing, contacts) if report_inputs else None
     if report_inputs and not case.nonlinear:  # a stepped case's report has its own figures, made after the solve
         from ..report import early

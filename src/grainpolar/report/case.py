@@ -407,18 +407,21 @@ def write_case_report(out_dir, data: ReportData, *, progress=None, paraview: boo
         finally:
             if job is None:
                 early.close()
-    if save_data:  # before the usual workers: while the pyplot import of preload_pyplot, if any, ends beside it
+
+    def save():
         t0 = time.perf_counter()
-        try:
-            data.save(out_dir / DATA_FILE)
-        except BaseException:
-            if job is not None:
-                job.close()
-            raise
+        data.save(out_dir / DATA_FILE)
         seconds["save data"] = time.perf_counter() - t0
+
+    unsaved = save_data
     if job is None:
+        if unsaved:  # before the usual workers: while the pyplot import of preload_pyplot, if any, ends beside it
+            save()
+            unsaved = False
         job = start_figures(out_dir / "figures", data, formats=formats, builders=builders)
     try:
+        if unsaved:  # beside the early workers' drawing
+            save()
         if paraview:
             t0 = time.perf_counter()
             pv = write_paraview(out_dir, data, progress=None if progress is None else

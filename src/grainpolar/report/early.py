@@ -119,7 +119,6 @@ def _worker(conn, jobs, results, packing, contacts, others) -> None:  # results:
         return
     payload, path, spans, fig_dir, formats, names = msg
     buffers = []
-    view = None
     if spans:
         with open(path, "rb") as fh:
             view = memoryview(mmap.mmap(fh.fileno(), 0, flags=mmap.MAP_PRIVATE,
