@@ -673,3 +673,44 @@ def test_pyplot_warmed_in_a_thread_then_the_workers_fork(out2d, tmp_path, monkey
     one = C.draw_figures(tmp_path / "one", data, workers=1, formats=("png",), builders=builders)
     assert [p[0].read_bytes() for p, _ in one] == [p[0].read_bytes() for p, _ in two]
     assert sorted(builders, key=C._cost_rank) == [F.fig_stress_fields, F.fig_force_chains, F.fig_settlement_profile]
+
+
+def test_binned_maps_take_their_colour_scale_from_the_drawn_cells(out2d, monkeypatch):
+    """A binned map's colour limits are its cells' extremes, not its particles'.  With the particles'
+    extremes the couple-stress map of a 1e5-disk strip load was one dark colour: its few large
+    values under the load's edges are far above any cell's mean."""
+    data = ReportData.load(out2d)
+    monkeypatch.setattr(F, "DISK_LIMIT", 10)  # force the binned drawing
+    figs = F.fig_fields(data)
+    for f in figs:
+        F._plt().close(f.fig)
+        cells = np.concatenate([np.ravel(v) for v in f.data["panels"].values()])
+        lo, hi = np.nanmin(cells), np.nanmax(cells)
+        sc = f.data["scale"]
+        if sc.diverging:
+            assert sc.vmax == -sc.vmin == max(-lo, hi), f.name
+        elif sc.log:
+            assert sc.vmax == hi and sc.vmin == max(np.min(cells[cells > 0]), fields.LOG_FLOOR * hi), f.name
+        else:
+            assert (sc.vmin, sc.vmax) == (lo, hi), f.name
+    couple = next(f for f in figs if f.name == "field_couple")
+    particles = np.concatenate([np.ravel(v) for v in couple.data["values"].values()])
+    assert np.nanmax(particles) > couple.data["scale"].vmax  # the case the scale is about
+    assert "cells' means" in couple.caption
+
+
+def test_a_magnitude_spanning_decades_gets_a_log_scale():
+    """Couple stress of a large packing: a few cells at the walls and under the load's edges are 100-1000
+    times the median cell; on a linear scale the whole map was its darkest colour."""
+    rng = np.random.default_rng(3)
+    v = 10.0 ** rng.uniform(-4, -3, 1000)
+    v[:5] = 0.2  # the peaks
+    v[5] = 0.0
+    s = fields.color_scale([v], diverging=False)
+    assert s.log and s.vmax == 0.2 and s.vmin == max(v[v > 0].min(), fields.LOG_FLOOR * 0.2)
+    assert s.shown(np.array([0.0, np.nan, 0.1]))[0] == s.vmin and np.isnan(s.shown(np.array([np.nan]))[0])
+    import matplotlib.colors as mc
+
+    assert isinstance(s.norm(), mc.LogNorm)
+    assert not fields.color_scale([v[6:]], diverging=False).log  # one decade: linear
+    assert not fields.color_scale([v - 0.1]).log  # signed fields stay linear

@@ -26,15 +26,33 @@ __all__ = ["ColorScale", "color_scale", "Grid", "grid_for", "bin_particles", "co
 #: A field "changes sign" when both its minimum and maximum pass this
 #: fraction of its largest magnitude (round-off of a one-signed field does not).
 SIGN_TOLERANCE = 1e-3
+#: A magnitude whose largest value is more than this many times its median
+#: is drawn on a log scale: on a linear one everything but its few peaks (the
+#: couple stress under a load's edges and at the walls) is the darkest colour.
+LOG_SPAN = 100.0
+#: A log scale reaches down to this fraction of its largest value.
+LOG_FLOOR = 1e-4
 
 
 class ColorScale(NamedTuple):
-    """Colour limits and map of one figure (shared by all its panels)."""
+    """Colour limits and map of one figure (shared by all its panels); ``log``: a logarithmic scale."""
 
     vmin: float
     vmax: float
     cmap: str
     diverging: bool
+    log: bool = False
+
+    def norm(self):
+        """The matplotlib normalization of this scale."""
+        from matplotlib.colors import LogNorm, Normalize
+
+        return (LogNorm if self.log else Normalize)(self.vmin, self.vmax)
+
+    def shown(self, values) -> np.ndarray:
+        """``values`` as drawn: on a log scale those below ``vmin`` (zeros too) at ``vmin``, NaN kept."""
+        v = np.asarray(values, dtype=float)
+        return np.where(v < self.vmin, self.vmin, v) if self.log else v
 
 
 def color_scale(values_list, diverging: bool | None = None) -> ColorScale:
@@ -57,7 +75,10 @@ def color_scale(values_list, diverging: bool | None = None) -> ColorScale:
         sequential map: ``Blues_r`` for a non-positive field (the most
         negative darkest, so compression stays blue as in the diverging map),
         ``Reds`` for a non-negative signed field, ``viridis`` for magnitudes
-        (``diverging=False`` given).  All-NaN or constant fields get a unit range.
+        (``diverging=False`` given); a magnitude whose maximum passes its
+        median ``LOG_SPAN`` times gets a log scale from ``LOG_FLOOR`` times
+        its maximum (or its least positive value) up.  All-NaN or constant
+        fields get a unit range.
     """
     arrays = [np.asarray(v, dtype=float).ravel() for v in values_list]
     finite = np.concatenate([a[np.isfinite(a)] for a in arrays]) if arrays else np.zeros(0)
@@ -77,6 +98,9 @@ def color_scale(values_list, diverging: bool | None = None) -> ColorScale:
         return ColorScale(-a, a, "RdBu_r", True)
     if hi <= lo:
         lo, hi = (lo - 0.5, hi + 0.5) if lo == 0 else (lo - 0.05 * abs(lo), hi + 0.05 * abs(hi))
+    elif cmap_seq == "viridis" and lo >= 0 and hi > LOG_SPAN * float(np.median(finite)):
+        positive = finite[finite > 0]
+        return ColorScale(max(float(positive.min()), LOG_FLOOR * hi), hi, cmap_seq, False, True)
     return ColorScale(lo, hi, cmap_seq, False)
 
 

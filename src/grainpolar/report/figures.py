@@ -260,22 +260,23 @@ def _frame(ax, view, length):
     ax.set_ylabel("" if getattr(ax, "_gp_inner", False) else f"{view.axes[1]} [{length}]")
 
 
-def draw_values(ax, view, values, scale, length):
-    """Draw one panel of a per-particle field (values on ``view.rows``); returns the mappable and the drawn data."""
-    from matplotlib.colors import Normalize
+def draw_values(ax, view, values, scale, length, image=None):
+    """Draw one panel of a per-particle field (values on ``view.rows``); returns the mappable and the drawn data.
 
+    ``image``: the binned values of a binned view when the caller has them already (``view.binned(values)``).
+    """
     from ..plots import _colormap, _disks
 
-    norm = Normalize(scale.vmin, scale.vmax)
+    norm = scale.norm()
     cmap = _colormap(scale.cmap)
     if view.disks:
-        m = _disks(ax, view.xy, view.radii, values, cmap, norm, edgecolor="0.35", linewidth=0.15)
         drawn = np.asarray(values, float)
+        m = _disks(ax, view.xy, view.radii, scale.shown(drawn), cmap, norm, edgecolor="0.35", linewidth=0.15)
     else:
         g = view.grid()
-        img = view.binned(values)
+        img = view.binned(values) if image is None else image
         x0, y0, x1, y1 = g.extent
-        m = ax.imshow(np.ma.masked_invalid(img), origin="lower", extent=(x0, x1, y0, y1), cmap=cmap, norm=norm,
+        m = ax.imshow(np.ma.masked_invalid(scale.shown(img)), origin="lower", extent=(x0, x1, y0, y1), cmap=cmap, norm=norm,
                       interpolation="nearest", rasterized=True, aspect="equal")
         drawn = img
     _frame(ax, view, length)
@@ -323,19 +324,29 @@ def _colorbar(fig, mappable, axes, label):
 
 
 def comparison(data, view, panels: dict, label: str, unit: str, name: str, caption: str, diverging=None) -> Figure:
-    """Panels of one field (title -> values on ``view.rows``) on one shared colour scale and colour bar."""
+    """Panels of one field (title -> values on ``view.rows``) on one shared colour scale and colour bar.
+
+    The scale spans what is drawn: the particles' values, or for a binned
+    view the cells' means.  A few extreme particles (the couple stress under a
+    load's edge) would otherwise stretch the scale far beyond every cell, and
+    a large packing's map would be one colour.
+    """
     vals = list(panels.values())
-    scale = color_scale(vals, diverging)
+    images = [None] * len(vals) if view.disks else [view.binned(v) for v in vals]
+    scale = color_scale(vals if view.disks else images, diverging)
     fig, axes = _panels(len(panels), view)
     drawn, mappable = {}, None
-    for ax, (title, v) in zip(axes, panels.items()):
-        mappable, drawn[title] = draw_values(ax, view, v, scale, data.length)
+    for ax, (title, v), img in zip(axes, panels.items(), images):
+        mappable, drawn[title] = draw_values(ax, view, v, scale, data.length, img)
         finite = np.asarray(v, float)[np.isfinite(v)]
         rng = f"{finite.min() + 0.0:.3g} .. {finite.max() + 0.0:.3g} {unit}" if finite.size else "no values"
         ax.set_title(f"{title}\nrange {rng}", fontsize="medium")
     _colorbar(fig, mappable, axes, f"{label} [{unit}]" if unit else label)
     how = ("particles as disks" if view.disks else
-           f"mean of the particles in each of {view.grid().shape[0]} x {view.grid().shape[1]} cells")
+           f"mean of the particles in each of {view.grid().shape[0]} x {view.grid().shape[1]} cells, the colour"
+           " scale spanning the cells' means and each title the particles' range")
+    if scale.log:
+        how += f"; a log scale, values below {scale.vmin:.3g} {unit} drawn at its foot"
     where = f" {view.title}." if view.title else ""
     return Figure(name, fig, f"{caption} ({how}; one colour scale for all panels).{where}",
                   {"scale": scale, "panels": drawn, "values": panels})
@@ -489,21 +500,20 @@ def fig_out_of_balance(data) -> list[Figure]:
                            "with every translation held left blank", diverging=False)]
     scale = color_scale(list(panels.values()), diverging=False)
     fig, axes = _panels(len(panels), view)
-    from matplotlib.colors import Normalize
-
     from ..plots import _colormap
 
     g = view.grid()
     x0, y0, x1, y1 = g.extent
     for ax, (title, img) in zip(axes, panels.items()):
-        m = ax.imshow(img, origin="lower", extent=(x0, x1, y0, y1), cmap=_colormap(scale.cmap),
-                      norm=Normalize(scale.vmin, scale.vmax), interpolation="nearest", rasterized=True)
+        m = ax.imshow(scale.shown(img), origin="lower", extent=(x0, x1, y0, y1), cmap=_colormap(scale.cmap),
+                      norm=scale.norm(), interpolation="nearest", rasterized=True)
         _frame(ax, view, data.length)
         ax.set_title(title, fontsize="medium")
     _colorbar(fig, m, axes, f"out-of-balance force per cell |Σf| [{unit}]")
     return [Figure("out_of_balance", fig, "Out-of-balance force of the MFEM solutions: the vector sum over the "
                    f"particles in each of {g.shape[0]} x {g.shape[1]} cells, less the components along held DOFs "
-                   "(the support reactions).",
+                   "(the support reactions)" + (f"; a log scale, values below {scale.vmin:.3g} {unit} drawn at its "
+                                                "foot." if scale.log else "."),
                    {"scale": scale, "panels": panels, "sums": sums})]
 
 
