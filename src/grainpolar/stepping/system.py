@@ -20,7 +20,7 @@ from ..errors import SingularSystemError
 from ..kinematics import rigid_body_modes
 from ..solvers import PreparedSolver, SAPreconditioner, pcg, superlu_factor
 
-__all__ = ["assemble_tangent", "TangentSolver", "OrderedLU", "KRYLOV_LIMIT"]
+__all__ = ["assemble_tangent", "TangentSolver", "OrderedLU", "PardisoLU", "direct_factor", "KRYLOV_LIMIT"]
 
 
 def assemble_tangent(pattern: BlockPattern, contacts: Contacts, tangent: np.ndarray, symmetric: bool):
@@ -106,6 +106,155 @@ class OrderedLU:
         return x, None
 
 
+class PardisoLU:
+    """MKL PARDISO LU of tangents on one fixed pattern: analysed once, refactored numerically.
+
+    The first tangent is analysed (nested-dissection ordering, symbolic
+    factorization; PARDISO's real non-symmetric mode, ``mtype=11``) and
+    factored; later ones of the same block structure are only refactored
+    (phase 22), their values gathered straight from the BSR data into the kept
+    CSR pattern.  On the contact graph's tangents PARDISO's ordering fills in
+    half as much as SuperLU's minimum degree, and its supernodal factorization
+    uses both cores: 3e4 DOFs (1e4 disks) 0.05-0.08 s a refactorization and
+    solve against SuperLU's 0.13 s; 3e5 DOFs (1e5 disks) 0.7-0.9 s against
+    20 s (L + U 3.8e7 against 7.9e7 nonzeros).
+
+    PARDISO's static pivoting perturbs tiny pivots instead of exchanging
+    rows, and the floor stiffness of open and sliding contacts makes some
+    tangents ill-conditioned, so a solve is refined (``x += K^-1 (f - K x)``,
+    at most :attr:`REFINE` times) until its relative residual is below
+    :attr:`TOLERANCE`.  A tangent whose solve stays above :attr:`RESIDUAL`
+    (a particle about to fall: its only stiffness is the floor's) is factored
+    by SuperLU with partial pivoting instead (:class:`OrderedLU`, its ordering
+    kept too), which solves it as the SuperLU-only runs did or finds it
+    singular; :attr:`fallbacks` counts them.
+
+    Parameters
+    ----------
+    K : scipy.sparse.bsr_matrix
+        The first tangent; later ones must have its block structure.
+    """
+
+    method = "pardiso"
+    #: Relative residual ``|K x - f| / |f|`` a solve is refined to.
+    TOLERANCE = 1e-11
+    #: Refinement steps at most.
+    REFINE = 3
+    #: Relative residual above which a refined solve hands its tangent to SuperLU.
+    RESIDUAL = 1e-8
+
+    def __init__(self, K):
+        import weakref
+
+        from pypardiso import PyPardisoSolver
+
+        self.structure = (K.indptr, K.indices)
+        marks = K.copy()
+        marks.data = np.arange(1, K.data.size + 1, dtype=np.float64).reshape(K.data.shape)
+        placed = sp.csr_matrix(marks)
+        placed.sort_indices()
+        self.gather = placed.data.astype(np.int64) - 1
+        self.A = sp.csr_matrix((np.empty(self.gather.size), placed.indices, placed.indptr), shape=K.shape)
+        self.A.has_sorted_indices = True
+        self.solver = PyPardisoSolver(mtype=11)
+        self.solver.msglvl = 0
+        # PARDISO's defaults for real non-symmetric matrices, and its conditional numerical reproducibility
+        # on MKL's threads: without it two runs of a 2000-disk footing took 2188 and 2154 solves
+        ip = self.solver.iparm
+        ip[:] = 0
+        ip[0] = 1  # these values, not the defaults
+        ip[1] = 2  # nested dissection (METIS)
+        ip[7] = 2  # at most two steps of iterative refinement where pivots were perturbed
+        ip[9] = 13  # perturb pivots below 1e-13 |A|
+        ip[10] = 1  # scaling and
+        ip[12] = 1  # weighted matching, for the pivots on the diagonal
+        ip[17] = -1  # report the factor's nonzeros
+        ip[33] = max(1, int(self.solver.libmkl.MKL_Get_Max_Threads()))  # CNR mode on this many threads
+        weakref.finalize(self, self.solver.free_memory, True)  # MKL's memory goes with the factor
+        self.fallbacks = 0  # tangents handed to SuperLU
+        self._superlu = None
+        self._factor(K, 12)
+
+    def _call(self, phase, b):
+        self.solver.set_phase(phase)
+        return self.solver._call_pardiso(self.A, b)
+
+    def _factor(self, K, phase):
+        self.K, self.on_superlu = K, False
+        self.A.data[:] = K.data.ravel()[self.gather]
+        try:
+            self._call(phase, np.zeros(self.A.shape[0]))
+        except Exception as exc:  # pypardiso.PyPardisoError: a zero pivot, no memory, ...
+            msg = f"PARDISO could not factor the tangent ({exc})"
+            raise SingularSystemError(msg) from exc
+
+    def refactor(self, K) -> PardisoLU:
+        """Factor a tangent of the same structure on the kept analysis."""
+        if K.indptr is not self.structure[0] and not (np.array_equal(K.indptr, self.structure[0])
+                                                       and np.array_equal(K.indices, self.structure[1])):
+            raise ValueError("PardisoLU.refactor: the tangent's block structure is not the first one's")
+        self._factor(K, 22)
+        return self
+
+    def _residual(self, x, f):
+        scale = float(np.linalg.norm(f))
+        return float(np.linalg.norm(self.A @ x - f)) / scale if scale > 0 else float(np.linalg.norm(x) > 0)
+
+    def _refined(self, f):
+        x = self._call(33, f)
+        res = self._residual(x, f)
+        for _ in range(self.REFINE):
+            if res <= self.TOLERANCE:
+                break
+            x += self._call(33, f - self.A @ x)
+            res = self._residual(x, f)
+        return x, res
+
+    def solve(self, f):
+        """``(x, None)`` with ``K x = f`` for the last factored tangent.
+
+        Raises
+        ------
+        SingularSystemError
+            When PARDISO's solve stays inaccurate and SuperLU finds the tangent singular.
+        """
+        f = np.ascontiguousarray(f, dtype=np.float64)
+        if not self.on_superlu:
+            x, res = self._refined(f)
+            if res <= self.RESIDUAL:
+                return x, None
+            self.fallbacks += 1
+            self._superlu = OrderedLU(self.K) if self._superlu is None else self._superlu.refactor(self.K)
+            self.on_superlu = True
+        return self._superlu.solve(f)
+
+
+def _pardiso_usable() -> bool:
+    try:
+        from pypardiso import PyPardisoSolver
+    except ImportError:
+        return False
+    return hasattr(PyPardisoSolver, "_call_pardiso") and hasattr(PyPardisoSolver, "set_phase")
+
+
+def direct_factor(method: str) -> str:
+    """The LU the tangents are factored by: ``"pardiso"`` where pypardiso works (``auto``), else ``"superlu"``.
+
+    Raises
+    ------
+    ParameterError
+        ``method="pardiso"`` without pypardiso.
+    """
+    if method == "superlu":
+        return "superlu"
+    usable = _pardiso_usable()
+    if method == "pardiso" and not usable:
+        from ..errors import ParameterError
+
+        raise ParameterError("solver 'pardiso' needs pypardiso: pip install pypardiso")
+    return "pardiso" if usable else "superlu"
+
+
 #: DOFs above which the non-symmetric solves go to GMRES by default.  Measured on lattice footings: at
 #: 3e4 DOFs (1e4 disks) SuperLU (minimum degree on A^T + A) factors in 0.5 s and the switch-on step took
 #: 10 s against GMRES's 61 s (20-60 iterations a solve even with the exact Hessian as preconditioner);
@@ -116,8 +265,9 @@ KRYLOV_LIMIT = {2: 600_000, 3: 150_000}
 class TangentSolver:
     """Solves ``K_t dU = r`` with prescribed increments on a fixed contact graph.
 
-    Small systems are factored: symmetric tangents by the chosen back end,
-    non-symmetric ones (sliding, rolling on its limit) by SuperLU.  Large ones
+    Small systems are factored: non-symmetric tangents (sliding, rolling on
+    its limit) by an LU (:func:`direct_factor`: PARDISO where pypardiso
+    works, else SuperLU), symmetric ones by the chosen back end.  Large ones
     (``krylov``) are solved iteratively: symmetric tangents by the back end
     (AMG + CG above the direct crossover), non-symmetric ones by GMRES
     preconditioned with an AMG V-cycle of a symmetric positive definite
@@ -132,9 +282,10 @@ class TangentSolver:
     centres : ndarray, shape (N, d)
         For the rigid-body modes of AMG.
     method : str
-        Back end for symmetric tangents (``cholmod``, ``amg``, ``superlu``,
-        ...); ``auto``: SuperLU, or with ``krylov`` the size's choice of
-        :func:`grainpolar.solvers.choose_solver`.
+        Back end for symmetric tangents (``cholmod``, ``amg``, ...);
+        ``auto``: the LU, or with ``krylov`` the size's choice of
+        :func:`grainpolar.solvers.choose_solver`; ``pardiso`` or
+        ``superlu``: that LU for every tangent.
     krylov : bool, optional
         Default: above :data:`KRYLOV_LIMIT` DOFs.
     """
@@ -156,7 +307,8 @@ class TangentSolver:
         self.cycle = None  # AMG V-cycle of the preconditioning tangent
         self.cycle_K = None
         self.K = None
-        self.lu = None  # the kept-ordering SuperLU of the tangents (OrderedLU)
+        self.lu = None  # the LU of the tangents, its ordering kept (PardisoLU or OrderedLU)
+        self.direct = direct_factor(method)
         self.last_iterations = 0
 
     def _assemble(self, tangent, symmetric, constrained, r, du_c):
@@ -206,12 +358,15 @@ class TangentSolver:
         if self.krylov and not symmetric and self.cycle is not None:
             self.prepared = None  # GMRES with the kept V-cycle
             return rhs
-        # "auto" below the Krylov size: SuperLU for every tangent.  The floor stiffness of the open and sliding
-        # contacts makes even the symmetric ones too ill-conditioned for AMG + CG to reach 1e-12 (measured at
-        # 1.5e4 DOFs: 7e-10 to 1e-8, then redone by CHOLMOD, every solve)
-        if not symmetric or (self.method == "auto" and not self.krylov):
-            # the pattern never changes: SuperLU's ordering is found on the first tangent and kept (OrderedLU)
-            self.lu = OrderedLU(K) if self.lu is None else self.lu.refactor(K)
+        # "auto" below the Krylov size: an LU for every tangent (PARDISO, else SuperLU).  The floor stiffness of
+        # the open and sliding contacts makes even the symmetric ones too ill-conditioned for AMG + CG to reach
+        # 1e-12 (measured at 1.5e4 DOFs: 7e-10 to 1e-8, then redone by CHOLMOD, every solve)
+        if not symmetric or self.method in ("pardiso", "superlu") or (self.method == "auto" and not self.krylov):
+            # the pattern never changes: the ordering is found on the first tangent and kept
+            if self.lu is None:
+                self.lu = PardisoLU(K) if self.direct == "pardiso" else OrderedLU(K)
+            else:
+                self.lu.refactor(K)
             self.prepared = self.lu
         else:
             self.prepared = PreparedSolver(K, self.method, self.dim, self._near_null(constrained), 1e-12)
