@@ -151,6 +151,27 @@ def test_energy_balance_at_every_step_on_a_random_packing():
     np.testing.assert_allclose(T["work"], T["stored_energy"] + T["dissipated_energy"], rtol=1e-8)
 
 
+@pytest.mark.skipif(not __import__("grainpolar.stepping.system", fromlist=["x"])._pardiso_usable(),
+                    reason="pypardiso is not installed")
+def test_pardiso_and_superlu_take_the_same_frictional_path():
+    """The energy-balance case by each LU of the tangents: the same steps, contact states and movements."""
+    p = random_disks(100, (0, 0, 20, 5), seed=2)
+    c = gp.detect_contacts(p, 0.01)
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), friction=0.5)
+    runs = {}
+    for lu in ("superlu", "pardiso"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            runs[lu] = solve_steps(p, c, law, [Stage(4, loads=[GravityLoad(1.0, 10.0)], supports=_supports(2))],
+                                   rtol=1e-11, max_iter=40, solver=lu)
+        assert runs[lu].stopped is None and runs[lu].extra["lu"] == lu
+    a, b = runs["superlu"], runs["pardiso"]
+    assert b.extra["factorizations"] > 0 and b.extra["superlu_fallbacks"] == 0
+    for k in ("sliding", "open", "iterations"):
+        assert a.table[k].tolist() == b.table[k].tolist(), k
+    np.testing.assert_allclose(b.movements, a.movements, rtol=0, atol=1e-9 * np.abs(a.movements).max())
+
+
 def test_a_step_out_of_solves_at_the_smallest_cut_is_tried_once_more_with_a_longer_budget():
     """Gravity on 100 frictional disks in one step that cannot be cut needs 15 solves.
 

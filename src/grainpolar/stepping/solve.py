@@ -276,6 +276,9 @@ def solve_steps(
         carry nothing until their gap closes); the others decide which particles are rattlers.
         Default, with ``law.reach > 0``: the pairs within the reach are joined to ``contacts`` here,
         and ``extra["network"]`` (the contacts ``forces`` refers to) and ``extra["watched"]`` say which.
+        ``extra`` also holds ``factorizations`` (of tangents), ``lu`` (``"pardiso"`` or ``"superlu"``,
+        :func:`grainpolar.stepping.system.direct_factor`) and ``superlu_fallbacks`` (tangents PARDISO
+        handed to SuperLU).
 
     Returns
     -------
@@ -556,5 +559,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
         table=table, movements=space.movements(cur.U), forces=space.contact_forces(cur.F), state=cur.state,
         law=sysm.law, contacts=sysm.contacts_full, removed=np.zeros(packing.n, dtype=bool),
         detached=np.array(detached, dtype=np.int64), limit=limit, stopped=stopped, history=history,
-        seconds=time.perf_counter() - t_start, extra={"unknowns": cur.U},
+        seconds=time.perf_counter() - t_start,
+        extra={"unknowns": cur.U, "factorizations": sysm.solver.factorizations, "lu": sysm.solver.direct,
+               "superlu_fallbacks": getattr(sysm.solver.lu, "fallbacks", 0)},
     )

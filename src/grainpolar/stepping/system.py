@@ -10,6 +10,8 @@ the lower blocks come from a second pass with ``K^c`` transposed, since
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import LinearOperator, gmres
@@ -19,6 +21,8 @@ from ..contacts import Contacts
 from ..errors import SingularSystemError
 from ..kinematics import rigid_body_modes
 from ..solvers import PreparedSolver, SAPreconditioner, pcg, superlu_factor
+
+log = logging.getLogger(__name__)
 
 __all__ = ["assemble_tangent", "TangentSolver", "OrderedLU", "PardisoLU", "direct_factor", "KRYLOV_LIMIT"]
 
@@ -224,6 +228,7 @@ class PardisoLU:
             if res <= self.RESIDUAL:
                 return x, None
             self.fallbacks += 1
+            log.info("PARDISO's solve left a relative residual %.2e: this tangent goes to SuperLU", res)
             self._superlu = OrderedLU(self.K) if self._superlu is None else self._superlu.refactor(self.K)
             self.on_superlu = True
         return self._superlu.solve(f)
