@@ -371,6 +371,36 @@ def test_a_disk_that_slides_off_is_detached_and_the_run_goes_on():
     assert stopped.stopped is not None and f"rows {extra}" in stopped.stopped and stopped.detached.size == 0
 
 
+def test_a_group_left_joined_only_to_itself_is_detached_with_the_particle_it_stood_on():
+    """Two touching disks resting on one disk above a lattice: when that disk is detached, the pair keeps its
+    mutual contact but touches nothing held, a rigid-body movement no contact resists.  It goes too; before,
+    only particles left with no contact went, and the next tangent was singular (at the law's switch-on on
+    1e5 deposited disks, after 937 loose particles were detached: SuperLU, "exactly singular")."""
+    from grainpolar.stepping.iteration import StepSystem
+
+    base = _hex_lattice(6, 6)
+    y = base.centres[:, 1]
+    top = np.flatnonzero(y > y.max() - 1e-9)
+    d1 = base.centres[top[2]] + np.array([0.0, 1.0])
+    pair = d1 + np.array([[-0.5, np.sqrt(3) / 2], [0.5, np.sqrt(3) / 2]])
+    p = Packing(np.vstack([base.centres, d1, pair]), np.r_[base.radii, np.full(3, 0.5 * (1 - 1e-9))])
+    c = gp.detect_contacts(p, 0.01)
+    a, b, e = base.n, base.n + 1, base.n + 2
+    on_pair = ((c.i == b) | (c.j == b) | (c.i == e) | (c.j == e))
+    assert on_pair.sum() == 3  # b-e, b-a, e-a: the pair touches a only, and each other
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5)
+    sysm = StepSystem(p, c, law, np.arange(p.n), "auto", 1e-8, 20, "merit", 1e-9)
+    held = np.zeros((p.n, 3), dtype=bool)
+    held[np.flatnonzero(y < 0.5 + 1e-6), :2] = True  # the bottom row
+    cut = sysm.detach(np.array([a]), held.ravel())
+    assert np.flatnonzero(sysm.detached).tolist() == [a, b, e]
+    assert cut[on_pair].all() and cut.sum() == on_pair.sum() + 1  # and a's contact on the lattice
+    # without knowing what is held, only the particle itself goes (the former rule): the pair stays
+    again = StepSystem(p, c, law, np.arange(p.n), "auto", 1e-8, 20, "merit", 1e-9)
+    again.detach(np.array([a]))
+    assert np.flatnonzero(again.detached).tolist() == [a]
+
+
 def test_a_falling_disk_is_detached_within_a_few_solves(monkeypatch):
     """A particle past half its radius while its updates are still capped is falling: detached at once.
 

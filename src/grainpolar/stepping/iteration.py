@@ -287,23 +287,47 @@ class StepSystem:
                "of the contact law, no static equilibrium is found for them (a local mechanism)")
         raise Runaway(msg, rows, hot)
 
-    def detach(self, kept: np.ndarray) -> np.ndarray:
+    def detach(self, kept: np.ndarray, held: np.ndarray | None = None) -> np.ndarray:
         """Take particles (kept indices) out of the model: their contacts carry nothing from now on.
 
-        Particles left with no contact that carries anything go with them.
+        Particles left with no contact that carries anything go with them, and
+        so do the groups of particles left joined only to each other, none of
+        them held (``held``): such a group has a rigid-body movement that no
+        contact resists, and the next tangent would be singular.  Measured at
+        the law's switch-on on 1e5 deposited disks: 937 loose particles
+        detached, then SuperLU found the tangent exactly singular.
+
+        Parameters
+        ----------
+        kept : ndarray of int
+            Particles to take out (indices of the solved particles).
+        held : ndarray of bool, shape (N * ndof,), optional
+            The DOFs prescribed in the step being solved; a group with one of
+            them is held.  Default: every group is.
 
         Returns
         -------
         ndarray of bool, shape (C,)
             The contacts taken out (the caller fixes the particles' DOFs, ``detached``).
         """
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        n = self.packing.n
         gone = self.detached.copy()
         gone[kept] = True
-        while True:  # a particle left with no contact would have free DOFs with no stiffness: it goes too
+        anchored = None if held is None else np.asarray(held, bool).reshape(n, -1).any(axis=1)
+        while True:
             cut = gone[self.contacts.i] | gone[self.contacts.j]
-            live = np.bincount(self.contacts.i[~cut], minlength=self.packing.n) + np.bincount(
-                self.contacts.j[~cut], minlength=self.packing.n)
-            lone = ~gone & (live == 0)
+            live = np.bincount(self.contacts.i[~cut], minlength=n) + np.bincount(self.contacts.j[~cut], minlength=n)
+            lone = ~gone & (live == 0)  # free DOFs with no stiffness
+            if anchored is not None:
+                i, j = self.contacts.i[~cut], self.contacts.j[~cut]
+                graph = coo_matrix((np.ones(i.size, dtype=np.int8), (i, j)), shape=(n, n))
+                _, label = connected_components(graph, directed=False)
+                held_label = np.zeros(label.max() + 1 if n else 0, dtype=bool)
+                held_label[label[anchored & ~gone]] = True
+                lone |= ~gone & ~held_label[label]
             if not lone.any():
                 break
             gone |= lone

@@ -387,7 +387,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                 # a few particles falling out is local; many at once is the packing failing (a limit point)
                 local = len(detached) + exc.rows.size <= space.max_detached()
                 if mechanisms == "detach" and space.detachable and local:
-                    _detach(exc, s_idx, record(t, None, None)[0])
+                    _detach(exc, s_idx, record(t, None, None)[0], cm | fixed)
                     continue
                 failed = exc
             except StepFailed as exc:
@@ -466,13 +466,16 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
         return True
 
 
-    def _detach(exc, s_idx, lf):
-        """Take the particles of a runaway out of the model; their contacts' stored energy is lost."""
+    def _detach(exc, s_idx, lf, held):
+        """Take the particles of a runaway out of the model; their contacts' stored energy is lost.
+
+        ``held``: the step's prescribed DOFs (groups left joined to none of them go too).
+        """
         nonlocal cur, unbalanced
         unbalanced = True
         before = stored_energy(sysm.active, cur.state)
         was = sysm.detached.copy()
-        cut = sysm.detach(exc.kept)
+        cut = sysm.detach(exc.kept, held)
         exc.rows = sysm.keep_rows[np.flatnonzero(sysm.detached & ~was)]
         energy["opening"] += float(before[cut].sum())
         forces = cur.state.forces.copy()
@@ -560,6 +563,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
         law=sysm.law, contacts=sysm.contacts_full, removed=np.zeros(packing.n, dtype=bool),
         detached=np.array(detached, dtype=np.int64), limit=limit, stopped=stopped, history=history,
         seconds=time.perf_counter() - t_start,
-        extra={"unknowns": cur.U, "factorizations": sysm.solver.factorizations, "lu": sysm.solver.direct,
+        extra={"unknowns": cur.U, "factorizations": sysm.solver.factorizations,
+               "lu": getattr(sysm.solver, "direct", "superlu"),  # MFEM's nodal systems: SuperLU
                "superlu_fallbacks": getattr(sysm.solver.lu, "fallbacks", 0)},
     )
