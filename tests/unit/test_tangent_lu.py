@@ -120,11 +120,13 @@ def test_a_tangent_of_another_structure_is_refused(cls):
         lu.refactor(other)
 
 
-def test_the_lu_is_pardiso_where_pypardiso_works(monkeypatch):
-    assert direct_factor("superlu") == "superlu"
+def test_the_lu_is_pardiso_for_large_systems_where_pypardiso_works(monkeypatch):
+    big, small = system.PARDISO_FROM, system.PARDISO_FROM - 1
+    assert direct_factor("superlu", big) == "superlu"
     monkeypatch.setattr(system, "_pardiso_usable", lambda: True)
-    assert direct_factor("auto") == direct_factor("pardiso") == "pardiso"
+    assert direct_factor("auto", big) == direct_factor("pardiso", small) == "pardiso"
+    assert direct_factor("auto", small) == "superlu"  # no gain there, and independent of the thread count
     monkeypatch.setattr(system, "_pardiso_usable", lambda: False)
-    assert direct_factor("auto") == "superlu"
+    assert direct_factor("auto", big) == "superlu"
     with pytest.raises(ParameterError, match="pypardiso"):
         direct_factor("pardiso")

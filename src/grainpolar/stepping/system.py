@@ -242,8 +242,19 @@ def _pardiso_usable() -> bool:
     return hasattr(PyPardisoSolver, "_call_pardiso") and hasattr(PyPardisoSolver, "set_phase")
 
 
-def direct_factor(method: str) -> str:
-    """The LU the tangents are factored by: ``"pardiso"`` where pypardiso works (``auto``), else ``"superlu"``.
+#: Unknowns from which ``auto`` factors the tangents by PARDISO rather than SuperLU.  Below it PARDISO
+#: gains nothing on a whole run (the 1e4-disk footing, 3e4 DOFs: 0.2 of its stage in 171 s against
+#: SuperLU's 164 s; a factorization is 0.08 s against 0.13 s, and the rest of a solve costs as much),
+#: and SuperLU's answer does not depend on the machine's thread count (PARDISO's reproducible mode repeats
+#: a run only on as many threads).  At 3e5 DOFs (1e5 disks) a factorization takes 0.8 s against 20 s.
+PARDISO_FROM = 50_000
+
+
+def direct_factor(method: str, n_dofs: int = PARDISO_FROM) -> str:
+    """The LU the tangents are factored by: ``"pardiso"`` or ``"superlu"``.
+
+    ``auto``: PARDISO from :data:`PARDISO_FROM` unknowns where pypardiso
+    works, else SuperLU; ``pardiso`` or ``superlu``: that one.
 
     Raises
     ------
@@ -253,11 +264,13 @@ def direct_factor(method: str) -> str:
     if method == "superlu":
         return "superlu"
     usable = _pardiso_usable()
-    if method == "pardiso" and not usable:
-        from ..errors import ParameterError
+    if method == "pardiso":
+        if not usable:
+            from ..errors import ParameterError
 
-        raise ParameterError("solver 'pardiso' needs pypardiso: pip install pypardiso")
-    return "pardiso" if usable else "superlu"
+            raise ParameterError("solver 'pardiso' needs pypardiso: pip install pypardiso")
+        return "pardiso"
+    return "pardiso" if usable and n_dofs >= PARDISO_FROM else "superlu"
 
 
 #: DOFs above which the non-symmetric solves go to GMRES by default.  Measured on lattice footings: at
@@ -271,8 +284,8 @@ class TangentSolver:
     """Solves ``K_t dU = r`` with prescribed increments on a fixed contact graph.
 
     Small systems are factored: non-symmetric tangents (sliding, rolling on
-    its limit) by an LU (:func:`direct_factor`: PARDISO where pypardiso
-    works, else SuperLU), symmetric ones by the chosen back end.  Large ones
+    its limit) by an LU (:func:`direct_factor`: from 5e4 unknowns PARDISO
+    where pypardiso works, else SuperLU), symmetric ones by the chosen back end.  Large ones
     (``krylov``) are solved iteratively: symmetric tangents by the back end
     (AMG + CG above the direct crossover), non-symmetric ones by GMRES
     preconditioned with an AMG V-cycle of a symmetric positive definite
@@ -313,7 +326,7 @@ class TangentSolver:
         self.cycle_K = None
         self.K = None
         self.lu = None  # the LU of the tangents, its ordering kept (PardisoLU or OrderedLU)
-        self.direct = direct_factor(method)
+        self.direct = direct_factor(method, n_dofs)
         self.last_iterations = 0
 
     def _assemble(self, tangent, symmetric, constrained, r, du_c):
