@@ -5,7 +5,8 @@ python benchmarks/mfem_stepping_against_dem_curve.py N DEM_STEPS_CSV DEM_SECONDS
 For packings where the DEM does not reach a peak (the 1e4-disk footing stops at a snap-through
 under the footing before one), the MFEM curves are compared with the DEM's at chosen settlements
 instead of peak against peak.  The packing, law (watched pairs, reach 0.1) and stages are those of
-``stepping_footing_scale.py N 20 0.1 1e-8 80 CSV - 0.1``, whose ``dem_steps.csv`` (in CSV) and total
+``stepping_footing_scale.py N 20 0.1 1e-8 80 CSV - 0.1 pardiso`` (at 1e4 the LU whose path gets
+furthest: 0.61 of the stage), whose ``dem_steps.csv`` (in CSV) and total
 seconds are the arguments.  MESHES: ``NXxNY:ORDER`` (default ``16x16:1,32x32:1,16x16:2,8x8:3``),
 fitted to the deposit's top; each by the affine kinematics with and without rotation and by the
 interpolated kinematics.  ``--marks``: settlements to compare at (default 0.48,0.96,1.44).  Prints
