@@ -120,13 +120,16 @@ def test_a_tangent_of_another_structure_is_refused(cls):
         lu.refactor(other)
 
 
-def test_the_lu_is_pardiso_for_large_systems_where_pypardiso_works(monkeypatch):
-    big, small = system.PARDISO_FROM, system.PARDISO_FROM - 1
-    assert direct_factor("superlu", big) == "superlu"
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_lu_is_pardiso_for_large_systems_where_pypardiso_works(monkeypatch, dim):
+    big = system.PARDISO_FROM[dim]
+    small = big - 1
+    assert direct_factor("superlu", big, dim) == "superlu"
     monkeypatch.setattr(system, "_pardiso_usable", lambda: True)
-    assert direct_factor("auto", big) == direct_factor("pardiso", small) == "pardiso"
-    assert direct_factor("auto", small) == "superlu"  # no gain there, and independent of the thread count
+    assert direct_factor("auto", big, dim) == direct_factor("pardiso", small, dim) == "pardiso"
+    assert direct_factor("auto", small, dim) == "superlu"  # no gain there, and independent of the thread count
+    assert system.PARDISO_FROM[3] < system.PARDISO_FROM[2]  # 3D fills in faster
     monkeypatch.setattr(system, "_pardiso_usable", lambda: False)
-    assert direct_factor("auto", big) == "superlu"
+    assert direct_factor("auto", big, dim) == "superlu"
     with pytest.raises(ParameterError, match="pypardiso"):
-        direct_factor("pardiso")
+        direct_factor("pardiso", big, dim)

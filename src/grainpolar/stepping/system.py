@@ -242,19 +242,22 @@ def _pardiso_usable() -> bool:
     return hasattr(PyPardisoSolver, "_call_pardiso") and hasattr(PyPardisoSolver, "set_phase")
 
 
-#: Unknowns from which ``auto`` factors the tangents by PARDISO rather than SuperLU.  Below it PARDISO
-#: gains nothing on a whole run (the 1e4-disk footing, 3e4 DOFs: 0.2 of its stage in 171 s against
-#: SuperLU's 164 s; a factorization is 0.08 s against 0.13 s, and the rest of a solve costs as much),
-#: and SuperLU's answer does not depend on the machine's thread count (PARDISO's reproducible mode repeats
-#: a run only on as many threads).  At 3e5 DOFs (1e5 disks) a factorization takes 0.8 s against 20 s.
-PARDISO_FROM = 50_000
+#: Unknowns from which ``auto`` factors the tangents by PARDISO rather than SuperLU, by dimension.
+#: 2D: below it PARDISO gains nothing on a whole run (the 1e4-disk footing, 3e4 DOFs: 0.2 of its stage in
+#: 171 s against SuperLU's 164 s; a factorization and solve 0.08 s against 0.13 s, and the rest of a solve
+#: costs as much), and SuperLU's answer does not depend on the machine's thread count (PARDISO's
+#: reproducible mode repeats a run only on as many threads); at 3e5 DOFs (1e5 disks) 0.8 s against 20 s.
+#: 3D fills in faster: refactorization and solve of random sphere packings' tangents, SuperLU / PARDISO,
+#: 4200 DOFs 0.09 / 0.03 s, 9000 DOFs 0.40 / 0.14 s, 18000 DOFs 2.5 / 0.29 s, 48000 DOFs 38 / 1.9 s.
+PARDISO_FROM = {2: 50_000, 3: 10_000}
 
 
-def direct_factor(method: str, n_dofs: int = PARDISO_FROM) -> str:
+def direct_factor(method: str, n_dofs: int, dim: int = 2) -> str:
     """The LU the tangents are factored by: ``"pardiso"`` or ``"superlu"``.
 
-    ``auto``: PARDISO from :data:`PARDISO_FROM` unknowns where pypardiso
-    works, else SuperLU; ``pardiso`` or ``superlu``: that one.
+    ``auto``: PARDISO from :data:`PARDISO_FROM` unknowns (of a ``dim``-D
+    packing) where pypardiso works, else SuperLU; ``pardiso`` or ``superlu``:
+    that one.
 
     Raises
     ------
@@ -270,7 +273,7 @@ def direct_factor(method: str, n_dofs: int = PARDISO_FROM) -> str:
 
             raise ParameterError("solver 'pardiso' needs pypardiso: pip install pypardiso")
         return "pardiso"
-    return "pardiso" if usable and n_dofs >= PARDISO_FROM else "superlu"
+    return "pardiso" if usable and n_dofs >= PARDISO_FROM[3 if dim == 3 else 2] else "superlu"
 
 
 #: DOFs above which the non-symmetric solves go to GMRES by default.  Measured on lattice footings: at
@@ -284,8 +287,9 @@ class TangentSolver:
     """Solves ``K_t dU = r`` with prescribed increments on a fixed contact graph.
 
     Small systems are factored: non-symmetric tangents (sliding, rolling on
-    its limit) by an LU (:func:`direct_factor`: from 5e4 unknowns PARDISO
-    where pypardiso works, else SuperLU), symmetric ones by the chosen back end.  Large ones
+    its limit) by an LU (:func:`direct_factor`: from 5e4 unknowns in 2D and
+    1e4 in 3D PARDISO where pypardiso works, else SuperLU), symmetric ones by
+    the chosen back end.  Large ones
     (``krylov``) are solved iteratively: symmetric tangents by the back end
     (AMG + CG above the direct crossover), non-symmetric ones by GMRES
     preconditioned with an AMG V-cycle of a symmetric positive definite
@@ -326,7 +330,7 @@ class TangentSolver:
         self.cycle_K = None
         self.K = None
         self.lu = None  # the LU of the tangents, its ordering kept (PardisoLU or OrderedLU)
-        self.direct = direct_factor(method, n_dofs)
+        self.direct = direct_factor(method, n_dofs, self.dim)
         self.last_iterations = 0
 
     def _assemble(self, tangent, symmetric, constrained, r, du_c):
