@@ -15,6 +15,7 @@ from grainpolar.kinematics import contact_operator
 from grainpolar.laws import ContactLaw
 from grainpolar.packing import Packing
 from grainpolar.stepping import GravityLoad, RigidFooting, Stage, assemble_tangent, solve_steps, write_steps_csv
+from grainpolar.stepping import system as stepping_system
 
 KN, KS, GT = 1000.0, 400.0, 50.0
 
@@ -151,8 +152,7 @@ def test_energy_balance_at_every_step_on_a_random_packing():
     np.testing.assert_allclose(T["work"], T["stored_energy"] + T["dissipated_energy"], rtol=1e-8)
 
 
-@pytest.mark.skipif(not __import__("grainpolar.stepping.system", fromlist=["x"])._pardiso_usable(),
-                    reason="pypardiso is not installed")
+@pytest.mark.skipif(not stepping_system._pardiso_usable(), reason="pypardiso is not installed")
 def test_pardiso_and_superlu_take_the_same_frictional_path():
     """The energy-balance case by each LU of the tangents: the same steps, contact states and movements."""
     p = random_disks(100, (0, 0, 20, 5), seed=2)

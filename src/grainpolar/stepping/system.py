@@ -18,7 +18,7 @@ from scipy.sparse.linalg import LinearOperator, gmres
 
 from ..assembly import BlockPattern, apply_dirichlet, assemble_contact_stiffness, block_pattern
 from ..contacts import Contacts
-from ..errors import SingularSystemError
+from ..errors import ParameterError, SingularSystemError
 from ..kinematics import rigid_body_modes
 from ..solvers import PreparedSolver, SAPreconditioner, pcg, superlu_factor
 
@@ -53,6 +53,26 @@ def assemble_tangent(pattern: BlockPattern, contacts: Contacts, tangent: np.ndar
     return pattern.matrix(data)
 
 
+def _placed_values(K, arrange):
+    """Where each stored value of the BSR ``K`` goes in ``arrange(K)`` (a scipy conversion of it).
+
+    Returns that matrix's sorted pattern and the gather ``g`` with
+    ``arranged.data == K.data.ravel()[g]``, for any later ``K`` of this structure.
+    """
+    marks = K.copy()
+    marks.data = np.arange(1, K.data.size + 1, dtype=np.float64).reshape(K.data.shape)  # the values' own positions
+    placed = arrange(marks)
+    placed.sort_indices()
+    return placed.indptr, placed.indices, placed.data.astype(np.int64) - 1
+
+
+def _check_structure(lu, K) -> None:
+    """Raise ValueError unless ``K`` has the block structure ``lu`` was set up on."""
+    first = lu.structure
+    if K.indptr is not first[0] and not (np.array_equal(K.indptr, first[0]) and np.array_equal(K.indices, first[1])):
+        raise ValueError(f"{type(lu).__name__}.refactor: the tangent's block structure is not the first one's")
+
+
 class OrderedLU:
     """SuperLU of tangents on one fixed pattern, its fill-reducing ordering found once.
 
@@ -81,19 +101,12 @@ class OrderedLU:
         inv = np.empty(n, dtype=np.int64)
         inv[self.lu.perm_c] = np.arange(n)  # column k of A is column perm_c[k] of A Pc: A Pc = A[:, inv]
         self.inv = inv
-        # where each stored value of a BSR tangent goes in P A P^T (CSC): convert the values' own positions
-        marks = K.copy()
-        marks.data = np.arange(1, K.data.size + 1, dtype=np.float64).reshape(K.data.shape)
-        placed = sp.csc_matrix(marks)[inv][:, inv].tocsc()
-        placed.sort_indices()
-        self.indptr, self.indices = placed.indptr, placed.indices
-        self.gather = placed.data.astype(np.int64) - 1
+        # where each stored value of a BSR tangent goes in P A P^T (CSC)
+        self.indptr, self.indices, self.gather = _placed_values(K, lambda m: sp.csc_matrix(m)[inv][:, inv].tocsc())
 
     def refactor(self, K) -> OrderedLU:
         """Factor a tangent of the same structure in the kept ordering."""
-        if K.indptr is not self.structure[0] and not (np.array_equal(K.indptr, self.structure[0])
-                                                       and np.array_equal(K.indices, self.structure[1])):
-            raise ValueError("OrderedLU.refactor: the tangent's block structure is not the first one's")
+        _check_structure(self, K)
         n = K.shape[0]
         A = sp.csc_matrix((K.data.ravel()[self.gather], self.indices, self.indptr), shape=(n, n))
         self.lu = superlu_factor(A, "NATURAL")
@@ -153,12 +166,8 @@ class PardisoLU:
         from pypardiso import PyPardisoSolver
 
         self.structure = (K.indptr, K.indices)
-        marks = K.copy()
-        marks.data = np.arange(1, K.data.size + 1, dtype=np.float64).reshape(K.data.shape)
-        placed = sp.csr_matrix(marks)
-        placed.sort_indices()
-        self.gather = placed.data.astype(np.int64) - 1
-        self.A = sp.csr_matrix((np.empty(self.gather.size), placed.indices, placed.indptr), shape=K.shape)
+        indptr, indices, self.gather = _placed_values(K, sp.csr_matrix)
+        self.A = sp.csr_matrix((np.empty(self.gather.size), indices, indptr), shape=K.shape)
         self.A.has_sorted_indices = True
         self.solver = PyPardisoSolver(mtype=11)
         self.solver.msglvl = 0
@@ -194,9 +203,7 @@ class PardisoLU:
 
     def refactor(self, K) -> PardisoLU:
         """Factor a tangent of the same structure on the kept analysis."""
-        if K.indptr is not self.structure[0] and not (np.array_equal(K.indptr, self.structure[0])
-                                                       and np.array_equal(K.indices, self.structure[1])):
-            raise ValueError("PardisoLU.refactor: the tangent's block structure is not the first one's")
+        _check_structure(self, K)
         self._factor(K, 22)
         return self
 
@@ -269,8 +276,6 @@ def direct_factor(method: str, n_dofs: int, dim: int = 2) -> str:
     usable = _pardiso_usable()
     if method == "pardiso":
         if not usable:
-            from ..errors import ParameterError
-
             raise ParameterError("solver 'pardiso' needs pypardiso: pip install pypardiso")
         return "pardiso"
     return "pardiso" if usable and n_dofs >= PARDISO_FROM[3 if dim == 3 else 2] else "superlu"
