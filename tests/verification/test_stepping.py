@@ -371,6 +371,40 @@ def test_a_disk_that_slides_off_is_detached_and_the_run_goes_on():
     assert stopped.stopped is not None and f"rows {extra}" in stopped.stopped and stopped.detached.size == 0
 
 
+def test_a_footing_step_of_more_than_half_a_radius_is_cut_not_taken_for_a_mechanism():
+    """A rough footing pushed 0.6 radii in one step: the first, capped updates carry the disks under it past half
+    their radius (the runaway test), though they stand.  The step is cut, and the path is that of two steps, load
+    for load.  Before, those disks were detached at once (0.3 of the 64 may be) and the footing pushed a hole:
+    17427 instead of 21395, or a negative load with the footing's own disks detached as well."""
+    p = _hex_lattice(8, 8)
+    c = gp.detect_contacts(p, 0.01)
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1)
+    one = solve_steps(p, c, law, _footing_stages(8.0, 0.3, steps=1), rtol=1e-8, max_detached=0.3)
+    two = solve_steps(p, c, law, _footing_stages(8.0, 0.3, steps=2), rtol=1e-8, max_detached=0.3)
+    assert one.stopped is None and one.detached.size == 0 and two.detached.size == 0
+    on1, on2 = one.table["stage"] == 1, two.table["stage"] == 1
+    assert one.table["cuts"][on1].tolist() == [1, 0] and two.table["cuts"][on2].tolist() == [0, 0]
+    np.testing.assert_allclose(one.table["load"][on1], two.table["load"][on2], rtol=1e-12)
+    assert one.table["load"][on1][-1] > 2e4
+
+
+def test_a_particle_carried_by_a_prescribed_movement_is_no_runaway():
+    """The runaway test counts the free DOFs only: the footing's own disks, moved 0.6 radii by their prescribed
+    settlement in a step that may not be cut, are not falling.  Before, they were named and detached, and the
+    footing pushed nothing (a load of -24); now the disk carried under it is (a step too large for the test)."""
+    p = _hex_lattice(8, 8)
+    c = gp.detect_contacts(p, 0.01)
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1)
+    footing = RigidFooting(0.3, side="top", start=0, stop=2.0)
+    stages = [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=_supports(2), law="linear", release=1),
+              Stage(1, supports=_supports(2), footing=footing, max_cuts=0)]
+    with pytest.warns(gp.stepping.MechanismWarning):
+        res = solve_steps(p, c, law, stages, rtol=1e-8, max_detached=0.3)
+    assert res.stopped is None and 0 < res.detached.size < 3
+    assert not np.isin(res.detached, footing.rows(p)).any()
+    assert res.table["load"][-1] > 1e4
+
+
 def test_a_group_left_joined_only_to_itself_is_detached_with_the_particle_it_stood_on():
     """Two touching disks resting on one disk above a lattice: when that disk is detached, the pair keeps its
     mutual contact but touches nothing held, a rigid-body movement no contact resists.  It goes too; before,

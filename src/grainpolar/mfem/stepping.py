@@ -236,7 +236,7 @@ class MfemStepSystem(StepSystem):
         Kp = assemble_tangent(self.pattern, self.contacts, self.active.tangent_to_global(tangent), symmetric).tocsr()
         return (self.T.T @ (Kp @ self.T)).tocsr()
 
-    def _runaway(self, U, start_U):
+    def _runaway(self, U, start_U, free):
         """Nodes have no mechanism to detach: a step that does not converge is cut."""
 
     def _stalled(self, r, rel):

@@ -256,9 +256,13 @@ class StepSystem:
             return du
         return du * (self.move / float(size.max()))
 
-    def _runaway(self, U, start_U):
-        """Raise StepFailed naming the particles that moved more than half their radius in this step."""
-        far = self._movement(U - start_U) > 0.5 * self.radii
+    def _runaway(self, U, start_U, free):
+        """Raise Runaway naming the particles that moved more than half their radius in this step.
+
+        Only the free DOFs count: a particle carried by a prescribed movement (a footing's step of more
+        than half a radius) is not falling, and detaching it left the footing pushing nothing.
+        """
+        far = self._movement(np.where(free, U - start_U, 0.0)) > 0.5 * self.radii
         if far.any():
             rows = self.keep_rows[np.flatnonzero(far)]
             listed = ", ".join(str(int(r)) for r in rows[:8]) + (" ..." if rows.size > 8 else "")
@@ -424,7 +428,7 @@ class StepSystem:
             if rel <= self.rtol:
                 return Converged(U, new, F, P, solves, rel)
             if solves >= self.max_iter:
-                self._runaway(U, start.U)
+                self._runaway(U, start.U, free)
                 msg = f"the iterations did not converge (relative out-of-balance {rel:.2e} after {solves} solves)"
                 raise StepFailed(msg)
             if rel < 0.99 * best:
@@ -464,7 +468,7 @@ class StepSystem:
             reg = min(1e3 * reg, 1e-2) if (capped or alpha < 1.0) else max(self.floor, 0.1 * reg)
             U = trial
             if capped:  # still moving at the cap: a particle already past half its radius is falling (a mechanism),
-                self._runaway(U, start.U)  # said now, not after max_iter solves (1e4 disks: 80 solves a fall)
+                self._runaway(U, start.U, free)  # said now, not after max_iter solves (1e4 disks: 80 solves a fall)
 
     # --- schemes "newton" and "modified" -------------------------------------------------------------------------
     def _factor(self, new, Kl, cm, r, du_c=None, floor=None):
@@ -505,7 +509,7 @@ class StepSystem:
                 return Converged(U, new, F, P, it, rel)
             first = rel if first is None else first
             if it == self.max_iter or (it > 3 and rel > 1e3 * first):
-                self._runaway(U, start.U)
+                self._runaway(U, start.U, free)
                 raise StepFailed(f"Newton did not converge (relative out-of-balance {rel:.2e} after {it} iterations)")
             last = rel
             if self.iteration == "newton":

@@ -71,6 +71,11 @@ DEFAULT_MAX_ITER = 80
 #: (docs/performance.md).  Runs that never reach the smallest cut are unchanged.
 LAST_CHANCE = 4
 
+#: A runaway (or a stall, :class:`~grainpolar.stepping.iteration.Runaway`) in a step that can still be cut
+#: cuts it; its particles are detached only when they run away again, or at the smallest step.  A too-large
+#: step can carry particles that would stand through a state where they do not.
+CONFIRM_RUNAWAYS = True
+
 
 class MechanismWarning(UserWarning):
     """Particles that had no static equilibrium were detached from the model."""
@@ -368,6 +373,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
         dt_min = dt_nom / 2**max_cuts
         cuts = 0
         last_chance = False  # the step at the smallest cut is being tried with LAST_CHANCE x max_iter solves
+        suspects = np.zeros(0, dtype=np.int64)  # rows of the last runaway that was cut, not detached
         while t < 1.0 - 1e-12:
             dt = min(dt, 1.0 - t)
             t_new = 1.0 if 1.0 - (t + dt) < 1e-12 else t + dt
@@ -387,8 +393,15 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                 # a few particles falling out is local; many at once is the packing failing (a limit point)
                 local = len(detached) + exc.rows.size <= space.max_detached()
                 if mechanisms == "detach" and space.detachable and local:
-                    _detach(exc, s_idx, record(t, None, None)[0], cm | fixed)
-                    continue
+                    # a runaway of a step that can still be cut may be the step's size, not a mechanism: it is
+                    # cut first, and the particles go when they run away again (or at the smallest step)
+                    smallest = dt / 2 < dt_min * (1 - 1e-9)
+                    if not CONFIRM_RUNAWAYS or smallest or np.isin(exc.rows, suspects).any():
+                        _detach(exc, s_idx, record(t, None, None)[0], cm | fixed)
+                        suspects = np.zeros(0, dtype=np.int64)
+                        continue
+                    suspects = exc.rows
+                    log.info("%s: the step is cut before they are detached", exc)
                 failed = exc
             except StepFailed as exc:
                 failed = exc
