@@ -81,6 +81,13 @@ def test_classical_n_gamma_values():
     assert v["meyerhof"] == pytest.approx(15.67, abs=0.01)
 
 
+def test_mfem_against_a_dem_that_stopped_before_its_footing_says_so():
+    """The full example's free-rolling DEM can stop at the switch-on: its MFEM lines said "nan x the DEM's"."""
+    assert strip_footing._against_dem(2.0137) == "2.01 x the DEM's"
+    assert strip_footing._against_dem(float("nan")) == "the DEM has no footing load to compare with"
+    assert strip_footing._against_dem(None) == "the DEM has no footing load to compare with"
+
+
 @pytest.mark.parametrize("name", ["biaxial", "strip-footing"])
 def test_bad_out_is_a_clear_error(name, tmp_path, capsys):
     blocker = tmp_path / "file.txt"

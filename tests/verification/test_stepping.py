@@ -433,6 +433,29 @@ def test_a_group_left_joined_only_to_itself_is_detached_with_the_particle_it_sto
     again = StepSystem(p, c, law, np.arange(p.n), "auto", 1e-8, 20, "merit", 1e-9)
     again.detach(np.array([a]))
     assert np.flatnonzero(again.detached).tolist() == [a]
+    # a pair with one prescribed DOF, b's ux (a disk on a side with ux = 0), still moves up and down: it goes
+    # (before, one held DOF held its group: the full strip footing's free-rolling switch-on, "exactly singular")
+    for dofs, goes in (([0], True), ([0, 1], True), ([0, 1, 2], False)):
+        one = held.copy()
+        one[b, dofs] = True
+        sysm = StepSystem(p, c, law, np.arange(p.n), "auto", 1e-8, 20, "merit", 1e-9)
+        sysm.detach(np.array([a]), one.ravel())
+        assert np.flatnonzero(sysm.detached).tolist() == ([a, b, e] if goes else [a]), dofs
+    # b's and e's ux: the pair may still slide up and down together
+    both = held.copy()
+    both[[b, e], 0] = True
+    sysm = StepSystem(p, c, law, np.arange(p.n), "auto", 1e-8, 20, "merit", 1e-9)
+    sysm.detach(np.array([a]), both.ravel())
+    assert np.flatnonzero(sysm.detached).tolist() == [a, b, e]
+    # b's ux and e's uy, b and e side by side: still the rotation about e's centre; with b's uy too, none is left
+    both[e, :] = [False, True, False]
+    sysm = StepSystem(p, c, law, np.arange(p.n), "auto", 1e-8, 20, "merit", 1e-9)
+    sysm.detach(np.array([a]), both.ravel())
+    assert np.flatnonzero(sysm.detached).tolist() == [a, b, e]
+    both[b, 1] = True
+    sysm = StepSystem(p, c, law, np.arange(p.n), "auto", 1e-8, 20, "merit", 1e-9)
+    sysm.detach(np.array([a]), both.ravel())
+    assert np.flatnonzero(sysm.detached).tolist() == [a]
 
 
 def test_a_falling_disk_is_detached_within_a_few_solves(monkeypatch):

@@ -372,8 +372,15 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
              f"{r['phi (biaxial) [deg]']:.1f} deg), final/peak {r['final / peak load']:.3f} ({r['steps']} steps, "
              f"{r['seconds']:.1f} s)" for r in table]
     lines += [f"{r['law']}: MFEM {r['mesh']}{'' if r['rotation'] else ', no rotation'}: " +
-              (f"q_peak {r['q_peak']:.4g} ({r['q_peak / DEM']:.2f} x the DEM's), {r['seconds']:.1f} s"
+              (f"q_peak {r['q_peak']:.4g} ({_against_dem(r['q_peak / DEM'])}), {r['seconds']:.1f} s"
                if r["seconds"] is not None else str(r["stopped"])) for r in mfem_rows]
     lines += [f"stopped early: {s}" for s in stops]
     lines.append(f"{len(files)} files written to {out_dir} in {seconds['total']:.1f} s")
     return {"laws": laws, "table": table, "lines": lines, "files": files, "seconds": seconds}
+
+
+def _against_dem(ratio) -> str:
+    """The MFEM peak over the DEM's, or why there is none (a DEM that stopped before its footing stage)."""
+    if ratio is None or not np.isfinite(ratio):
+        return "the DEM has no footing load to compare with"
+    return f"{ratio:.2f} x the DEM's"

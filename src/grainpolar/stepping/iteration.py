@@ -37,7 +37,7 @@ import scipy.sparse as sp
 
 from ..contacts import Contacts
 from ..errors import ParameterError, SingularSystemError
-from ..kinematics import contact_operator, dofs_per_particle
+from ..kinematics import contact_operator, dofs_per_particle, rigid_body_modes
 from ..laws import (
     BoundLaw,
     ContactLaw,
@@ -295,19 +295,22 @@ class StepSystem:
         """Take particles (kept indices) out of the model: their contacts carry nothing from now on.
 
         Particles left with no contact that carries anything go with them, and
-        so do the groups of particles left joined only to each other, none of
-        them held (``held``): such a group has a rigid-body movement that no
-        contact resists, and the next tangent would be singular.  Measured at
-        the law's switch-on on 1e5 deposited disks: 937 loose particles
-        detached, then SuperLU found the tangent exactly singular.
+        so do the groups of particles left joined only to each other whose
+        prescribed DOFs (``held``) leave a rigid-body movement free: no contact
+        resists it, and the next tangent would be singular.  Measured at the
+        law's switch-on on 1e5 deposited disks: 937 loose particles detached,
+        then SuperLU found the tangent exactly singular; and in the full strip
+        footing's free-rolling switch-on, a pair left joined to each other,
+        one of them on the right side (``ux`` held), free to move up and down.
 
         Parameters
         ----------
         kept : ndarray of int
             Particles to take out (indices of the solved particles).
         held : ndarray of bool, shape (N * ndof,), optional
-            The DOFs prescribed in the step being solved; a group with one of
-            them is held.  Default: every group is.
+            The DOFs prescribed in the step being solved; a group is held when
+            they stop all its rigid-body movements (:meth:`_held_groups`).
+            Default: every group is.
 
         Returns
         -------
@@ -320,18 +323,16 @@ class StepSystem:
         n = self.packing.n
         gone = self.detached.copy()
         gone[kept] = True
-        anchored = None if held is None else np.asarray(held, bool).reshape(n, -1).any(axis=1)
+        held_dofs = None if held is None else np.asarray(held, bool)
         while True:
             cut = gone[self.contacts.i] | gone[self.contacts.j]
             live = np.bincount(self.contacts.i[~cut], minlength=n) + np.bincount(self.contacts.j[~cut], minlength=n)
             lone = ~gone & (live == 0)  # free DOFs with no stiffness
-            if anchored is not None:
+            if held is not None:
                 i, j = self.contacts.i[~cut], self.contacts.j[~cut]
                 graph = coo_matrix((np.ones(i.size, dtype=np.int8), (i, j)), shape=(n, n))
                 _, label = connected_components(graph, directed=False)
-                held_label = np.zeros(label.max() + 1 if n else 0, dtype=bool)
-                held_label[label[anchored & ~gone]] = True
-                lone |= ~gone & ~held_label[label]
+                lone |= ~gone & ~self._held_groups(label, held_dofs & ~np.repeat(gone, self.ndof))[label]
             if not lone.any():
                 break
             gone |= lone
@@ -345,6 +346,34 @@ class StepSystem:
             setattr(self, name, new)
         self.detached |= gone
         return cut
+
+    def _held_groups(self, label: np.ndarray, held: np.ndarray) -> np.ndarray:
+        """Whether the prescribed DOFs ``held`` (N * ndof,) stop every rigid-body movement of each group ``label``.
+
+        A group's rigid movements are stopped when the rows of its rigid-body modes at its prescribed DOFs
+        have full rank (3 in 2D, 6 in 3D); lever arms are taken from the group's centre over its size, so
+        the test does not depend on where the group lies.  Shape (groups,) bool.
+        """
+        n, m = self.packing.n, self.ndof
+        groups = int(label.max()) + 1 if n else 0
+        count = np.bincount(label, minlength=groups)
+        centre = np.stack([np.bincount(label, weights=x, minlength=groups) for x in self.packing.centres.T], 1)
+        centre /= np.maximum(count, 1)[:, None]
+        arm = self.packing.centres - centre[label]
+        size = np.sqrt(np.bincount(label, weights=np.einsum("pa,pa->p", arm, arm), minlength=groups)
+                       / np.maximum(count, 1))
+        size = np.maximum(size, self.radii.mean() if n else 1.0)
+        modes = rigid_body_modes(arm / size[label][:, None], np.zeros(arm.shape[1]))  # (N m, m)
+        dof = np.flatnonzero(held)
+        gram = np.zeros((groups, m, m))
+        np.add.at(gram, label[dof // m], np.einsum("ka,kb->kab", modes[dof], modes[dof]))
+        stopped = np.zeros(groups, dtype=bool)
+        some = np.flatnonzero(np.bincount(label[dof // m], minlength=groups) >= m)
+        if some.size:
+            g = gram[some]
+            scale = np.trace(g, axis1=1, axis2=2)[:, None]
+            stopped[some] = np.linalg.eigvalsh(g)[:, 0] > 1e-9 * scale[:, 0]
+        return stopped
 
     def step(self, start: Converged, f_ext: np.ndarray, cm: np.ndarray, uc: np.ndarray, guess=None) -> Converged:
         """Equilibrium with ``f_ext`` and ``U[cm] = uc[cm]``, from the converged ``start``.

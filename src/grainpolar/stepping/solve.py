@@ -251,8 +251,10 @@ def solve_steps(
         in ``SteppingResult.detached``, counted in the ``detached`` column),
         as long as the detached particles stay within ``max_detached`` of the solved ones
         (more is the packing failing, not a particle falling out: the step is
-        cut, and at the smallest size it is a limit point); ``stop``: treat
-        every runaway as a failed step.
+        cut, and at the smallest size it is a limit point).  A runaway in a
+        step that can still be cut cuts it first (:data:`CONFIRM_RUNAWAYS`):
+        its particles are detached when they run away again, or at the
+        smallest step.  ``stop``: treat every runaway as a failed step.
     krylov : bool, optional
         Solve the non-symmetric tangent systems by GMRES preconditioned with
         the AMG V-cycle of the frozen potential's Hessian instead of SuperLU
