@@ -550,6 +550,29 @@ def test_a_footing_pushes_the_surface_that_a_detached_disk_left():
     assert refused.stopped is not None and refused.detached.size == 0
 
 
+def test_a_second_detachment_names_its_own_contacts():
+    """The 45-degree disk falls at the switch-on (1 contact); a disk on two disks of the top row, pushed sideways
+    in a later stage, is detached with its 2 contacts.  Before, the warning counted every contact cut so far (3)."""
+    p0, _, _ = _disk_at_45_degrees()
+    y = p0.centres[:, 1]
+    row = np.flatnonzero(np.abs(y - y[:-1].max()) < 1e-6)
+    row = row[np.argsort(p0.centres[row, 0])]
+    on_two = 0.5 * (p0.centres[row[8]] + p0.centres[row[9]]) + np.array([0.0, np.sqrt(3) / 2])
+    p = Packing(np.vstack([p0.centres, on_two]), np.r_[p0.radii, 0.5 * (1 - 1e-9)])
+    c = gp.detect_contacts(p, 0.01)
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1)
+    stages = [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=_supports(2), law="linear", release=1),
+              Stage(1, supports=_supports(2)),
+              Stage(2, loads=[PointLoad([p.n - 1], {"fx": 20.0})], supports=_supports(2))]
+    with pytest.warns(gp.stepping.MechanismWarning) as caught:
+        res = solve_steps(p, c, law, stages, rtol=1e-8, min_contacts=1, max_detached=0.05)
+    assert res.stopped is None and res.detached.tolist() == [p.n - 2, p.n - 1]
+    said = [str(w.message) for w in caught if isinstance(w.message, gp.stepping.MechanismWarning)]
+    assert len(said) == 2
+    assert f"(rows {p.n - 2}): they stay where they are and their 1 contact(s)" in said[0]
+    assert f"(rows {p.n - 1}): they stay where they are and their 2 contact(s)" in said[1]
+
+
 def test_merit_iteration_needs_circular_cones():
     p, c = pair(3)
     law = ContactLaw(gp.Springs(KN, KS, GT, kt=300.0), friction=0.5)

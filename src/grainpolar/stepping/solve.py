@@ -490,6 +490,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
         unbalanced = True
         before = stored_energy(sysm.active, cur.state)
         was = sysm.detached.copy()
+        was_cut = was[sysm.contacts.i] | was[sysm.contacts.j]
         cut = sysm.detach(exc.kept, held)
         exc.rows = sysm.keep_rows[np.flatnonzero(sysm.detached & ~was)]
         energy["opening"] += float(before[cut].sum())
@@ -502,7 +503,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
         warnings.warn(
             f"stage {s_idx}, load factor {lf:.6g}: {exc}; detached {exc.rows.size} particle(s) (rows "
             f"{', '.join(str(int(r)) for r in exc.rows[:8])}{' ...' if exc.rows.size > 8 else ''}): they stay "
-            f"where they are and their {int(cut.sum())} contact(s) carry nothing from now on",
+            f"where they are and their {int((cut & ~was_cut).sum())} contact(s) carry nothing from now on",
             MechanismWarning,
             stacklevel=4,
         )
