@@ -6,6 +6,7 @@ import csv
 import json
 import re
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -324,6 +325,13 @@ def test_step_figures(folder):
     np.testing.assert_array_equal(curve.data["dem"]["load"][1:], T["load"][on])  # the footing stage only, from 0
     (states,) = fig_contact_states(res.contacts, {"dem": dem}, res.packing)
     assert states.data["slip"] == T.rows[-1]["sliding"] and sum(states.data.values()) == res.contacts.n
+    # a run that stopped before its footing stage has no curve: the figure says so (before: matplotlib's warning
+    # "No artists with labels found to put in legend", printed by the CLI)
+    stopped = replace(dem, footing_stages=[7])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        (empty,) = fig_load_settlement({"dem": stopped})
+    assert empty.data == {} and "no converged step on the curve" in [t.get_text() for t in empty.fig.axes[0].texts]
 
 
 def test_report_redraw_reads_the_step_figures_back_from_the_folder(footing_run, folder):

@@ -54,7 +54,10 @@ def fig_load_settlement(stepped: dict, force: str = "force", length: str = "leng
     ax.axhline(0.0, color="0.6", lw=0.6)
     ax.set_xlabel(f"settlement [{length}]")
     ax.set_ylabel(f"load [{force}]")
-    ax.legend(fontsize="small")
+    if data:
+        ax.legend(fontsize="small")
+    else:  # e.g. a run that stopped in its gravity stage, before any footing step
+        ax.text(0.5, 0.5, "no converged step on the curve", transform=ax.transAxes, ha="center", va="center")
     ax.set_title("Load-settlement curve", fontsize="medium")
     stops = [f"{method_label(k)}: {r.steps.stopped}" for k, r in stepped.items() if r.steps.stopped]
     caption = ("Load against settlement, one point per converged step: with a footing, its reaction against its "
