@@ -388,6 +388,37 @@ def test_a_footing_step_of_more_than_half_a_radius_is_cut_not_taken_for_a_mechan
     assert one.table["load"][on1][-1] > 2e4
 
 
+def test_particles_that_ran_away_in_larger_tries_go_when_the_smallest_step_has_no_equilibrium(monkeypatch):
+    """A disk runs away in a step's first try; the step is cut, and no smaller try converges while it is in.  At the
+    smallest step it is detached after all and the run goes on.  Before, the run stopped there (the 1e5-disk
+    switch-on: cut to 1/64 of its release with nothing detached, then 1.4e-6 after 320 solves, a limit point)."""
+    from grainpolar.stepping import iteration as it
+
+    base = _hex_lattice(6, 6)
+    y = base.centres[:, 1]
+    top = int(np.flatnonzero(y > y.max() - 1e-9)[2])
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1)
+    stages = [Stage(1, loads=[PointLoad([top], {"fy": -1.0})], supports=_supports(2), max_cuts=2)]
+    tries = []
+    step = it.StepSystem.step
+
+    def forced(self, start, f_ext, cm, uc, guess=None):
+        tries.append(bool(self.detached[top]))
+        if len(tries) == 1:
+            raise it.Runaway("forced runaway", np.array([top]), np.array([top]))
+        if not self.detached[top]:
+            raise it.StepFailed("forced: no equilibrium while it is in")
+        return step(self, start, f_ext, cm, uc, guess)
+
+    monkeypatch.setattr(it.StepSystem, "step", forced)
+    with pytest.warns(gp.stepping.MechanismWarning, match=rf"after 1 particle\(s\) ran away in its larger tries; "
+                      rf"detached 1 particle\(s\) \(rows {top}\)"):
+        res = solve_steps(base, gp.detect_contacts(base, 0.01), law, stages, rtol=1e-8, max_detached=0.05)
+    assert res.stopped is None and res.detached.tolist() == [top]
+    # tries: the first (runaway, cut), 1/2 and 1/4 (no equilibrium), then 1/4 again without it, and on to the end
+    assert tries[:4] == [False, False, False, True] and all(tries[3:])
+
+
 def test_a_particle_carried_by_a_prescribed_movement_is_no_runaway():
     """The runaway test counts the free DOFs only: the footing's own disks, moved 0.6 radii by their prescribed
     settlement in a step that may not be cut, are not falling.  Before, they were named and detached, and the

@@ -270,6 +270,11 @@ class StepSystem:
                    "static equilibrium holds them on their contacts (a mechanism)")
             raise Runaway(msg, rows, np.flatnonzero(far))
 
+    def runaway_of(self, rows: np.ndarray, msg: str) -> Runaway:
+        """A Runaway of the given rows (of the whole packing) for :meth:`detach`, with its reason."""
+        rows = np.asarray(rows, dtype=np.int64)
+        return Runaway(msg, rows, self.new_index[rows])
+
     def _stalled(self, r, rel):
         """Raise Runaway for the few particles that hold all of a stalled iteration's out-of-balance force.
 

@@ -375,7 +375,8 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
         dt_min = dt_nom / 2**max_cuts
         cuts = 0
         last_chance = False  # the step at the smallest cut is being tried with LAST_CHANCE x max_iter solves
-        suspects = np.zeros(0, dtype=np.int64)  # rows of the last runaway that was cut, not detached
+        suspects = np.zeros(0, dtype=np.int64)  # rows of the runaways that were cut, not detached
+        tried = np.zeros(0, dtype=np.int64)  # those of the tries of the step being solved
         while t < 1.0 - 1e-12:
             dt = min(dt, 1.0 - t)
             t_new = 1.0 if 1.0 - (t + dt) < 1e-12 else t + dt
@@ -400,9 +401,9 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                     smallest = dt / 2 < dt_min * (1 - 1e-9)
                     if not CONFIRM_RUNAWAYS or smallest or np.isin(exc.rows, suspects).any():
                         _detach(exc, s_idx, record(t, None, None)[0], cm | fixed)
-                        suspects = np.zeros(0, dtype=np.int64)
+                        suspects, tried = (np.setdiff1d(a, np.asarray(detached, dtype=np.int64)) for a in (suspects, tried))
                         continue
-                    suspects = exc.rows
+                    suspects, tried = np.union1d(suspects, exc.rows), np.union1d(tried, exc.rows)
                     log.info("%s: the step is cut before they are detached", exc)
                 failed = exc
             except StepFailed as exc:
@@ -414,6 +415,14 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
             if failed is not None:
                 exc = failed
                 if dt / 2 < dt_min * (1 - 1e-9):
+                    if tried.size and mechanisms == "detach" and len(detached) + tried.size <= space.max_detached():
+                        # no equilibrium at the smallest step with the particles that ran away in its larger tries:
+                        # they were a mechanism after all
+                        _detach(sysm.runaway_of(tried, f"{exc}, at the smallest step, after {tried.size} particle(s) "
+                                                f"ran away in its larger tries"), s_idx, record(t, None, None)[0],
+                                cm | fixed)
+                        suspects, tried = np.setdiff1d(suspects, np.asarray(detached, dtype=np.int64)), tried[:0]
+                        continue
                     if not last_chance and LAST_CHANCE > 1 and not isinstance(exc, Runaway):
                         last_chance = True
                         log.info("step at the smallest cut failed (%s): tried again with %d solves", exc,
@@ -472,6 +481,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                       new.iterations, new.residual)
             last_increment = (new.U - cur.U, dt)
             cur, f_prev, t = new, f_ext, t_new
+            tried = tried[:0]
             last_chance = False
             if keep_movements:
                 history.append(space.movements(cur.U))
