@@ -72,8 +72,9 @@ DEFAULT_MAX_ITER = 80
 LAST_CHANCE = 4
 
 #: A runaway (or a stall, :class:`~grainpolar.stepping.iteration.Runaway`) in a step that can still be cut
-#: cuts it; its particles are detached only when they run away again, or at the smallest step.  A too-large
-#: step can carry particles that would stand through a state where they do not.
+#: cuts it; its particles are detached only when they run away again, at the smallest step, or when the step
+#: finds no equilibrium at its smallest size with them in.  A too-large step can carry particles that would
+#: stand through a state where they do not (a footing pushed 0.6 radii in one step detached the disks under it).
 CONFIRM_RUNAWAYS = True
 
 
@@ -253,8 +254,9 @@ def solve_steps(
         (more is the packing failing, not a particle falling out: the step is
         cut, and at the smallest size it is a limit point).  A runaway in a
         step that can still be cut cuts it first (:data:`CONFIRM_RUNAWAYS`):
-        its particles are detached when they run away again, or at the
-        smallest step.  ``stop``: treat every runaway as a failed step.
+        its particles are detached when they run away again, at the smallest
+        step, or when the smallest step finds no equilibrium with them in.
+        ``stop``: treat every runaway as a failed step.
     krylov : bool, optional
         Solve the non-symmetric tangent systems by GMRES preconditioned with
         the AMG V-cycle of the frozen potential's Hessian instead of SuperLU
