@@ -54,7 +54,7 @@ def _alive(procs) -> bool:
     return any(p.is_alive() for p in procs)
 
 
-def _ended(procs, seconds=10.0) -> bool:
+def _ended(procs, seconds=30.0) -> bool:  # 10 s was missed once with two long runs sharing the 2 cores
     t0 = time.perf_counter()
     while _alive(procs) and time.perf_counter() - t0 < seconds:
         time.sleep(0.05)
