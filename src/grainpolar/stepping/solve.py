@@ -381,6 +381,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
         tried = np.zeros(0, dtype=np.int64)  # those of the tries of the step being solved
         while t < 1.0 - 1e-12:
             dt = min(dt, 1.0 - t)
+            smallest = dt / 2 < dt_min * (1 - 1e-9)  # this step cannot be cut again
             t_new = 1.0 if 1.0 - (t + dt) < 1e-12 else t + dt
             f_ext = f_at(t_new)
             uc = uc_at(t_new)
@@ -400,7 +401,6 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                 if mechanisms == "detach" and space.detachable and local:
                     # a runaway of a step that can still be cut may be the step's size, not a mechanism: it is
                     # cut first, and the particles go when they run away again (or at the smallest step)
-                    smallest = dt / 2 < dt_min * (1 - 1e-9)
                     if not CONFIRM_RUNAWAYS or smallest or np.isin(exc.rows, suspects).any():
                         _detach(exc, s_idx, record(t, None, None)[0], cm | fixed)
                         suspects, tried = (np.setdiff1d(a, np.asarray(detached, dtype=np.int64)) for a in (suspects, tried))
@@ -416,7 +416,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                 sysm.max_iter = budget
             if failed is not None:
                 exc = failed
-                if dt / 2 < dt_min * (1 - 1e-9):
+                if smallest:
                     if tried.size and mechanisms == "detach" and len(detached) + tried.size <= space.max_detached():
                         # no equilibrium at the smallest step with the particles that ran away in its larger tries:
                         # they were a mechanism after all
