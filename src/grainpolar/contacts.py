@@ -74,6 +74,48 @@ class Contacts:
         keep = np.asarray(keep)
         return Contacts(*(getattr(self, f)[keep] for f in self.__dataclass_fields__))
 
+    def moved(self, centres: np.ndarray, radii: np.ndarray) -> Contacts:
+        """The same pairs at moved centres: branch vectors, normals, gaps, points and arms recomputed.
+
+        The tangents turn with their normal by the smallest rotation taking the
+        old normal to the new one (in 2D that is ``s = (-n2, n1)`` again), so
+        that a contact's tangential force components keep their meaning from
+        one geometry to the next (a co-rotational update; rebuilding the
+        frames from the coordinate axes would spin a 3D frame about its normal).
+
+        Parameters
+        ----------
+        centres : ndarray, shape (N, d)
+            Moved centres of the particles the rows ``i, j`` refer to [length].
+        radii : ndarray, shape (N,)
+            Their radii [length].
+
+        Returns
+        -------
+        Contacts
+        """
+        branch = centres[self.j] - centres[self.i]
+        dist = np.sqrt(np.einsum("ca,ca->c", branch, branch))
+        normal = branch / dist[:, None]
+        gap = dist - radii[self.i] - radii[self.j]
+        if self.dim == 2:
+            tangents = contact_frames(normal)
+        else:  # Rodrigues' rotation about n0 x n: v -> v - ((n0 + n) . v) / (1 + n0 . n) (n0 + n) + 2 (n0 . v) n
+            n0 = self.normal
+            both = n0 + normal
+            cos = np.einsum("ca,ca->c", n0, normal)
+            tangents = np.empty_like(self.tangents)
+            for k in range(2):
+                v = self.tangents[:, k]
+                tangents[:, k] = (v - (np.einsum("ca,ca->c", both, v) / (1.0 + cos))[:, None] * both
+                                  + 2.0 * np.einsum("ca,ca->c", n0, v)[:, None] * normal)
+            s = tangents[:, 0] - np.einsum("ca,ca->c", tangents[:, 0], normal)[:, None] * normal  # round-off
+            s /= np.linalg.norm(s, axis=1)[:, None]
+            tangents = np.stack([s, np.cross(normal, s)], axis=1)
+        arm_i = (radii[self.i] + 0.5 * gap)[:, None] * normal
+        return Contacts(i=self.i, j=self.j, branch=branch, distance=dist, normal=normal, tangents=tangents, gap=gap,
+                        point=centres[self.i] + arm_i, arm_i=arm_i, arm_j=arm_i - branch)
+
     def renumber(self, new_index: np.ndarray) -> "Contacts":
         """Contacts with particle rows mapped through ``new_index`` (old row -> new row)."""
         fields = {f: getattr(self, f) for f in self.__dataclass_fields__}

@@ -9,7 +9,7 @@ the forces and the consistent tangent.
 """
 
 from .hertz import HertzMindlin
-from .law import BoundLaw, ContactLaw, components
+from .law import BoundLaw, ContactLaw, components, contact_frames_of
 from .potential import caps, frozen_potential
 from .state import ContactState, initial_state
 from .update import dissipation, reference_state, stored_energy, tangential_stiffening, update, update_local
@@ -20,6 +20,7 @@ __all__ = [
     "HertzMindlin",
     "ContactState",
     "components",
+    "contact_frames_of",
     "initial_state",
     "reference_state",
     "update",

@@ -173,16 +173,7 @@ class ContactLaw:
         v = self.springs.values(C, d)
         names = ("kn", "ks", "gt") if d == 2 else ("kn", "ks", "kt", "gn", "gs", "gt")
         stiffness = np.stack([v[nm] for nm in names], axis=1)
-        m = stiffness.shape[1]
-        R = np.zeros((C, m, m))
-        if d == 2:
-            R[:, 0, :2] = contacts.normal
-            R[:, 1, :2] = contacts.tangents[:, 0]
-            R[:, 2, 2] = 1.0
-        else:
-            Q = np.concatenate([contacts.normal[:, None, :], contacts.tangents], axis=1)  # rows n, s, t
-            R[:, :3, :3] = Q
-            R[:, 3:, 3:] = Q
+        R = contact_frames_of(contacts)
         ri, rj = packing.radii[contacts.i], packing.radii[contacts.j]
         rstar = 2.0 * ri * rj / (ri + rj)
         overlap0 = scale = None
@@ -203,6 +194,26 @@ class ContactLaw:
             overlap_scale=scale,
             gap=None if watched is None else np.where(np.asarray(watched, bool), np.maximum(contacts.gap, 0.0), 0.0),
         )
+
+
+def contact_frames_of(contacts: Contacts) -> np.ndarray:
+    """``R`` of each contact (``D_loc = R D``), shape (C, m, m): rows the normal and the tangents.
+
+    2D: ``(n, s)`` on the movements and 1 on the rotation; 3D: ``(n, s, t)`` on both the
+    movements and the rotations.
+    """
+    d, C = contacts.dim, contacts.n
+    m = 3 if d == 2 else 6
+    R = np.zeros((C, m, m))
+    if d == 2:
+        R[:, 0, :2] = contacts.normal
+        R[:, 1, :2] = contacts.tangents[:, 0]
+        R[:, 2, 2] = 1.0
+    else:
+        Q = np.concatenate([contacts.normal[:, None, :], contacts.tangents], axis=1)  # rows n, s, t
+        R[:, :3, :3] = Q
+        R[:, 3:, 3:] = Q
+    return R
 
 
 @dataclass(frozen=True, eq=False)

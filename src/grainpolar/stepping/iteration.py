@@ -44,6 +44,7 @@ from ..laws import (
     ContactState,
     caps,
     components,
+    contact_frames_of,
     frozen_potential,
     update_local,
 )
@@ -171,6 +172,12 @@ class StepSystem:
         The contacts that are watched pairs (:func:`grainpolar.laws.gaps.with_watched_pairs`).
     """
 
+    #: ``"small"``: the contacts' geometry of the packing as given, throughout; ``"updated"``: rebuilt at
+    #: the moved packing after every converged step (:meth:`update_geometry`; the DEM's ``geometry``)
+    geometry = "small"
+    #: the movements and contact movements of the geometry ``L`` was built on (None: the packing's own, at U = 0)
+    U_ref = D_ref = None
+
     def __init__(self, packing: Packing, contacts: Contacts, law: ContactLaw, keep_rows, solver, rtol, max_iter,
                  iteration, floor, move_limit=0.25, krylov=None, watched=None):
         self.keep_rows = keep_rows
@@ -198,6 +205,7 @@ class StepSystem:
         self.move = move_limit * float(self.radii.mean()) if self.radii.size else np.inf
         self.detached = np.zeros(self.packing.n, dtype=bool)
         self.L, self.LT = self._operator()
+        self.distance0 = self.contacts.distance
 
     # --- evaluations -------------------------------------------------------------------------------------------
     def _operator(self):
@@ -215,8 +223,55 @@ class StepSystem:
         return self.active.tangent_to_global(local)
 
     def _local(self, U):
-        """Contact-frame relative movements ``(C, m)`` of the unknowns U."""
-        return (self.L @ U).reshape(self.contacts.n, -1)
+        """Contact-frame relative movements ``(C, m)`` of the unknowns U (since the reference state).
+
+        On an updated geometry (:meth:`update_geometry`) they are the movements at its
+        reference plus those of ``U - U_ref`` on it.
+        """
+        if self.U_ref is None:
+            return (self.L @ U).reshape(self.contacts.n, -1)
+        return (self.L @ (U - self.U_ref)).reshape(self.contacts.n, -1) + self.D_ref
+
+    def update_geometry(self, U: np.ndarray, total: np.ndarray) -> None:
+        """Rebuild the contacts' geometry at the moved packing (``U``), from where the next step's movements count.
+
+        The contacts keep their pairs, their state and their forces in their own frames; their normals,
+        tangents, contact points and arms are those of the particles moved by ``U``, and so are the
+        operator ``L`` and the tangents' arms.  A contact frame turns with its branch vector (a
+        co-rotational update), so a rigid rotation of a loaded pair leaves its forces as they were
+        instead of reading the turn as a stretch.  The contacts' relative movements ``total`` (at
+        ``U``) become the reference the next movements add to.
+
+        Parameters
+        ----------
+        U : ndarray, shape (N * ndof,)
+            Movements of the solved particles since the start [length, rad].
+        total : ndarray, shape (C, m)
+            Contact-frame relative movements at ``U`` (the converged state's ``total``).
+        """
+        d = self.packing.dim
+        centres = self.packing.centres + U.reshape(-1, self.ndof)[:, :d]
+        self.contacts = self.contacts.moved(centres, self.radii)
+        frame = contact_frames_of(self.contacts)
+        for name in ("law", "linear_law"):
+            law = getattr(self, name)
+            new = replace(law, frame=frame)
+            if self.active is law:
+                self.active = new
+            setattr(self, name, new)
+        self.L, self.LT = self._operator()
+        self.solver.contacts = self.contacts
+        D_ref = np.array(total, dtype=float, copy=True)
+        # the normal movement from the distances themselves: summed from linearized steps it would read each step's
+        # turn d_theta as a shortening of the branch by l d_theta^2 / 2 (a pair turned 90 degrees in 180 steps:
+        # 7 times its preload's movement)
+        D_ref[:, 0] = self.contacts.distance - self.distance0
+        self.U_ref, self.D_ref = U.copy(), D_ref
+        full = np.zeros((int(self.new_index.size), d))  # the contacts in the whole packing's rows, for the results
+        full[self.keep_rows] = centres
+        radii = np.zeros(self.new_index.size)
+        radii[self.keep_rows] = self.radii
+        self.contacts_full = self.contacts_full.moved(full, radii)
 
     def internal_forces(self, F_local):
         """Contact forces in global components ``(C, m)`` and ``B^T F`` at every kept DOF, from contact-frame forces."""

@@ -210,6 +210,7 @@ def solve_steps(
     max_detached: float = 0.01,
     progress=None,
     watched=None,
+    geometry: str = "small",
 ) -> SteppingResult:
     """Solve the static DEM with a nonlinear contact law along stages of load steps.
 
@@ -288,6 +289,14 @@ def solve_steps(
         ``extra`` also holds ``factorizations`` (of tangents), ``lu`` (``"pardiso"`` or ``"superlu"``,
         :func:`grainpolar.stepping.system.direct_factor`) and ``superlu_fallbacks`` (tangents PARDISO
         handed to SuperLU).
+    geometry : {"small", "updated"}
+        ``small`` (default): every step on the contacts' geometry of the packing as given (small
+        movements).  ``updated``: after each converged step the contacts' normals, tangents, points and
+        arms are rebuilt at the moved particles, their forces kept in their turned frames (a
+        co-rotational update), so that large movements and rotations of groups (a packing sheared
+        far, the column under a footing pushed aside) are followed; the network stays the same
+        (pairs within ``law.reach`` can still close).  The energy balance then holds to the size of
+        a step's turn instead of the equilibrium tolerance (the frames turn between steps).
 
     Returns
     -------
@@ -300,6 +309,9 @@ def solve_steps(
     one_of(newton, "newton", ("full", "modified"))
     one_of(iteration, "iteration", ("merit", "newton"))
     one_of(mechanisms, "mechanisms", ("detach", "stop"))
+    one_of(geometry, "geometry", ("small", "updated"))
+    if geometry == "updated" and packing.is_periodic:
+        raise ParameterError("geometry 'updated' is not available for a periodic packing")
     if not rtol > 0:
         msg = f"rtol must be > 0, got {rtol}"
         raise ParameterError(msg)
@@ -316,6 +328,7 @@ def solve_steps(
     scheme = "merit" if iteration == "merit" else ("newton" if newton == "full" else "modified")
     sysm = StepSystem(packing, contacts, law, keep_rows, solver, rtol, max_iter, scheme, tangent_floor, krylov=krylov,
                       watched=watched)
+    sysm.geometry = geometry
     space = ParticleSpace(packing, contacts, drop, sysm, side_tolerance, max_detached)
     res = run_stages(space, sysm, law, stages, mechanisms, keep_movements, progress)
     res.removed = drop
@@ -483,6 +496,12 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                       new.iterations, new.residual)
             last_increment = (new.U - cur.U, dt)
             cur, f_prev, t = new, f_ext, t_new
+            if sysm.geometry == "updated" and sysm.active is not sysm.linear_law:
+                # the next step on the moved packing: the same local forces, turned (not in a linear prestress stage,
+                # a fictitious state the law is switched on from)
+                sysm.update_geometry(cur.U, cur.state.total)
+                F, P = sysm.internal_forces(cur.state.forces)
+                cur = Converged(cur.U, cur.state, F, P, cur.iterations, cur.residual)
             tried = tried[:0]
             last_chance = False
             if keep_movements:
