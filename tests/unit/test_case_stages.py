@@ -166,6 +166,10 @@ def test_loads_without_stages_make_one_stage_of_solve_steps(folder):
     ("[solve]\nmax_detached = 0.1\n", "solve.max_detached: only for a nonlinear case"),
     ("[contact]\n[solve]\nmax_detached = 2\n", "solve.max_detached: expected a value <= 1.0, found the integer 2"),
     ("[output]\nevery = 2\n", "output.every: only for a nonlinear case"),
+    ("[solve]\ngeometry = \"updated\"\n", "solve.geometry: only for a nonlinear case"),
+    ("[contact]\n[solve]\ngeometry = \"large\"\n", "solve.geometry: expected one of 'small' or 'updated'"),
+    ("[contact]\n[solve]\ngeometry = \"updated\"\nmethods = [\"dem\", \"mfem\"]\n",
+     "solve.geometry: 'updated' is for the DEM only (method 'dem'); methods also lists 'mfem'"),
     ("[solve]\nsteps = 4\n[[stage]]\n", "solve.steps: a case with [[stage]] tables takes the steps of each stage"),
 ])
 def test_error_messages_name_the_key(folder, extra, expected):
@@ -207,6 +211,18 @@ def test_linear_law_stepped_case_equals_the_linear_run(folder):
     # the last row of the steps: the full load, its work stored
     last = b.steps.table.rows[-1]
     assert last["load_factor"] == 1.0 and last["work"] == pytest.approx(a.energy, rel=1e-8)
+
+
+def test_solve_geometry_updated_reaches_the_dem(folder):
+    """``[solve] geometry = "updated"``: the footing's loads move by the geometry's change, a little, not at all on 'small'."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        small = run_case(load_case(write(folder, HEAD + WALLS + FOOTING, "small.toml"))).results["dem"]
+        text = HEAD + WALLS + FOOTING.replace("rtol = 1e-9\n", "rtol = 1e-9\ngeometry = \"updated\"\n")
+        updated = run_case(load_case(write(folder, text, "updated.toml"))).results["dem"]
+    a, b = small.steps.table["load"], updated.steps.table["load"]
+    assert updated.steps.stopped is None and len(a) == len(b)
+    assert not np.array_equal(a, b) and np.allclose(a, b, rtol=0.05)
 
 
 def test_mfem_runs_a_nonlinear_case_on_the_dem_path(folder):

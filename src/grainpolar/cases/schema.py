@@ -163,6 +163,8 @@ class SolveSpec(_Model):
     mechanisms: Literal["detach", "stop"] = "detach"
     # the fraction of the particles that may be detached before it is the packing failing (a limit point)
     max_detached: Annotated[float, Field(ge=0.0, le=1.0)] = 0.01
+    # "updated": the DEM's contacts rebuilt at the moved packing after each step (large movements)
+    geometry: Literal["small", "updated"] = "small"
 
 
 class MfemSpec(_Model):
