@@ -1,6 +1,6 @@
 """Our side of the frictional footing comparison with YADE (issue 13, "External check"), and the comparison.
 
-    python benchmarks/yade_footing/compare.py [--case mu0.5 roll0.1] [--steps N] [--max-iter K]
+    python benchmarks/yade_footing/compare.py [--case mu0.5 roll0.1] [--steps N] [--max-iter K] [--geometry updated]
 
 For each case it runs :func:`grainpolar.stepping.solve_steps` on the problem of
 ``problem.py`` (stage 1: ``Stage(law="linear")`` gravity, the law switched on
@@ -16,6 +16,9 @@ past its peak); the times to the settlement our side reached (YADE's from its
 per-increment times, its gravity stage included).  It prints one JSON object and writes it to
 ``compare_result.json``.  When our side stops early (a step that does not
 converge), the JSON says so with the solver's message and compares what was reached.
+With ``--geometry updated`` our side rebuilds the contacts at the moved packing after each step
+(``solve_steps(geometry="updated")``, large movements as YADE's), and the files are
+``ours_curve_CASE_updated.csv`` and ``compare_result_updated.json``.
 """
 
 from __future__ import annotations
@@ -71,7 +74,7 @@ def compare_curves(s_ours, f_ours, s_yade, f_yade) -> dict:
             "compared_points": int(sel.sum()), "compared_up_to": top}
 
 
-def run_ours(case: str, steps: int, max_iter: int, rtol: float) -> dict:
+def run_ours(case: str, steps: int, max_iter: int, rtol: float, geometry: str = "small") -> dict:
     """solve_steps on the problem; returns the footing stage's curve, the time and how it ended."""
     from grainpolar.errors import GrainpolarError
     from grainpolar.stepping import solve_steps
@@ -86,7 +89,7 @@ def run_ours(case: str, steps: int, max_iter: int, rtol: float) -> dict:
         warnings.simplefilter("ignore")
         try:
             res = solve_steps(p, c, P.law(case), P.stages(steps), rtol=rtol, max_iter=max_iter, min_contacts=P.MIN_CONTACTS,
-                              progress=lambda r: rows.append(r))
+                              progress=lambda r: rows.append(r), geometry=geometry)
         except (GrainpolarError, ArithmeticError, RuntimeError) as exc:  # ours may fail today: report the message
             error = f"{type(exc).__name__}: {exc}"
     seconds = time.perf_counter() - t0
@@ -112,6 +115,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=None, help="footing steps (default: YADE's increments)")
     ap.add_argument("--max-iter", type=int, default=80)
     ap.add_argument("--rtol", type=float, default=1e-8)
+    ap.add_argument("--geometry", choices=["small", "updated"], default="small",
+                    help="our side's contact geometry (solve_steps(geometry=...)); 'updated' writes *_updated files")
     ap.add_argument("--reuse", action="store_true",
                     help="compare the ours_curve_CASE.csv and the 'ours' entries of compare_result.json already here "
                          "instead of running solve_steps")
@@ -119,6 +124,7 @@ def main(argv=None) -> int:
                     help="suffixes of the YADE curves to compare with ('' : the base run; _stiff10: stiffness x 10, "
                          "settlement / 10, YADE's nearly small-displacement curve)")
     args = ap.parse_args(argv)
+    tag_ours = "" if args.geometry == "small" else "_updated"
     p_csv, p_gen = P.packing(), P.generate()
     same = bool(p_csv.n == p_gen.n and np.array_equal(p_csv.centres, p_gen.centres) and np.array_equal(p_csv.radii, p_gen.radii))
     result = {"generator_gives_packing_csv": same, "problem": {"disks": P.N, "L": P.L, "settlement": P.SETTLEMENT, "kn": P.KN, "ks": P.KS, "gt": P.GT,
@@ -133,16 +139,16 @@ def main(argv=None) -> int:
         first = next(iter(curves.values()), None)
         steps = args.steps or (len(first[0]["settlement"]) - 1 if first is not None else 50)
         if args.reuse:
-            ours = json.loads((HERE / "compare_result.json").read_text())[case]["ours"]
-            prev = read_curve(HERE / f"ours_curve_{case}.csv")
+            ours = json.loads((HERE / f"compare_result{tag_ours}.json").read_text())[case]["ours"]
+            prev = read_curve(HERE / f"ours_curve_{case}{tag_ours}.csv")
             s, f = prev["settlement"], prev["load"]
         else:
-            ours = run_ours(case, steps, args.max_iter, args.rtol)
+            ours = run_ours(case, steps, args.max_iter, args.rtol, args.geometry)
             s, f = ours.pop("curve")
             foot = ours.pop("rows")
         if not args.reuse:
             np.savetxt(
-                HERE / f"ours_curve_{case}.csv",
+                HERE / f"ours_curve_{case}{tag_ours}.csv",
                 np.column_stack([s, f, [0] + [r["iterations"] for r in foot], [0] + [r["sliding"] for r in foot],
                                  [0] + [r["open"] for r in foot], [0] + [r["rolling"] for r in foot]]),
                 delimiter=",", header="settlement,load,iterations,sliding,open,rolling", comments="",
@@ -170,8 +176,9 @@ def main(argv=None) -> int:
         if not curves:
             entry["yade"] = f"no yade_curve_{case}*.csv: run footing_yade.py {case} first"
         result[case] = entry
+    result["geometry"] = args.geometry
     text = json.dumps(result, indent=1)
-    (HERE / "compare_result.json").write_text(text + "\n")
+    (HERE / f"compare_result{tag_ours}.json").write_text(text + "\n")
     print(text)
     return 0
 
