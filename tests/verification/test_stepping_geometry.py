@@ -130,3 +130,30 @@ def test_updated_geometry_names_what_it_cannot_do():
     cell = Packing(p.centres + 0.5, p.radii, np.array([0.0, 0.0, 3.0, 2.0]), periodic=(True, False))
     with pytest.raises(ParameterError, match="geometry 'updated' is not available for a periodic packing"):
         solve_steps(cell, gp.detect_contacts(cell, 0.01), _law(2), stages, geometry="updated")
+
+
+def test_energy_balance_on_the_updated_geometry_is_first_order_in_the_step():
+    """Work = stored + dissipated to O(step): the frames turn between steps, with forces the loads did not turn.
+
+    Measured on this footing (settlement 0.3 in 15, 30, 60 steps): 9.7e-4, 5.0e-4, 2.5e-4 of the work; the
+    small geometry's balance holds to the equilibrium tolerance (2e-12).
+    """
+    from grainpolar.stepping import GravityLoad, RigidFooting
+
+    p = hexagonal_lattice(10, 8)
+    c = gp.detect_contacts(p, 0.01)
+    sup = [Support({"ux": 0.0, "uy": 0.0, "rot": 0.0}, side="bottom"), Support({"ux": 0.0}, side="left"),
+           Support({"ux": 0.0}, side="right")]
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), friction=0.5, tension=False, rolling=0.1)
+    errors, loads = [], []
+    for n, geometry in ((15, "updated"), (30, "updated"), (30, "small")):
+        stages = [Stage(2, loads=[GravityLoad(1.0, 10.0)], supports=sup, law="linear"),
+                  Stage(n, supports=sup, footing=RigidFooting(0.3, side="top", start=0.0, stop=3.0))]
+        T = solve_steps(p, c, law, stages, geometry=geometry).table
+        work = np.asarray(T["work"])
+        errors.append(np.abs(work - np.asarray(T["stored_energy"]) - np.asarray(T["dissipated_energy"])).max()
+                      / np.abs(work).max())
+        loads.append(T["load"][-1])
+    assert errors[2] < 1e-10
+    assert 1e-5 < errors[1] < 1e-3 and 0.4 < errors[1] / errors[0] < 0.6  # halved with the step
+    assert abs(loads[1] - loads[0]) < 2e-3 * loads[1]  # the path converges with the step too

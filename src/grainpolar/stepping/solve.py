@@ -295,8 +295,10 @@ def solve_steps(
         arms are rebuilt at the moved particles, their forces kept in their turned frames (a
         co-rotational update), so that large movements and rotations of groups (a packing sheared
         far, the column under a footing pushed aside) are followed; the network stays the same
-        (pairs within ``law.reach`` can still close).  The energy balance then holds to the size of
-        a step's turn instead of the equilibrium tolerance (the frames turn between steps).
+        (pairs within ``law.reach`` can still close).  The energy balance then holds to first order in
+        the step instead of to the equilibrium tolerance, since the frames turn between steps (a
+        lattice footing pushed 0.3 in 15, 30, 60 steps: 9.7e-4, 5.0e-4, 2.5e-4 of the work).  A linear
+        prestress stage is solved on the packing as given.
 
     Returns
     -------
