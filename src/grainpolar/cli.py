@@ -446,7 +446,7 @@ def cmd_example(args) -> int:
     progress = _step_progress(bar)
 
     extra = {}
-    for key in ("quick", "biaxial"):  # options of the nonlinear examples
+    for key in ("quick", "biaxial", "geometry"):  # options of the nonlinear examples
         value = getattr(args, key, None)
         if value:
             if key not in inspect.signature(module.run).parameters:
@@ -720,6 +720,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--print-case", action="store_true", help="print the example's case file and exit")
     e.add_argument("--quick", action="store_true", help="biaxial, strip-footing: the small version (for tests)")
     e.add_argument("--biaxial", metavar="DIR", help="strip-footing: read the friction angles from this biaxial output")
+    e.add_argument("--geometry", choices=["small", "updated"],
+                   help="biaxial, strip-footing: the DEM's contacts on the packing as given (small, the default) or "
+                        "rebuilt at the moved packing after each step (updated: large displacements)")
     e.set_defaults(func=cmd_example)
     return p
 

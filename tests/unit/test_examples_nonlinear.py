@@ -118,3 +118,25 @@ def test_print_case_of_the_nonlinear_examples(capsys):
         assert main(["example", name, "--print-case"]) == 0
         text = capsys.readouterr().out
         assert "[contact]" in text and "[[stage]]" in text and 'law = "linear"' in text
+
+
+def test_examples_on_the_updated_geometry(biaxial_run, tmp_path, capsys):
+    """``--geometry updated``: the case files ask for it, with the wider reach, and say so in the summary."""
+    out = tmp_path / "biaxial_updated"
+    res = biaxial.run(out, n=120, steps=2, strain=0.01, geometry="updated", **TINY)
+    case = (out / "cases" / "rolling-0.1.toml").read_text()
+    assert 'geometry = "updated"' in case and f"reach = {granular.REACH_UPDATED!r}" in case
+    assert json.loads((out / "summary.json").read_text())["geometry"] == "updated"
+    assert res["lines"][0].startswith("geometry: contacts rebuilt at the moved packing")
+    assert "contacts rebuilt at the moved packing" in (out / "report.md").read_text()
+    small = (biaxial_run[0] / "cases" / "rolling-0.1.toml").read_text()
+    assert "geometry" not in small and f"reach = {granular.REACH!r}" in small
+    # the strip footing takes its friction angles only from a biaxial run of its own geometry
+    with pytest.raises(InputFileError, match="the biaxial run is on the 'small' geometry, expected 'updated'"):
+        strip_footing.run(tmp_path / "footing", biaxial=biaxial_run[0], geometry="updated", **TINY)
+    assert biaxial.read_result(out, "updated")["rolling-0.1"]["phi_deg"] == pytest.approx(
+        res["laws"]["rolling-0.1"]["phi_deg"])
+    with pytest.raises(ParameterError, match="geometry"):
+        biaxial.run(tmp_path / "bad", geometry="large")
+    assert main(["example", "chang-ma", "--geometry", "updated", "--out", str(tmp_path / "cm"), "--quiet"]) != 0
+    assert "example 'chang-ma' has no --geometry option" in capsys.readouterr().err

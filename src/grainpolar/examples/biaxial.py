@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._validate import one_of
 from . import granular as gr
 
 __all__ = [
@@ -64,7 +65,7 @@ def make_packing(n: int, seed: int = SEED):
 
 
 def biaxial_case(packing, eta: float, strain: float, steps: int, packing_file: str = "packing.csv",
-                 out: str = "results", rtol: float = RTOL) -> str:
+                 out: str = "results", rtol: float = RTOL, geometry: str = "small") -> str:
     """The case file (TOML) of the biaxial test of one law on ``packing``."""
     W, H = float(packing.box[2]), float(packing.box[3])
     return f"""# Biaxial compression of a deposited sample (grainpolar example biaxial): friction 0.5, rolling {eta!r}.
@@ -73,8 +74,8 @@ def biaxial_case(packing, eta: float, strain: float, steps: int, packing_file: s
 title = "Biaxial compression, friction 0.5, rolling {eta!r}"
 
 {gr.packing_table(packing, packing_file)}
-{gr.law_tables(eta)}
-{gr.solve_tables(rtol, out)}
+{gr.law_tables(eta, geometry)}
+{gr.solve_tables(rtol, out, geometry)}
 [[stage]]
 name = "confine"
 steps = 2
@@ -184,7 +185,7 @@ def _figure(fig_dir: Path, curves: dict) -> list:
 
 def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int | None = None,
         steps: int | None = None, strain: float | None = None, law_reports: bool = True, laws=None,
-        rtol: float | None = None) -> dict:
+        rtol: float | None = None, geometry: str = "small") -> dict:
     """Run the biaxial test of both laws and write everything into ``out_dir`` (atomically).
 
     Parameters
@@ -205,6 +206,9 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int
         Labels of :data:`grainpolar.examples.granular.LAWS` to run (default both).
     rtol : float, optional
         Equilibrium tolerance of every step (default :data:`RTOL`).
+    geometry : {"small", "updated"}
+        The contacts on the packing as given (default), or rebuilt at the moved packing after
+        each step with pairs within :data:`~grainpolar.examples.granular.REACH_UPDATED` watched.
 
     Returns
     -------
@@ -224,6 +228,7 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int
 
     version = gr.version_of(QUICK if quick else FULL, n=n, steps=steps, strain=strain)
     chosen = gr.chosen_laws(laws)
+    one_of(geometry, "geometry", gr.GEOMETRIES)
     report = progress or (lambda *a: None)
     total = len(STEPS)
     seconds = {}
@@ -242,7 +247,7 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int
             (tmp / "cases").mkdir(exist_ok=True)
             path = tmp / "cases" / f"{label}.toml"
             path.write_text(biaxial_case(packing, eta, version["strain"], version["steps"], "../packing.csv", label,
-                                         RTOL if rtol is None else rtol))
+                                         RTOL if rtol is None else rtol, geometry))
             res = gr.run_law_case(path, tmp / label, report=law_reports)
             runs[label] = res
             curves[label] = stress_strain(res.results["dem"], packing)
@@ -273,13 +278,14 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int
                    ("sigma_1 = sigma_3 + reaction / W: the platen's reaction counts what it adds to the confining "
                    "pressure on its particles.")] + (["Stopped early: " + "; ".join(stops)] if stops else []),
             sections=[Section("Set-up", text="Left side ux = 0, bottom fixed (ux = uy = 0), rotations free; contacts found "
-                              f"at a gap tolerance of {gr.CONTACT_TOLERANCE} and never added to (small "
-                              "displacements); equilibrium of every step to a relative out-of-balance "
+                              f"at a gap tolerance of {gr.CONTACT_TOLERANCE}, {gr.geometry_text(geometry)}; "
+                              "equilibrium of every step to a relative out-of-balance "
                               f"{RTOL if rtol is None else rtol:g}.")],
         )
         seconds["report"] = time.perf_counter() - t0
         seconds["total"] = time.perf_counter() - t_all
-        summary = {"example": "biaxial", "quick": bool(quick), "version": version, "seed": SEED, "sigma3": SIGMA3,
+        summary = {"example": "biaxial", "quick": bool(quick), "geometry": geometry, "version": version, "seed": SEED,
+                   "sigma3": SIGMA3,
                    "n": packing.n, "width": W, "height": H, "seconds": seconds,
                    "laws": {lb: {"rolling": chosen[lb], **{k: v for k, v in c.items() if k not in ("strain", "ratio")}}
                             for lb, c in curves.items()}}
@@ -290,16 +296,20 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int
              f"axial strain, phi {r['phi [deg]']:.1f} deg ({r['steps']} steps, {r['seconds']:.1f} s)" for r in table]
     lines += [f"stopped early: {s}" for s in stops]
     lines.append(f"{len(files)} files written to {out_dir} in {seconds['total']:.1f} s")
+    if geometry != "small":
+        lines.insert(0, f"geometry: {gr.geometry_text(geometry)}")
     return {"laws": summary["laws"], "table": table, "lines": lines, "files": files, "seconds": seconds}
 
 
-def read_result(folder) -> dict:
+def read_result(folder, geometry: str | None = None) -> dict:
     """The ``laws`` of a biaxial output folder's ``summary.json`` (label -> phi_deg, peak_ratio, ...).
+
+    ``geometry``: the contact geometry the run must have been on (a summary without one is "small").
 
     Raises
     ------
     InputFileError
-        The folder holds no biaxial ``summary.json``.
+        The folder holds no biaxial ``summary.json``, or one of another geometry.
     """
     from ..errors import InputFileError
 
@@ -312,4 +322,9 @@ def read_result(folder) -> dict:
     except (OSError, ValueError, KeyError, TypeError) as exc:
         msg = f"expected the summary.json of a 'grainpolar example biaxial' folder ({exc})"
         raise InputFileError(path, msg) from exc
+    found = content.get("geometry", "small")
+    if geometry is not None and found != geometry:
+        msg = (f"the biaxial run is on the {found!r} geometry, expected {geometry!r} (run it with "
+               f"'grainpolar example biaxial --geometry {geometry}')")
+        raise InputFileError(path, msg)
     return laws

@@ -39,6 +39,8 @@ __all__ = [
     "deposited_sample",
     "json_ready",
     "law_tables",
+    "geometry_text",
+    "reach_for",
     "packing_table",
     "solve_tables",
     "run_law_case",
@@ -53,6 +55,13 @@ LAWS = {"rolling-0.1": 0.1, "rolling-0": 0.0}
 #: pairs within (1 + REACH)(r_i + r_j) become contacts when their gap closes: on the fixed network the
 #: 1000-disk deposited footing pushed disks through neighbours by up to 1.7 radii (docs/verification.md)
 REACH = 0.1
+#: the contact geometries the examples run on (``--geometry``): the packing's as given (default), or rebuilt at
+#: the moved packing after each step (``[solve] geometry = "updated"``)
+GEOMETRIES = ("small", "updated")
+#: the reach on the updated geometry: with 0.1 the quick strip footing's packing lost its support under the
+#: footing (pairs that would meet were not watched; its load fell to nothing past a peak of 563); 0.5 and 1.0
+#: agree within 0.5 % (q 3088 and 3082 at 0.145 B, biaxial phi 38.7 and 38.5 degrees; docs/performance.md)
+REACH_UPDATED = 0.5
 DENSITY, G = 1.0, 10.0
 CONTACT_TOLERANCE = 0.01
 SIDE_TOLERANCE = 0.05
@@ -147,16 +156,30 @@ def packing_table(packing, packing_file: str) -> str:
             f"side_tolerance = {SIDE_TOLERANCE!r}\nbox = [0.0, 0.0, {W!r}, {H!r}]\n")
 
 
-def solve_tables(rtol: float, out: str) -> str:
+def solve_tables(rtol: float, out: str, geometry: str = "small") -> str:
     """The ``[solve]`` and ``[output]`` tables (every step's movements kept for the ParaView series)."""
-    return (f'[solve]\nmethods = ["dem"]\nrtol = {rtol!r}\nmax_iter = {MAX_ITER}\nmax_detached = {MAX_DETACHED!r}\n\n'
-            f'[output]\ndir = "{out}"\nevery = 1\n')
+    geo = f'geometry = "{geometry}"\n' if geometry != "small" else ""
+    return (f'[solve]\nmethods = ["dem"]\nrtol = {rtol!r}\nmax_iter = {MAX_ITER}\nmax_detached = {MAX_DETACHED!r}\n'
+            f'{geo}\n[output]\ndir = "{out}"\nevery = 1\n')
 
 
-def law_tables(eta: float) -> str:
-    """The ``[springs]`` and ``[contact]`` tables of a law."""
+def reach_for(geometry: str) -> float:
+    """The watched pairs' reach on a geometry: :data:`REACH`, or :data:`REACH_UPDATED` on the updated one."""
+    return REACH_UPDATED if geometry == "updated" else REACH
+
+
+def law_tables(eta: float, geometry: str = "small") -> str:
+    """The ``[springs]`` and ``[contact]`` tables of a law (its reach that of the geometry)."""
     return (f"[springs]\nkn = {KN!r}\nks = {KS!r}\ngt = {GT!r}\n\n"
-            f"[contact]\nfriction = {FRICTION!r}\ntension = false\nrolling = {eta!r}\nreach = {REACH!r}\n")
+            f"[contact]\nfriction = {FRICTION!r}\ntension = false\nrolling = {eta!r}\nreach = {reach_for(geometry)!r}\n")
+
+
+def geometry_text(geometry: str) -> str:
+    """How a report names the contact geometry of its runs."""
+    if geometry == "updated":
+        return (f"contacts rebuilt at the moved packing after each step (large displacements), pairs within "
+                f"(1 + {REACH_UPDATED:g})(r_i + r_j) watched")
+    return f"contacts on the packing as given (small displacements), pairs within (1 + {REACH:g})(r_i + r_j) watched"
 
 
 def run_law_case(case_path, out_dir, progress=None, report: bool = True):

@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._validate import one_of
 from . import biaxial as bx
 from . import footing_mfem as fm
 from . import granular as gr
@@ -78,14 +79,15 @@ def n_gamma_classical(phi_deg: float) -> dict:
 
 
 def footing_case(packing, eta: float, half_width: float, settlement: float, steps: int,
-                 packing_file: str = "packing.csv", out: str = "results", rtol: float = RTOL) -> str:
+                 packing_file: str = "packing.csv", out: str = "results", rtol: float = RTOL,
+                 geometry: str = "small") -> str:
     """The case file (TOML) of the footing of one law; ``settlement`` is the total [length]."""
     return f"""# Rough rigid strip footing on a deposited packing (grainpolar example strip-footing), half model:
 # x = 0 is the symmetry plane.  Friction 0.5, no tension, rolling {eta!r}.
 title = "Strip footing, half model, friction 0.5, rolling {eta!r}"
 
 {gr.packing_table(packing, packing_file)}
-{gr.law_tables(eta)}
+{gr.law_tables(eta, geometry)}
 [[support]]                      # symmetry plane
 side = "left"
 ux = 0.0
@@ -100,7 +102,7 @@ side = "bottom"
 ux = 0.0
 uy = 0.0
 
-{gr.solve_tables(rtol, out)}
+{gr.solve_tables(rtol, out, geometry)}
 
 [[stage]]
 name = "gravity"
@@ -200,7 +202,7 @@ def _law_figures(tmp: Path, label: str) -> list:
 def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxial=None, n: int | None = None,
         width: float | None = None, half_width: float | None = None, steps: int | None = None,
         settlement: float | None = None, biaxial_options: dict | None = None, law_reports: bool = True, laws=None,
-        rtol: float | None = None, mfem=None) -> dict:
+        rtol: float | None = None, mfem=None, geometry: str = "small") -> dict:
     """Run the footing of both laws (and the biaxial test for their friction angles) into ``out_dir``.
 
     Parameters
@@ -231,6 +233,11 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
         Meshes of the MFEM study on each law's path (default
         :data:`~grainpolar.examples.footing_mfem.MESHES`, quick:
         ``QUICK_MESHES``); empty: none.
+    geometry : {"small", "updated"}
+        The DEM's contacts on the packing as given (default), or rebuilt at the moved packing after
+        each step with pairs within :data:`~grainpolar.examples.granular.REACH_UPDATED` watched (the
+        biaxial test too; a ``biaxial`` folder must be of the same geometry).  MFEM stays on the
+        packing's geometry.
 
     Returns
     -------
@@ -257,7 +264,8 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
     seconds = {}
     t_all = time.perf_counter()
     check_output_dir(out_dir, force)
-    phis = bx.read_result(biaxial) if biaxial is not None else None
+    one_of(geometry, "geometry", gr.GEOMETRIES)
+    phis = bx.read_result(biaxial, geometry) if biaxial is not None else None
     if phis is not None and not set(chosen) <= set(phis):
         from ..errors import InputFileError
 
@@ -275,7 +283,7 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
         report(STEPS[1], 1, total)
         t0 = time.perf_counter()
         if phis is None:
-            bres = bx.run(tmp / "biaxial", quick=quick, laws=list(chosen), **(biaxial_options or {}))
+            bres = bx.run(tmp / "biaxial", quick=quick, laws=list(chosen), geometry=geometry, **(biaxial_options or {}))
             phis = bres["laws"]
             source = "the biaxial test run here (`biaxial/`" + (", quick version)" if quick else ")")
         else:
@@ -293,7 +301,7 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
             t0 = time.perf_counter()
             path = tmp / "cases" / f"{label}.toml"
             path.write_text(footing_case(packing, eta, b, version["settlement"] * B, version["steps"],
-                                         "../packing.csv", label, RTOL if rtol is None else rtol))
+                                         "../packing.csv", label, RTOL if rtol is None else rtol, geometry))
             runs[label] = gr.run_law_case(path, tmp / label, report=law_reports)
             curves[label] = bearing(runs[label].results["dem"], b, gamma)
             phi = float(phis[label]["phi_deg"])
@@ -352,7 +360,7 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
                                                                        if stops else []),
             sections=[Section("Set-up", text=(
                 "Symmetry plane x = 0: ux = 0 and rotation 0; right side ux = 0; bottom fixed.  Contacts found "
-                f"at a gap tolerance of {gr.CONTACT_TOLERANCE} and never added to (small displacements); disks "
+                f"at a gap tolerance of {gr.CONTACT_TOLERANCE}, {gr.geometry_text(geometry)}; disks "
                 "with fewer than 3 contacts off the supports are left out of the deposit (the top layer rests on "
                 f"two); every step in equilibrium to a relative out-of-balance {RTOL if rtol is None else rtol:g}."))],
         )
@@ -361,7 +369,7 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
         laws = {lb: {"rolling": chosen[lb], **classical[lb],
                      **{k: v for k, v in curves[lb].items() if k not in ("s_over_b", "q", "n_gamma")}}
                 for lb in chosen}
-        summary = {"example": "strip-footing", "quick": bool(quick), "version": version, "seed": SEED,
+        summary = {"example": "strip-footing", "quick": bool(quick), "geometry": geometry, "version": version, "seed": SEED,
                    "n": packing.n, "width": W, "height": H, "solid_fraction": fraction, "gamma": gamma,
                    "seconds": seconds, "laws": laws, "mfem": mfem_rows}
         (tmp / "summary.json").write_text(json.dumps(gr.json_ready(summary), indent=2) + "\n")
@@ -376,6 +384,8 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
                if r["seconds"] is not None else str(r["stopped"])) for r in mfem_rows]
     lines += [f"stopped early: {s}" for s in stops]
     lines.append(f"{len(files)} files written to {out_dir} in {seconds['total']:.1f} s")
+    if geometry != "small":
+        lines.insert(0, f"geometry: {gr.geometry_text(geometry)}")
     return {"laws": laws, "table": table, "lines": lines, "files": files, "seconds": seconds}
 
 
