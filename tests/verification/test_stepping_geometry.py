@@ -157,3 +157,20 @@ def test_energy_balance_on_the_updated_geometry_is_first_order_in_the_step():
     assert errors[2] < 1e-10
     assert 1e-5 < errors[1] < 1e-3 and 0.4 < errors[1] / errors[0] < 0.6  # halved with the step
     assert abs(loads[1] - loads[0]) < 2e-3 * loads[1]  # the path converges with the step too
+
+
+def test_the_kept_operator_pattern_gives_the_operator_of_the_moved_contacts():
+    """``update_geometry`` writes the moved geometry's values into L's kept structure: the same L as built anew."""
+    from grainpolar.laws import contact_frames_of
+    from grainpolar.stepping.iteration import StepSystem, contact_frame_operator
+
+    p = random_spheres(40, (0, 0, 0, 4, 4, 4), seed=5)
+    c = gp.detect_contacts(p, 0.05)
+    s = StepSystem(p, c, _law(3), np.arange(p.n), "superlu", 1e-8, 80, "merit", 1e-9)
+    rng = np.random.default_rng(1)
+    for _ in range(2):  # the first update keeps the pattern, the second reuses it
+        U = rng.normal(0.0, 1e-2, p.n * 6)
+        s.update_geometry(U, s._local(U))
+        assert np.allclose(s.contacts.branch, (p.centres + U.reshape(-1, 6)[:, :3])[c.j] - (p.centres + U.reshape(-1, 6)[:, :3])[c.i])
+        L = contact_frame_operator(s.contacts, contact_frames_of(s.contacts), p.n)
+        assert abs(s.L - L).max() == 0 and abs(s.LT - L.T).max() == 0

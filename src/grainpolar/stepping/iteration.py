@@ -119,6 +119,19 @@ def linear_law(law: ContactLaw, packing: Packing, contacts: Contacts, watched=No
     return replace(bound, stiffness=k)
 
 
+def _frame_operator_parts(contacts: Contacts, frame: np.ndarray):
+    """Values, rows and columns of ``L`` (COO order: the blocks of i, then those of j)."""
+    Bi, Bj = contact_operator(contacts)
+    C, m = contacts.n, Bi.shape[1]
+    Li = np.einsum("cab,cbd->cad", frame, Bi)
+    Lj = np.einsum("cab,cbd->cad", frame, Bj)
+    rows = np.broadcast_to((np.arange(C)[:, None] * m + np.arange(m))[:, :, None], (C, m, m))
+    cols_i = np.broadcast_to((contacts.i[:, None] * m + np.arange(m))[:, None, :], (C, m, m))
+    cols_j = np.broadcast_to((contacts.j[:, None] * m + np.arange(m))[:, None, :], (C, m, m))
+    return (np.concatenate([Li.ravel(), Lj.ravel()]), np.concatenate([rows.ravel(), rows.ravel()]),
+            np.concatenate([cols_i.ravel(), cols_j.ravel()]))
+
+
 def contact_frame_operator(contacts: Contacts, frame: np.ndarray, n_particles: int) -> sp.csr_matrix:
     """Sparse ``L`` with ``D_loc = L U``: the contacts' relative movements (eqns 1, 2) in their frames.
 
@@ -133,16 +146,35 @@ def contact_frame_operator(contacts: Contacts, frame: np.ndarray, n_particles: i
     -------
     scipy.sparse.csr_matrix, shape (C * m, n_particles * m)
     """
-    Bi, Bj = contact_operator(contacts)
-    C, m = contacts.n, Bi.shape[1]
-    Li = np.einsum("cab,cbd->cad", frame, Bi)
-    Lj = np.einsum("cab,cbd->cad", frame, Bj)
-    rows = np.broadcast_to((np.arange(C)[:, None] * m + np.arange(m))[:, :, None], (C, m, m))
-    cols_i = np.broadcast_to((contacts.i[:, None] * m + np.arange(m))[:, None, :], (C, m, m))
-    cols_j = np.broadcast_to((contacts.j[:, None] * m + np.arange(m))[:, None, :], (C, m, m))
-    return sp.csr_matrix((np.concatenate([Li.ravel(), Lj.ravel()]),
-                          (np.concatenate([rows.ravel(), rows.ravel()]), np.concatenate([cols_i.ravel(), cols_j.ravel()]))),
-                         shape=(C * m, n_particles * m))
+    values, rows, cols = _frame_operator_parts(contacts, frame)
+    m = frame.shape[1]
+    return sp.csr_matrix((values, (rows, cols)), shape=(contacts.n * m, n_particles * m))
+
+
+class _OperatorPattern:
+    """The CSR structure of ``L`` and ``L^T`` for one set of pairs, and where each COO value goes in them.
+
+    An updated geometry changes the values of ``L`` (frames and arms), never its pairs: writing them
+    straight into the kept structure skips the COO -> CSR conversion (1e5 deposited disks: 0.6-1.0 s
+    a step with it, on a shared machine).
+    """
+
+    def __init__(self, contacts: Contacts, frame: np.ndarray, n_particles: int):
+        _, rows, cols = _frame_operator_parts(contacts, frame)
+        m = frame.shape[1]
+        marks = sp.csr_matrix((np.arange(1, rows.size + 1, dtype=np.float64), (rows, cols)),
+                              shape=(contacts.n * m, n_particles * m))
+        marks_t = marks.T.tocsr()
+        self.shape = marks.shape
+        self.L = (marks.indptr, marks.indices, marks.data.astype(np.int64) - 1)
+        self.LT = (marks_t.indptr, marks_t.indices, marks_t.data.astype(np.int64) - 1)
+
+    def operators(self, contacts: Contacts, frame: np.ndarray):
+        """``L`` and ``L^T`` (CSR) of these pairs with this geometry's values."""
+        values = _frame_operator_parts(contacts, frame)[0]
+        (p, i, g), (pt, it, gt) = self.L, self.LT
+        return (sp.csr_matrix((values[g], i, p), shape=self.shape),
+                sp.csr_matrix((values[gt], it, pt), shape=self.shape[::-1]))
 
 
 class StepSystem:
@@ -259,7 +291,9 @@ class StepSystem:
             if self.active is law:
                 self.active = new
             setattr(self, name, new)
-        self.L, self.LT = self._operator()
+        if getattr(self, "_pattern", None) is None:
+            self._pattern = _OperatorPattern(self.contacts, frame, self.packing.n)
+        self.L, self.LT = self._pattern.operators(self.contacts, frame)
         self.solver.contacts = self.contacts
         D_ref = np.array(total, dtype=float, copy=True)
         # the normal movement from the distances themselves: summed from linearized steps it would read each step's
