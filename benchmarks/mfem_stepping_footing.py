@@ -1,7 +1,7 @@
 """MFEM with contact laws against the stepping DEM on a deposited strip footing: peak, cost, solves.
 
 python benchmarks/mfem_stepping_footing.py N [STEPS] [MESHES] [--kinematics affine|interpolated] [--no-dem]
-    [--settlement FRACTION] [--reach R]
+    [--settlement FRACTION] [--reach R] [--dem-geometry small|updated]
 
 The packing, law and stages of ``stepping_footing_scale.py`` (N deposited disks, friction 0.5,
 rolling 0.1, no tension; gravity as a linear prestress stage, the law switched on; a rough footing
@@ -14,6 +14,8 @@ JSON: per method the seconds, solves, the peak footing load and the settlement a
 load, why it stopped; and the ratios MFEM / DEM of peak and cost (``--no-dem``: MFEM alone, for
 sizes the stepping DEM cannot reach in the time at hand).  ``--reach R``: both methods watch the pairs
 within ``(1 + R)(r_i + r_j)``, which become contacts when their gap closes (``ContactLaw(reach=R)``).
+``--dem-geometry updated``: the DEM rebuilds its contacts at the moved packing after each step
+(``solve_steps(geometry="updated")``, large movements); MFEM stays on the packing's geometry.
 """
 import json
 import sys
@@ -42,6 +44,9 @@ if "--settlement" in flags:
 reach = float(flags[flags.index("--reach") + 1]) if "--reach" in flags else 0.0
 if "--reach" in flags:
     args.remove(flags[flags.index("--reach") + 1])
+dem_geometry = flags[flags.index("--dem-geometry") + 1] if "--dem-geometry" in flags else "small"
+if "--dem-geometry" in flags:
+    args.remove(dem_geometry)
 n = int(args[0])
 steps = int(args[1]) if len(args) > 1 else 10
 meshes = args[2] if len(args) > 2 else "4x4:1,8x8:1,16x16:1,8x8:2,6x6:3"
@@ -68,11 +73,11 @@ def summary(res, seconds):
 
 
 out = {"particles": int(p.n), "contacts": int(c.n), "footing_steps": steps, "settlement": fraction * width,
-       "kinematics": kinematics, "reach": reach}
+       "kinematics": kinematics, "reach": reach, "dem_geometry": dem_geometry}
 out["dem"] = {"peak_load": None, "seconds": None}
 if run_dem:
     t0 = time.perf_counter()
-    dem = solve_steps(p, c, law, stages, rtol=1e-8)
+    dem = solve_steps(p, c, law, stages, rtol=1e-8, geometry=dem_geometry)
     out["dem"] = summary(dem, time.perf_counter() - t0)
 for spec in meshes.split(","):
     shape, order = spec.split(":")
