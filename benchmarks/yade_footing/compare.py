@@ -180,7 +180,43 @@ def main(argv=None) -> int:
     text = json.dumps(result, indent=1)
     (HERE / f"compare_result{tag_ours}.json").write_text(text + "\n")
     print(text)
+    for case in args.case:
+        plot_curves(case)
     return 0
+
+
+def plot_curves(case: str) -> Path | None:
+    """``compare_CASE.png``: YADE's curves (x1 stiffness, its geometry moving; x100) and ours (small, updated)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lines = [(f"yade_curve_{case}.csv", "YADE, x1 stiffness (its geometry moving)", "k", "-"),
+             (f"yade_curve_{case}_stiff100.csv", "YADE, x100 stiffness (small movements; scaled back)", "0.5", "-"),
+             (f"ours_curve_{case}.csv", "grainpolar, small geometry", "tab:blue", "--"),
+             (f"ours_curve_{case}_updated.csv", "grainpolar, updated geometry", "tab:red", "--")]
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    drawn = 0
+    for name, label, colour, style in lines:
+        if (HERE / name).exists():
+            c = read_curve(HERE / name)
+            if c["settlement"].size > 1:
+                ax.plot(c["settlement"], c["load"], style, color=colour, label=label)
+                drawn += 1
+    if not drawn:
+        plt.close(fig)
+        return None
+    ax.set_xlabel("footing settlement [length]")
+    ax.set_ylabel("footing load [force / length]")
+    ax.set_title(f"Strip footing on 289 disks, case {case}")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    out = HERE / f"compare_{case}.png"
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
 
 
 if __name__ == "__main__":
