@@ -209,6 +209,8 @@ class StepSystem:
     geometry = "small"
     #: the movements and contact movements of the geometry ``L`` was built on (None: the packing's own, at U = 0)
     U_ref = D_ref = None
+    #: the CSR structure of ``L`` kept for the updated geometry's values (:class:`_OperatorPattern`)
+    _pattern = None
 
     def __init__(self, packing: Packing, contacts: Contacts, law: ContactLaw, keep_rows, solver, rtol, max_iter,
                  iteration, floor, move_limit=0.25, krylov=None, watched=None):
@@ -291,7 +293,7 @@ class StepSystem:
             if self.active is law:
                 self.active = new
             setattr(self, name, new)
-        if getattr(self, "_pattern", None) is None:
+        if self._pattern is None:
             self._pattern = _OperatorPattern(self.contacts, frame, self.packing.n)
         self.L, self.LT = self._pattern.operators(self.contacts, frame)
         self.solver.contacts = self.contacts
