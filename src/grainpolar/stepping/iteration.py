@@ -303,11 +303,8 @@ class StepSystem:
         # 7 times its preload's movement)
         D_ref[:, 0] = self.contacts.distance - self.distance0
         self.U_ref, self.D_ref = U.copy(), D_ref
-        full = np.zeros((int(self.new_index.size), d))  # the contacts in the whole packing's rows, for the results
-        full[self.keep_rows] = centres
-        radii = np.zeros(self.new_index.size)
-        radii[self.keep_rows] = self.radii
-        self.contacts_full = self.contacts_full.moved(full, radii)
+        # the results' contacts (the whole packing's rows) are these in the same order: their geometry, not recomputed
+        self.contacts_full = replace(self.contacts, i=self.contacts_full.i, j=self.contacts_full.j)
 
     def internal_forces(self, F_local):
         """Contact forces in global components ``(C, m)`` and ``B^T F`` at every kept DOF, from contact-frame forces."""
