@@ -211,6 +211,9 @@ class StepSystem:
     U_ref = D_ref = None
     #: the CSR structure of ``L`` kept for the updated geometry's values (:class:`_OperatorPattern`)
     _pattern = None
+    #: viscous stabilization of the step being solved: damping ``c`` per kept DOF, shape (n,), so that the
+    #: out-of-balance force is ``f_ext - B^T F - c (U - U_start)`` (None: static equilibrium; ``stabilize``)
+    viscous = None
 
     def __init__(self, packing: Packing, contacts: Contacts, law: ContactLaw, keep_rows, solver, rtol, max_iter,
                  iteration, floor, move_limit=0.25, krylov=None, watched=None):
@@ -315,6 +318,37 @@ class StepSystem:
         new, Kl = update_local(self.active, state_n, self._local(U) - state_n.total)
         F, P = self.internal_forces(new.forces)
         return new, F, Kl, P
+
+    def out_of_balance(self, f_ext, P, U, start_U, free):
+        """Out-of-balance force at the free DOFs (zero at the others), less the viscous force of a stabilized step."""
+        r = f_ext - P
+        if self.viscous is not None:
+            r = r - self.viscous * (U - start_U)
+        return np.where(free, r, 0.0)
+
+    def elastic_diagonal(self) -> np.ndarray:
+        """Diagonal of the springs' stiffness matrix at every kept DOF, (n,) [force/length, moment/rad].
+
+        The scale of a stabilized step's damping: per DOF, so that it resists a particle's movement in
+        proportion to the springs that hold it (the watched pairs' none).
+        """
+        k = self.linear_law.stiffness
+        local = np.zeros(k.shape + (k.shape[1],))
+        idx = np.arange(k.shape[1])
+        local[:, idx, idx] = k
+        viscous, self.solver.viscous = self.solver.viscous, None
+        try:
+            K, _ = self.solver._assemble(self.linear_law.tangent_to_global(local), True,
+                                         np.zeros(self.packing.n * self.ndof, bool), np.zeros(self.packing.n * self.ndof), None)
+        finally:
+            self.solver.viscous = viscous
+        return K.diagonal()
+
+    def viscous_force(self, U, start_U, free):
+        """The viscous force ``c (U - U_start)`` at the free DOFs of a stabilized step (zeros without one), (n,)."""
+        if self.viscous is None:
+            return np.zeros(U.size)
+        return np.where(free, self.viscous * (U - start_U), 0.0)
 
     @staticmethod
     def relative(r, P, f_ext, free):
@@ -475,6 +509,7 @@ class StepSystem:
         (e.g. the last step's increment extrapolated); the start is kept when
         its out-of-balance force is the smaller.
         """
+        self.solver.viscous = self.viscous
         try:
             if self.iteration == "merit":
                 return self._step_merit(start, f_ext, cm, uc, guess)
@@ -483,13 +518,16 @@ class StepSystem:
             raise StepFailed(str(exc)) from exc
 
     # --- scheme "merit" ---------------------------------------------------------------------------------------
-    def _frozen(self, state_n, U, g, f_ext, free, floor=0.0):
+    def _frozen(self, state_n, U, g, f_ext, free, floor=0.0, start_U=None):
         E, Fl, H, flags = frozen_potential(self.active, state_n, self._local(U), g, floor)
         _, P = self.internal_forces(Fl)
         pi = float(E.sum()) - float(f_ext[free] @ U[free])
+        if self.viscous is not None:  # the viscous force's potential: convex, its gradient c (U - U_start)
+            dU = (U - start_U)[free]
+            pi += 0.5 * float(self.viscous[free] @ (dU * dU))
         return pi, P, H, flags
 
-    def _search(self, state_n, U, du, r, g, f_ext, free, pi, min_alpha, rel=None):
+    def _search(self, state_n, U, du, r, g, f_ext, free, pi, min_alpha, rel=None, start_U=None):
         """Backtracking (Armijo) on the frozen potential along du: (trial, alpha), or (None, 0) below min_alpha.
 
         With ``rel`` (the iterate's relative out-of-balance), the full step is
@@ -503,12 +541,12 @@ class StepSystem:
         if rel is not None:
             trial = U + du
             _, _, _, P = self.evaluate(state_n, trial)
-            if self.relative(np.where(free, f_ext - P, 0.0), P, f_ext, free) <= 0.5 * rel:
+            if self.relative(self.out_of_balance(f_ext, P, trial, start_U, free), P, f_ext, free) <= 0.5 * rel:
                 return trial, 1.0
         alpha = 1.0
         while alpha >= min_alpha:
             trial = U + alpha * du
-            pi_t = self._frozen(state_n, trial, g, f_ext, free)[0]
+            pi_t = self._frozen(state_n, trial, g, f_ext, free, start_U=start_U)[0]
             if pi_t <= pi - 1e-4 * alpha * slope + 1e-12 * abs(pi):
                 return trial, alpha
             alpha *= 0.5
@@ -534,7 +572,7 @@ class StepSystem:
             rel_of = []
             for V in (U, G):
                 _, _, _, P = self.evaluate(start.state, V)
-                rel_of.append(self.relative(np.where(free, f_ext - P, 0.0), P, f_ext, free))
+                rel_of.append(self.relative(self.out_of_balance(f_ext, P, V, start.U, free), P, f_ext, free))
             if rel_of[1] < rel_of[0]:
                 U = G
         solves = 0
@@ -543,7 +581,7 @@ class StepSystem:
         best, best_at = np.inf, 0
         while True:
             new, F, Kl, P = self.evaluate(start.state, U)
-            r = np.where(free, f_ext - P, 0.0)
+            r = self.out_of_balance(f_ext, P, U, start.U, free)
             rel = self.relative(r, P, f_ext, free)
             if not np.isfinite(rel):
                 raise StepFailed("the out-of-balance force is not finite")
@@ -558,7 +596,7 @@ class StepSystem:
             elif solves - best_at >= STALL_SOLVES:
                 self._stalled(r, rel)
             g = caps(self.active, new.forces[:, 0], ~new.open)
-            pi, Pt, H, flags = self._frozen(start.state, U, g, f_ext, free, reg)
+            pi, Pt, H, flags = self._frozen(start.state, U, g, f_ext, free, reg, start.U)
             krylov = self.solver.krylov
             if krylov and refresh:  # GMRES's preconditioner: the V-cycle of the frozen Hessian
                 self.solver.precondition(self._tangent(H), cm)
@@ -570,7 +608,7 @@ class StepSystem:
             du = self._limit(raw)
             capped = du is not raw
             solves += 1
-            trial, alpha = self._search(start.state, U, du, r, g, f_ext, free, pi, 1.0 / 16, rel)
+            trial, alpha = self._search(start.state, U, du, r, g, f_ext, free, pi, 1.0 / 16, rel, start.U)
             if trial is None:
                 if krylov:
                     if refresh:
@@ -583,7 +621,7 @@ class StepSystem:
                 du = self._limit(raw)
                 capped = capped or du is not raw
                 solves += 1
-                trial, alpha = self._search(start.state, U, du, r, g, f_ext, free, pi, 1e-8)
+                trial, alpha = self._search(start.state, U, du, r, g, f_ext, free, pi, 1e-8, start_U=start.U)
                 if trial is None:
                     trial = U + du * 1e-8
             # measured on lattice footings (benchmarks/stepping_iterations.py): x1000 up to 1e-2 beats x10 and x100

@@ -211,6 +211,7 @@ def solve_steps(
     progress=None,
     watched=None,
     geometry: str = "small",
+    stabilize: float = 0.0,
 ) -> SteppingResult:
     """Solve the static DEM with a nonlinear contact law along stages of load steps.
 
@@ -317,6 +318,10 @@ def solve_steps(
     if not rtol > 0:
         msg = f"rtol must be > 0, got {rtol}"
         raise ParameterError(msg)
+    if not (np.isfinite(stabilize) and stabilize >= 0):
+        raise ParameterError(f"stabilize must be a finite number >= 0, got {stabilize!r}")
+    if stabilize > 0 and iteration != "merit":
+        raise ParameterError(f"stabilize needs iteration='merit' (its viscous potential), got iteration={iteration!r}")
     stages = checked_stages(stages)
     if not isinstance(law, ContactLaw):
         msg = f"law: expected a grainpolar.laws.ContactLaw, got {type(law).__name__}"
@@ -332,7 +337,7 @@ def solve_steps(
                       watched=watched)
     sysm.geometry = geometry
     space = ParticleSpace(packing, contacts, drop, sysm, side_tolerance, max_detached)
-    res = run_stages(space, sysm, law, stages, mechanisms, keep_movements, progress)
+    res = run_stages(space, sysm, law, stages, mechanisms, keep_movements, progress, stabilize)
     res.removed = drop
     if watched is not None:
         res.extra.update(network=contacts, watched=watched)
@@ -341,7 +346,7 @@ def solve_steps(
 
 
 def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach", keep_movements: bool = False,
-               progress=None) -> SteppingResult:
+               progress=None, stabilize: float = 0.0) -> SteppingResult:
     """Run the stages on a space of unknowns and its step system (the DEM's or MFEM's).
 
     Parameters
@@ -374,7 +379,9 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
     history = []
     f_base = np.zeros(n)
     f_prev = np.zeros(n)
-    energy = {"work": 0.0, "friction": 0.0, "rolling": 0.0, "twisting": 0.0, "opening": 0.0}
+    energy = {"work": 0.0, "friction": 0.0, "rolling": 0.0, "twisting": 0.0, "opening": 0.0, "viscous": 0.0}
+    damping = sysm.elastic_diagonal() if stabilize > 0 else None
+    f_visc = np.zeros(n)  # the viscous force of the last converged step (free DOFs)
     footing_settlement = 0.0
     limit = None
     stopped = None
@@ -385,7 +392,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
 
     def ramp(s_idx, n_steps, max_cuts, f_at, uc_at, cm, stage, record):
         """Steps t = 1/n_steps .. 1 (halved on failure); False when the run stopped."""
-        nonlocal cur, f_prev, step_no, limit, stopped, unbalanced
+        nonlocal cur, f_prev, step_no, limit, stopped, unbalanced, f_visc
         last_increment = None  # within a stage's ramp only
         t, dt_nom = 0.0, 1.0 / n_steps
         dt = dt_nom
@@ -405,6 +412,8 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
             guess = None
             if extrapolate and last_increment is not None:  # the path goes on as it went: the last increment, scaled
                 guess = cur.U + last_increment[0] * (dt / last_increment[1])
+            # the damping of a stabilized step resists a rate (movement per nominal step): a cut step's is as strong
+            sysm.viscous = None if damping is None or sysm.active is sysm.linear_law else (stabilize * dt_nom / dt) * damping
             budget = sysm.max_iter
             if last_chance:
                 sysm.max_iter = LAST_CHANCE * budget
@@ -464,11 +473,15 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
             A_old = np.where(held, cur.P, f_prev)
             A_new = np.where(held, new.P, f_ext)
             energy["work"] += 0.5 * float((A_old + A_new) @ (new.U - cur.U))
+            # the viscous forces of a stabilized path, by the same trapezoidal rule (the last step's stays on its particles)
+            v_new = sysm.viscous_force(new.U, cur.U, ~held)
+            energy["viscous"] += 0.5 * float((f_visc + v_new) @ (new.U - cur.U))
             if unbalanced:
                 # the first step after a detachment starts out of balance by the forces of the cut contacts: the
                 # trapezoidal rule's share of that imbalance is what a dynamic DEM would lose as the fall's kinetic energy
-                energy["opening"] += 0.5 * float(np.where(held, 0.0, f_prev - cur.P) @ (new.U - cur.U))
+                energy["opening"] += 0.5 * float(np.where(held, 0.0, f_prev - f_visc - cur.P) @ (new.U - cur.U))
                 unbalanced = False
+            f_visc = v_new
             diss = dissipation(sysm.active, cur.state, new.state)
             for k in ("friction", "rolling", "twisting", "opening"):
                 energy[k] += float(diss[k].sum())
@@ -485,9 +498,12 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                 rolling=int(new.state.rolling.sum()), twisting=int(new.state.twisting.sum()), cuts=cuts,
                 new_contacts=closed_w,
                 detached=len(detached), work=energy["work"], stored_energy=stored,
-                dissipated_energy=energy["friction"] + energy["rolling"] + energy["twisting"] + energy["opening"],
+                dissipated_energy=(energy["friction"] + energy["rolling"] + energy["twisting"] + energy["opening"]
+                                   + energy["viscous"]),
                 friction_dissipation=energy["friction"], rolling_dissipation=energy["rolling"],
                 twisting_dissipation=energy["twisting"], opening_loss=energy["opening"],
+                viscous_dissipation=energy["viscous"],
+                viscous_force=float(np.linalg.norm(v_new)) / max(float(np.linalg.norm(f_ext)), float(np.linalg.norm(new.P)), 1e-300),
                 seconds=time.perf_counter() - t0,
             )
             table.append(**row)

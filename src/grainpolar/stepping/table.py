@@ -30,11 +30,13 @@ COLUMNS = (
     ("detached", "particles detached so far (no static equilibrium on their contacts), cumulative"),
     ("work", "work of the loads and prescribed movements, cumulative [force*length]"),
     ("stored_energy", "elastic energy in the contacts [force*length]"),
-    ("dissipated_energy", "friction + rolling + twisting + opening, cumulative [force*length]"),
+    ("dissipated_energy", "friction + rolling + twisting + opening + viscous, cumulative [force*length]"),
     ("friction_dissipation", "cumulative [force*length]"),
     ("rolling_dissipation", "cumulative [force*length]"),
     ("twisting_dissipation", "cumulative [force*length]"),
     ("opening_loss", "energy released by contacts that opened, and the trapezoidal rule's error where a step crossed u_n = 0, cumulative [force*length]"),
+    ("viscous_dissipation", "work of the viscous forces of a stabilized path (``stabilize``; 0 without), cumulative [force*length]"),
+    ("viscous_force", "viscous force left at the step's end / load scale: how far a stabilized step is from static equilibrium (0 without)"),
     ("seconds", "wall time of the step [s]"),
 )
 
