@@ -170,6 +170,12 @@ def test_loads_without_stages_make_one_stage_of_solve_steps(folder):
     ("[contact]\n[solve]\ngeometry = \"large\"\n", "solve.geometry: expected one of 'small' or 'updated'"),
     ("[contact]\n[solve]\ngeometry = \"updated\"\nmethods = [\"dem\", \"mfem\"]\n",
      "solve.geometry: 'updated' is for the DEM only (method 'dem'); methods also lists 'mfem'"),
+    ("[solve]\nstabilize = 1e-4\n", "solve.stabilize: only for a nonlinear case"),
+    ("[contact]\n[solve]\nstabilize = -1e-4\n", "solve.stabilize: expected a value >= 0.0, found the number -0.0001"),
+    ("[contact]\n[solve]\nstabilize = 1e-4\nmethods = [\"dem\", \"mfem\"]\n",
+     "solve.stabilize: the viscous stabilization is for the DEM only (method 'dem'); methods also lists 'mfem'"),
+    ("[contact]\n[solve]\nstabilize = 1e-4\niteration = \"newton\"\n",
+     "solve.stabilize: the viscous stabilization needs iteration = \"merit\", found 'newton'"),
     ("[solve]\nsteps = 4\n[[stage]]\n", "solve.steps: a case with [[stage]] tables takes the steps of each stage"),
 ])
 def test_error_messages_name_the_key(folder, extra, expected):
@@ -223,6 +229,19 @@ def test_solve_geometry_updated_reaches_the_dem(folder):
     a, b = small.steps.table["load"], updated.steps.table["load"]
     assert updated.steps.stopped is None and len(a) == len(b)
     assert not np.array_equal(a, b) and np.allclose(a, b, rtol=0.05)
+
+
+def test_solve_stabilize_reaches_the_dem(folder):
+    """``[solve] stabilize``: the steps carry a viscous force (their table says how much) and the loads move by it."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        static = run_case(load_case(write(folder, HEAD + WALLS + FOOTING, "static.toml"))).results["dem"]
+        text = HEAD + WALLS + FOOTING.replace("rtol = 1e-9\n", "rtol = 1e-9\nstabilize = 1e-3\n")
+        damped = run_case(load_case(write(folder, text, "stabilized.toml"))).results["dem"]
+    a, b = static.steps.table, damped.steps.table
+    assert damped.steps.stopped is None and len(a) == len(b)
+    assert not a["viscous_force"].any() and b["viscous_force"].max() > 0 and b["viscous_dissipation"][-1] > 0
+    assert not np.array_equal(a["load"], b["load"]) and np.allclose(a["load"], b["load"], rtol=0.05)
 
 
 def test_mfem_runs_a_nonlinear_case_on_the_dem_path(folder):

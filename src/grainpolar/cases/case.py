@@ -547,7 +547,7 @@ def _semantic_checks(path, spec: CaseSpec) -> None:
         raise CaseError(path, f"load: a case with [[stage]] tables takes its loads inside the stages ([[stage.load]]); "
                               f"found {len(spec.load)} top-level [[load]] table(s)")
     stepping_keys = [("solve", k) for k in ("steps", "max_iter", "iteration", "newton", "mechanisms", "max_detached",
-                                            "geometry") if k in spec.solve.model_fields_set]
+                                            "geometry", "stabilize") if k in spec.solve.model_fields_set]
     stepping_keys += [("output", k) for k in ("steps", "every") if k in spec.output.model_fields_set]
     if not spec.nonlinear and stepping_keys:
         table, key = stepping_keys[0]
@@ -557,6 +557,13 @@ def _semantic_checks(path, spec: CaseSpec) -> None:
         others = ", ".join(repr(m) for m in spec.solve.methods if m != "dem")
         raise CaseError(path, f"solve.geometry: 'updated' is for the DEM only (method 'dem'); methods also lists {others}, "
                               "whose nodal kinematics stay on the packing's geometry")
+    if spec.solve.stabilize > 0 and any(m != "dem" for m in spec.solve.methods):
+        others = ", ".join(repr(m) for m in spec.solve.methods if m != "dem")
+        raise CaseError(path, f"solve.stabilize: the viscous stabilization is for the DEM only (method 'dem'); methods "
+                              f"also lists {others}, whose steps are solved to static equilibrium")
+    if spec.solve.stabilize > 0 and spec.solve.iteration != "merit":
+        raise CaseError(path, f"solve.stabilize: the viscous stabilization needs iteration = \"merit\", found "
+                              f"{spec.solve.iteration!r}")
     if spec.stage and "steps" in spec.solve.model_fields_set:
         raise CaseError(path, "solve.steps: a case with [[stage]] tables takes the steps of each stage "
                               "([[stage]] steps); [solve] steps is for a case without stages")

@@ -165,6 +165,8 @@ class SolveSpec(_Model):
     max_detached: Annotated[float, Field(ge=0.0, le=1.0)] = 0.01
     # "updated": the DEM's contacts rebuilt at the moved packing after each step (large movements)
     geometry: Literal["small", "updated"] = "small"
+    # viscous stabilization of the DEM's steps (grainpolar.stepping.solve_steps(stabilize=...)); 0: static equilibrium
+    stabilize: Annotated[float, Field(allow_inf_nan=False, ge=0.0)] = 0.0
 
 
 class MfemSpec(_Model):

@@ -182,7 +182,7 @@ def solve_case_steps(case, packing: Packing, contacts: Contacts, progress=None, 
                           rtol=case.stepping_rtol, max_iter=spec_solve.max_iter, newton=spec_solve.newton,
                           iteration=spec_solve.iteration, mechanisms=spec_solve.mechanisms,
                           max_detached=spec_solve.max_detached, keep_movements=keep, progress=on_step,
-                          watched=watched, geometry=spec_solve.geometry)
+                          watched=watched, geometry=spec_solve.geometry, stabilize=spec_solve.stabilize)
     else:
         from ..mfem.stepping import solve_mfem_steps
 
