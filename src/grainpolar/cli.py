@@ -436,10 +436,19 @@ def cmd_info(args) -> int:
 def cmd_example(args) -> int:
     from .examples import case_text, example_module
 
-    if args.print_case:
-        print(case_text(args.name), end="")
-        return 0
     module = example_module(args.name)
+    if args.print_case:
+        # the options that change the case file (--quick, --geometry): printed as run would write it
+        options = {}
+        for key in ("quick", "geometry"):
+            value = getattr(args, key, None)
+            if value:
+                if key not in inspect.signature(module.case_text).parameters:
+                    msg = f"example {args.name!r} has no --{key} option"
+                    raise ParameterError(msg)
+                options[key] = value
+        print(case_text(args.name, **options), end="")
+        return 0
     out = args.out if args.out is not None else args.name
     bar = _progress(len(getattr(module, "STEPS", ())) or 6, args.quiet)
 

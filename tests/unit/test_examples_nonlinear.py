@@ -114,10 +114,19 @@ def test_bad_biaxial_folder_and_laws_are_clear_errors(tmp_path, capsys):
 
 
 def test_print_case_of_the_nonlinear_examples(capsys):
-    for name in ("biaxial", "strip-footing"):
+    """--print-case prints the case run would write, with --quick and --geometry (they were ignored)."""
+    for name, module in (("biaxial", biaxial), ("strip-footing", strip_footing)):
         assert main(["example", name, "--print-case"]) == 0
         text = capsys.readouterr().out
         assert "[contact]" in text and "[[stage]]" in text and 'law = "linear"' in text
+        assert f"reach = {granular.REACH!r}" in text and "geometry" not in text
+        assert f"steps = {module.FULL['steps']}" in text
+        assert main(["example", name, "--print-case", "--quick", "--geometry", "updated"]) == 0
+        text = capsys.readouterr().out
+        assert 'geometry = "updated"' in text and f"reach = {granular.REACH_UPDATED!r}" in text
+        assert f"steps = {module.QUICK['steps']}" in text and f"steps = {module.FULL['steps']}" not in text
+    assert main(["example", "chang-ma", "--print-case", "--quick"]) != 0
+    assert "example 'chang-ma' has no --quick option" in capsys.readouterr().err
 
 
 def test_examples_on_the_updated_geometry(biaxial_run, tmp_path, capsys):

@@ -32,6 +32,6 @@ def example_module(name: str):
     return importlib.import_module(f".{EXAMPLES[name]}", __name__)
 
 
-def case_text(name: str) -> str:
-    """The case file (TOML) an example runs."""
-    return example_module(name).case_text()
+def case_text(name: str, **options) -> str:
+    """The case file (TOML) an example runs, with the options of its ``run`` (``quick``, ``geometry``) it takes."""
+    return example_module(name).case_text(**options)

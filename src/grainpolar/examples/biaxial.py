@@ -122,14 +122,15 @@ rough = false
 """
 
 
-def case_text() -> str:
-    """The case file of the full version's first law (its packing is written by ``run``)."""
+def case_text(quick: bool = False, geometry: str = "small") -> str:
+    """The case file of the first law, full or ``quick`` version, on a ``geometry`` (its packing and box come from ``run``)."""
     from ..packing import Packing
 
-    n = FULL["n"]
-    W = gr.width_for(n, ASPECT)
+    one_of(geometry, "geometry", gr.GEOMETRIES)
+    cfg = QUICK if quick else FULL
+    W = gr.width_for(cfg["n"], ASPECT)
     box = Packing(np.array([[W / 2, W]]), np.array([0.5]), np.array([0.0, 0.0, W, ASPECT * W]))
-    return biaxial_case(box, gr.LAWS["rolling-0.1"], FULL["strain"], FULL["steps"])
+    return biaxial_case(box, gr.LAWS["rolling-0.1"], cfg["strain"], cfg["steps"], geometry=geometry)
 
 
 def stress_strain(res, packing) -> dict:

@@ -126,13 +126,15 @@ rough = true
 """
 
 
-def case_text() -> str:
-    """The case file of the full version's first law (its packing is written by ``run``)."""
+def case_text(quick: bool = False, geometry: str = "small") -> str:
+    """The case file of the first law, full or ``quick`` version, on a ``geometry`` (its packing and box come from ``run``)."""
     from ..packing import Packing
 
-    f = FULL
+    one_of(geometry, "geometry", gr.GEOMETRIES)
+    f = QUICK if quick else FULL
     box = Packing(np.array([[1.0, 1.0]]), np.array([0.5]), np.array([0.0, 0.0, f["width"], 50.0]))
-    return footing_case(box, gr.LAWS["rolling-0.1"], f["half_width"], f["settlement"] * 2 * f["half_width"], f["steps"])
+    return footing_case(box, gr.LAWS["rolling-0.1"], f["half_width"], f["settlement"] * 2 * f["half_width"], f["steps"],
+                        geometry=geometry)
 
 
 def bearing(res, half_width: float, gamma: float) -> dict:
