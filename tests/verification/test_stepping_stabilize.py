@@ -1,8 +1,8 @@
 """Viscous stabilization of the stepping DEM (``solve_steps(stabilize=...)``, docs/theory.md).
 
-A stabilized step is in equilibrium with a viscous force ``c (U - U_start)`` on its free DOFs,
-``c = stabilize x`` the springs' diagonal stiffness per DOF, scaled by the nominal step over the step's
-size.  Checked against what does not come from the code:
+A stabilized step is in equilibrium with dashpots beside the springs: a force ``c L (U - U_start)`` on
+each contact, ``c = stabilize x`` its springs' stiffness, scaled by the nominal step over the step's size.
+Checked against what does not come from the code:
 
 * a pair loaded along its normal in steps: the movements of the recursion
   ``(k_n + c) u_k = F_k + c u_{k-1}``, the viscous force left and its work, by hand;
@@ -36,7 +36,7 @@ def _pair():
 
 
 def test_a_stabilized_pair_follows_the_viscous_recursion():
-    """Disk 1 pushed onto disk 0 by F in 4 steps: (k_n + c) u_k = F_k + c u_{k-1}, c = s k_n."""
+    """Disk 1 pushed onto disk 0 by F in 4 steps: (k_n + c) u_k = F_k + c u_{k-1}, c = s k_n (the normal dashpot)."""
     s, P, n = 0.3, 10.0, 4
     p, c = _pair()
     sup = [Support({"ux": 0.0, "uy": 0.0, "rot": 0.0}, particles=np.array([0])),
@@ -46,7 +46,7 @@ def test_a_stabilized_pair_follows_the_viscous_recursion():
               Stage(3, supports=sup)]  # the load held: the viscous force relaxes
     res = solve_steps(p, c, law, stages, rtol=1e-13, min_contacts=1, stabilize=s, keep_movements=True)
     T = res.table
-    cvis = s * KN  # the diagonal of disk 1's ux: the contact's normal spring
+    cvis = s * KN  # the contact's normal dashpot
     u, expected, force, work = 0.0, [], [], 0.0
     f_last = 0.0
     for k in range(1, n + 4):
@@ -67,6 +67,23 @@ def test_a_stabilized_pair_follows_the_viscous_recursion():
     static = solve_steps(p, c, law, stages, rtol=1e-13, min_contacts=1, keep_movements=True)
     assert static.history[n - 1][1, 0] == pytest.approx(-P / KN, rel=1e-10)
     assert not static.table["viscous_force"].any() and not static.table["viscous_dissipation"].any()
+
+
+def test_a_rigid_movement_carries_no_viscous_force():
+    """Disk 0 moved by 0.03 in 3 steps drags disk 1 along rigidly: the dashpots see no relative movement.
+
+    (A damping of the particles' own movements would make disk 1 lag, by
+    ``k (u_1 - u_0) + c (u_1 - u_1') = 0`` each step.)
+    """
+    p, c = _pair()
+    sup = [Support({"uy": 0.0, "rot": 0.0}, particles=np.array([1]))]
+    law = ContactLaw(gp.Springs(KN, KS, GT), friction=0.5)  # pulled along by its spring: tension on
+    stages = [Stage(3, supports=sup, footing=RigidFooting(0.03, side="left", particles=np.array([0])))]
+    res = solve_steps(p, c, law, stages, rtol=1e-13, min_contacts=1, stabilize=0.3, keep_movements=True)
+    ux = np.array([h[:, 0] for h in res.history])
+    np.testing.assert_allclose(ux[:, 0], [0.01, 0.02, 0.03], rtol=1e-12)
+    np.testing.assert_allclose(ux[:, 1], ux[:, 0], rtol=1e-10)
+    assert np.abs(res.table["viscous_force"]).max() < 1e-10 and abs(res.table["viscous_dissipation"][-1]) < 1e-14
 
 
 def test_the_energy_balance_holds_with_the_viscous_work_over_stages():
@@ -118,7 +135,7 @@ def test_the_stabilized_path_tends_to_the_static_one_at_first_order():
             loads[s] = res.table["load"][res.table["stage"] == 1]
     d1 = np.abs(loads[1e-3] - loads[0.0]).max() / np.abs(loads[0.0]).max()
     d2 = np.abs(loads[5e-4] - loads[0.0]).max() / np.abs(loads[0.0]).max()
-    assert 0 < d1 < 0.05
+    assert 0 < d1 < 0.05, (d1, d2)
     assert 1.6 < d1 / d2 < 2.4, (d1, d2)
 
 

@@ -211,8 +211,9 @@ class StepSystem:
     U_ref = D_ref = None
     #: the CSR structure of ``L`` kept for the updated geometry's values (:class:`_OperatorPattern`)
     _pattern = None
-    #: viscous stabilization of the step being solved: damping ``c`` per kept DOF, shape (n,), so that the
-    #: out-of-balance force is ``f_ext - B^T F - c (U - U_start)`` (None: static equilibrium; ``stabilize``)
+    #: viscous stabilization of the step being solved: a dashpot ``c`` on each component of each contact, shape
+    #: (C, m) in the contact frame, so that the out-of-balance force is ``f_ext - L^T (F + c L (U - U_start))``
+    #: (None: static equilibrium; ``solve_steps(stabilize=...)``)
     viscous = None
 
     def __init__(self, packing: Packing, contacts: Contacts, law: ContactLaw, keep_rows, solver, rtol, max_iter,
@@ -320,35 +321,36 @@ class StepSystem:
         return new, F, Kl, P
 
     def out_of_balance(self, f_ext, P, U, start_U, free):
-        """Out-of-balance force at the free DOFs (zero at the others), less the viscous force of a stabilized step."""
+        """Out-of-balance force at the free DOFs (zero at the others), less the dashpots' of a stabilized step."""
         r = f_ext - P
         if self.viscous is not None:
-            r = r - self.viscous * (U - start_U)
+            r = r - self.viscous_force(U, start_U)
         return np.where(free, r, 0.0)
 
-    def elastic_diagonal(self) -> np.ndarray:
-        """Diagonal of the springs' stiffness matrix at every kept DOF, (n,) [force/length, moment/rad].
+    def dashpots(self, stabilize: float) -> np.ndarray:
+        """Dashpots ``stabilize x k`` on each component of each contact, (C, m) [force/length / step, moment/rad / step].
 
-        The scale of a stabilized step's damping: per DOF, so that it resists a particle's movement in
-        proportion to the springs that hold it (the watched pairs' none).
+        In proportion to the springs (the watched pairs' none, the detached contacts' none): a dashpot
+        resists the contact's relative movement, not the particles' own, so a rigid or uniform movement
+        (a sample compressed as a whole) carries no viscous force, as Rayleigh's stiffness-proportional damping.
         """
-        k = self.linear_law.stiffness
-        local = np.zeros(k.shape + (k.shape[1],))
-        idx = np.arange(k.shape[1])
-        local[:, idx, idx] = k
-        viscous, self.solver.viscous = self.solver.viscous, None
-        try:
-            K, _ = self.solver._assemble(self.linear_law.tangent_to_global(local), True,
-                                         np.zeros(self.packing.n * self.ndof, bool), np.zeros(self.packing.n * self.ndof), None)
-        finally:
-            self.solver.viscous = viscous
-        return K.diagonal()
+        return stabilize * self.linear_law.stiffness
 
-    def viscous_force(self, U, start_U, free):
-        """The viscous force ``c (U - U_start)`` at the free DOFs of a stabilized step (zeros without one), (n,)."""
+    def viscous_force(self, U, start_U):
+        """The dashpots' force ``L^T c L (U - U_start)`` at every DOF of a stabilized step (zeros without one), (n,)."""
         if self.viscous is None:
             return np.zeros(U.size)
-        return np.where(free, self.viscous * (U - start_U), 0.0)
+        dD = (self.L @ (U - start_U)).reshape(self.contacts.n, -1)
+        return self.LT @ (self.viscous * dD).ravel()
+
+    def _damped(self, K):
+        """Contact-frame tangents ``(C, m, m)`` with the dashpots of a stabilized step on their diagonal."""
+        if self.viscous is None:
+            return K
+        K = K.copy()
+        idx = np.arange(K.shape[1])
+        K[:, idx, idx] += self.viscous
+        return K
 
     @staticmethod
     def relative(r, P, f_ext, free):
@@ -509,7 +511,6 @@ class StepSystem:
         (e.g. the last step's increment extrapolated); the start is kept when
         its out-of-balance force is the smaller.
         """
-        self.solver.viscous = self.viscous
         try:
             if self.iteration == "merit":
                 return self._step_merit(start, f_ext, cm, uc, guess)
@@ -522,9 +523,9 @@ class StepSystem:
         E, Fl, H, flags = frozen_potential(self.active, state_n, self._local(U), g, floor)
         _, P = self.internal_forces(Fl)
         pi = float(E.sum()) - float(f_ext[free] @ U[free])
-        if self.viscous is not None:  # the viscous force's potential: convex, its gradient c (U - U_start)
-            dU = (U - start_U)[free]
-            pi += 0.5 * float(self.viscous[free] @ (dU * dU))
+        if self.viscous is not None:  # the dashpots' potential: convex, its gradient L^T c L (U - U_start)
+            dD = (self.L @ (U - start_U)).reshape(self.contacts.n, -1)
+            pi += 0.5 * float(np.einsum("ca,ca->", self.viscous, dD * dD))
         return pi, P, H, flags
 
     def _search(self, state_n, U, du, r, g, f_ext, free, pi, min_alpha, rel=None, start_U=None):
@@ -599,7 +600,7 @@ class StepSystem:
             pi, Pt, H, flags = self._frozen(start.state, U, g, f_ext, free, reg, start.U)
             krylov = self.solver.krylov
             if krylov and refresh:  # GMRES's preconditioner: the V-cycle of the frozen Hessian
-                self.solver.precondition(self._tangent(H), cm)
+                self.solver.precondition(self._tangent(self._damped(H)), cm)
                 refresh = False
             # (an elastic predictor for the first solve of a step was measured: 30-90 % more solves)
             rhs = self._factor(new, Kl, cm, r, floor=reg)
@@ -612,11 +613,11 @@ class StepSystem:
             if trial is None:
                 if krylov:
                     if refresh:
-                        self.solver.precondition(self._tangent(H), cm)
+                        self.solver.precondition(self._tangent(self._damped(H)), cm)
                         refresh = False
                     raw = self.solver.solve_preconditioner(self.solver.rhs(r))
                 else:
-                    rhs = self.solver.factor(self._tangent(H), True, cm, r)
+                    rhs = self.solver.factor(self._tangent(self._damped(H)), True, cm, r)
                     raw = self.solver.solve(rhs)
                 du = self._limit(raw)
                 capped = capped or du is not raw
@@ -633,7 +634,7 @@ class StepSystem:
     # --- schemes "newton" and "modified" -------------------------------------------------------------------------
     def _factor(self, new, Kl, cm, r, du_c=None, floor=None):
         symmetric = not (new.sliding.any() or new.rolling.any() or new.twisting.any())
-        Kg = self._tangent(_floor(self.active, new, Kl, self.floor if floor is None else floor))
+        Kg = self._tangent(self._damped(_floor(self.active, new, Kl, self.floor if floor is None else floor)))
         return self.solver.factor(Kg, symmetric, cm, r, du_c)
 
     def _step_newton(self, start, f_ext, cm, uc):

@@ -380,8 +380,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
     f_base = np.zeros(n)
     f_prev = np.zeros(n)
     energy = {"work": 0.0, "friction": 0.0, "rolling": 0.0, "twisting": 0.0, "opening": 0.0, "viscous": 0.0}
-    damping = sysm.elastic_diagonal() if stabilize > 0 else None
-    f_visc = np.zeros(n)  # the viscous force of the last converged step (free DOFs)
+    f_visc = np.zeros(n)  # the dashpots' force at the last converged step (every DOF; a stabilized path's)
     footing_settlement = 0.0
     limit = None
     stopped = None
@@ -413,7 +412,8 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
             if extrapolate and last_increment is not None:  # the path goes on as it went: the last increment, scaled
                 guess = cur.U + last_increment[0] * (dt / last_increment[1])
             # the damping of a stabilized step resists a rate (movement per nominal step): a cut step's is as strong
-            sysm.viscous = None if damping is None or sysm.active is sysm.linear_law else (stabilize * dt_nom / dt) * damping
+            sysm.viscous = (None if not stabilize > 0 or sysm.active is sysm.linear_law
+                            else sysm.dashpots(stabilize * dt_nom / dt))
             budget = sysm.max_iter
             if last_chance:
                 sysm.max_iter = LAST_CHANCE * budget
@@ -470,11 +470,12 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                 continue
             # energies: work of the loads on free DOFs and of the reactions on prescribed ones
             held = cm | fixed
-            A_old = np.where(held, cur.P, f_prev)
-            A_new = np.where(held, new.P, f_ext)
+            # a stabilized path's dashpots are part of the contacts: in the reactions, and their work by the same
+            # trapezoidal rule (the last step's force at the start: it stays until the particles come to rest)
+            v_new = sysm.viscous_force(new.U, cur.U)
+            A_old = np.where(held, cur.P + f_visc, f_prev)
+            A_new = np.where(held, new.P + v_new, f_ext)
             energy["work"] += 0.5 * float((A_old + A_new) @ (new.U - cur.U))
-            # the viscous forces of a stabilized path, by the same trapezoidal rule (the last step's stays on its particles)
-            v_new = sysm.viscous_force(new.U, cur.U, ~held)
             energy["viscous"] += 0.5 * float((f_visc + v_new) @ (new.U - cur.U))
             if unbalanced:
                 # the first step after a detachment starts out of balance by the forces of the cut contacts: the
@@ -486,7 +487,8 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
             for k in ("friction", "rolling", "twisting", "opening"):
                 energy[k] += float(diss[k].sum())
             stored = float(stored_energy(sysm.active, new.state).sum())
-            lf, load, settlement = record(t_new, new, f_ext)
+            lf, load, settlement = record(t_new, replace(new, P=new.P + v_new) if sysm.viscous is not None else new,
+                                          f_ext)
             step_no += 1
             is_open = new.state.open
             # watched pairs in contact by their gap, not the flag: a linear stage's springs close every contact
@@ -503,7 +505,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                 friction_dissipation=energy["friction"], rolling_dissipation=energy["rolling"],
                 twisting_dissipation=energy["twisting"], opening_loss=energy["opening"],
                 viscous_dissipation=energy["viscous"],
-                viscous_force=float(np.linalg.norm(v_new)) / max(float(np.linalg.norm(f_ext)), float(np.linalg.norm(new.P)), 1e-300),
+                viscous_force=sysm.relative(np.where(held, 0.0, v_new), new.P, f_ext, ~held),
                 seconds=time.perf_counter() - t0,
             )
             table.append(**row)
@@ -535,8 +537,9 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
 
         ``held``: the step's prescribed DOFs (groups left joined to none of them go too).
         """
-        nonlocal cur, unbalanced
+        nonlocal cur, unbalanced, f_visc
         unbalanced = True
+        f_visc = np.zeros(n)  # the dashpots' forces go with the cut contacts' into the first step's imbalance
         before = stored_energy(sysm.active, cur.state)
         was = sysm.detached.copy()
         was_cut = was[sysm.contacts.i] | was[sysm.contacts.j]

@@ -337,17 +337,12 @@ class TangentSolver:
         self.lu = None  # the LU of the tangents, its ordering kept (PardisoLU or OrderedLU)
         self.direct = direct_factor(method, n_dofs, self.dim)
         self.last_iterations = 0
-        self.viscous = None  # damping per DOF (n,) added to the diagonal: a stabilized step's (StepSystem.viscous)
 
     def _assemble(self, tangent, symmetric, constrained, r, du_c):
         K = assemble_tangent(self.pattern, self.contacts, tangent, symmetric)
+        # a prescribed DOF whose contacts carry nothing (open, sliding) still needs a pivot
         b = K.blocksize[0]
         dd = K.data[self.pattern.diagonal]
-        if self.viscous is not None:
-            k = np.arange(b)
-            dd[:, k, k] += self.viscous.reshape(-1, b)
-            K.data[self.pattern.diagonal] = dd
-        # a prescribed DOF whose contacts carry nothing (open, sliding) still needs a pivot
         diag = dd.diagonal(axis1=1, axis2=2)
         weak = constrained.reshape(-1, b) & ~(diag > 0)
         if weak.any():
