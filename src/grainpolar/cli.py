@@ -440,7 +440,7 @@ def cmd_example(args) -> int:
     if args.print_case:
         # the options that change the case file (--quick, --geometry): printed as run would write it
         options = {}
-        for key in ("quick", "geometry"):
+        for key in ("quick", "geometry", "stabilize"):
             value = getattr(args, key, None)
             if value:
                 if key not in inspect.signature(module.case_text).parameters:
@@ -455,7 +455,7 @@ def cmd_example(args) -> int:
     progress = _step_progress(bar)
 
     extra = {}
-    for key in ("quick", "biaxial", "geometry"):  # options of the nonlinear examples
+    for key in ("quick", "biaxial", "geometry", "stabilize"):  # options of the nonlinear examples
         value = getattr(args, key, None)
         if value:
             if key not in inspect.signature(module.run).parameters:
@@ -732,6 +732,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--geometry", choices=["small", "updated"],
                    help="biaxial, strip-footing: the DEM's contacts on the packing as given (small, the default) or "
                         "rebuilt at the moved packing after each step (updated: large displacements)")
+    e.add_argument("--stabilize", type=float, metavar="S",
+                   help="biaxial, strip-footing: a dashpot of S x its springs on each contact ([solve] stabilize), so "
+                        "that a particle that loses its equilibrium moves slowly instead of stopping the run "
+                        "(default 0: static steps)")
     e.set_defaults(func=cmd_example)
     return p
 

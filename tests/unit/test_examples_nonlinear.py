@@ -125,6 +125,10 @@ def test_print_case_of_the_nonlinear_examples(capsys):
         text = capsys.readouterr().out
         assert 'geometry = "updated"' in text and f"reach = {granular.REACH_UPDATED!r}" in text
         assert f"steps = {module.QUICK['steps']}" in text and f"steps = {module.FULL['steps']}" not in text
+        assert main(["example", name, "--print-case", "--stabilize", "1e-4"]) == 0
+        assert "stabilize = 0.0001" in capsys.readouterr().out
+        assert main(["example", name, "--print-case", "--stabilize", "-1"]) != 0
+        assert "stabilize: expected a finite number >= 0" in capsys.readouterr().err
     assert main(["example", "chang-ma", "--print-case", "--quick"]) != 0
     assert "example 'chang-ma' has no --quick option" in capsys.readouterr().err
 
@@ -147,5 +151,17 @@ def test_examples_on_the_updated_geometry(biaxial_run, tmp_path, capsys):
         res["laws"]["rolling-0.1"]["phi_deg"])
     with pytest.raises(ParameterError, match="geometry"):
         biaxial.run(tmp_path / "bad", geometry="large")
+    # --stabilize: the case files ask for the dashpots, the DEM's steps carry them, the summary and lines say so
+    out_s = tmp_path / "biaxial_stabilized"
+    res_s = biaxial.run(out_s, n=120, steps=2, strain=0.01, geometry="updated", stabilize=1e-4, **TINY)
+    assert "stabilize = 0.0001" in (out_s / "cases" / "rolling-0.1.toml").read_text()
+    assert json.loads((out_s / "summary.json").read_text())["stabilize"] == 1e-4
+    assert "stabilized by a dashpot of 0.0001 x its springs" in res_s["lines"][0]
+    import csv
+    with open(out_s / "rolling-0.1" / "dem_steps.csv") as fh:
+        assert max(float(r["viscous_force"]) for r in csv.DictReader(fh)) > 0
+    with pytest.raises(ParameterError, match="stabilize: expected a finite number >= 0"):
+        strip_footing.run(tmp_path / "bad_s", stabilize=float("nan"), **TINY)
+    assert not (tmp_path / "bad_s").exists()
     assert main(["example", "chang-ma", "--geometry", "updated", "--out", str(tmp_path / "cm"), "--quiet"]) != 0
     assert "example 'chang-ma' has no --geometry option" in capsys.readouterr().err

@@ -65,7 +65,7 @@ def make_packing(n: int, seed: int = SEED):
 
 
 def biaxial_case(packing, eta: float, strain: float, steps: int, packing_file: str = "packing.csv",
-                 out: str = "results", rtol: float = RTOL, geometry: str = "small") -> str:
+                 out: str = "results", rtol: float = RTOL, geometry: str = "small", stabilize: float = 0.0) -> str:
     """The case file (TOML) of the biaxial test of one law on ``packing``."""
     W, H = float(packing.box[2]), float(packing.box[3])
     return f"""# Biaxial compression of a deposited sample (grainpolar example biaxial): friction 0.5, rolling {eta!r}.
@@ -75,7 +75,7 @@ title = "Biaxial compression, friction 0.5, rolling {eta!r}"
 
 {gr.packing_table(packing, packing_file)}
 {gr.law_tables(eta, geometry)}
-{gr.solve_tables(rtol, out, geometry)}
+{gr.solve_tables(rtol, out, geometry, stabilize)}
 [[stage]]
 name = "confine"
 steps = 2
@@ -122,15 +122,16 @@ rough = false
 """
 
 
-def case_text(quick: bool = False, geometry: str = "small") -> str:
+def case_text(quick: bool = False, geometry: str = "small", stabilize: float = 0.0) -> str:
     """The case file of the first law, full or ``quick`` version, on a ``geometry`` (its packing and box come from ``run``)."""
     from ..packing import Packing
 
     one_of(geometry, "geometry", gr.GEOMETRIES)
+    stabilize = gr.checked_stabilize(stabilize)
     cfg = QUICK if quick else FULL
     W = gr.width_for(cfg["n"], ASPECT)
     box = Packing(np.array([[W / 2, W]]), np.array([0.5]), np.array([0.0, 0.0, W, ASPECT * W]))
-    return biaxial_case(box, gr.LAWS["rolling-0.1"], cfg["strain"], cfg["steps"], geometry=geometry)
+    return biaxial_case(box, gr.LAWS["rolling-0.1"], cfg["strain"], cfg["steps"], geometry=geometry, stabilize=stabilize)
 
 
 def stress_strain(res, packing) -> dict:
@@ -186,7 +187,7 @@ def _figure(fig_dir: Path, curves: dict) -> list:
 
 def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int | None = None,
         steps: int | None = None, strain: float | None = None, law_reports: bool = True, laws=None,
-        rtol: float | None = None, geometry: str = "small") -> dict:
+        rtol: float | None = None, geometry: str = "small", stabilize: float = 0.0) -> dict:
     """Run the biaxial test of both laws and write everything into ``out_dir`` (atomically).
 
     Parameters
@@ -210,6 +211,9 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int
     geometry : {"small", "updated"}
         The contacts on the packing as given (default), or rebuilt at the moved packing after
         each step with pairs within :data:`~grainpolar.examples.granular.REACH_UPDATED` watched.
+    stabilize : float
+        ``[solve] stabilize`` of the DEM runs: dashpots of ``stabilize`` x the springs on each contact, so that
+        a particle that loses its equilibrium moves slowly instead of stopping the run (default 0: static steps).
 
     Returns
     -------
@@ -230,6 +234,7 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int
     version = gr.version_of(QUICK if quick else FULL, n=n, steps=steps, strain=strain)
     chosen = gr.chosen_laws(laws)
     one_of(geometry, "geometry", gr.GEOMETRIES)
+    stabilize = gr.checked_stabilize(stabilize)
     report = progress or (lambda *a: None)
     total = len(STEPS)
     seconds = {}
@@ -248,7 +253,7 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int
             (tmp / "cases").mkdir(exist_ok=True)
             path = tmp / "cases" / f"{label}.toml"
             path.write_text(biaxial_case(packing, eta, version["strain"], version["steps"], "../packing.csv", label,
-                                         RTOL if rtol is None else rtol, geometry))
+                                         RTOL if rtol is None else rtol, geometry, stabilize))
             res = gr.run_law_case(path, tmp / label, report=law_reports)
             runs[label] = res
             curves[label] = stress_strain(res.results["dem"], packing)
@@ -279,13 +284,14 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int
                    ("sigma_1 = sigma_3 + reaction / W: the platen's reaction counts what it adds to the confining "
                    "pressure on its particles.")] + (["Stopped early: " + "; ".join(stops)] if stops else []),
             sections=[Section("Set-up", text="Left side ux = 0, bottom fixed (ux = uy = 0), rotations free; contacts found "
-                              f"at a gap tolerance of {gr.CONTACT_TOLERANCE}, {gr.geometry_text(geometry)}; "
+                              f"at a gap tolerance of {gr.CONTACT_TOLERANCE}, {gr.geometry_text(geometry, stabilize)}; "
                               "equilibrium of every step to a relative out-of-balance "
                               f"{RTOL if rtol is None else rtol:g}.")],
         )
         seconds["report"] = time.perf_counter() - t0
         seconds["total"] = time.perf_counter() - t_all
-        summary = {"example": "biaxial", "quick": bool(quick), "geometry": geometry, "version": version, "seed": SEED,
+        summary = {"example": "biaxial", "quick": bool(quick), "geometry": geometry, "stabilize": stabilize,
+                   "version": version, "seed": SEED,
                    "sigma3": SIGMA3,
                    "n": packing.n, "width": W, "height": H, "seconds": seconds,
                    "laws": {lb: {"rolling": chosen[lb], **{k: v for k, v in c.items() if k not in ("strain", "ratio")}}
@@ -297,8 +303,8 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int
              f"axial strain, phi {r['phi [deg]']:.1f} deg ({r['steps']} steps, {r['seconds']:.1f} s)" for r in table]
     lines += [f"stopped early: {s}" for s in stops]
     lines.append(f"{len(files)} files written to {out_dir} in {seconds['total']:.1f} s")
-    if geometry != "small":
-        lines.insert(0, f"geometry: {gr.geometry_text(geometry)}")
+    if geometry != "small" or stabilize > 0:
+        lines.insert(0, f"geometry: {gr.geometry_text(geometry, stabilize)}")
     return {"laws": summary["laws"], "table": table, "lines": lines, "files": files, "seconds": seconds}
 
 

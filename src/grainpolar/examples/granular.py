@@ -22,6 +22,8 @@ import math
 
 import numpy as np
 
+from ..errors import ParameterError
+
 __all__ = [
     "CONTACT_TOLERANCE",
     "DENSITY",
@@ -35,6 +37,7 @@ __all__ = [
     "G",
     "bulk_solid_fraction",
     "chosen_laws",
+    "checked_stabilize",
     "version_of",
     "deposited_sample",
     "json_ready",
@@ -156,11 +159,24 @@ def packing_table(packing, packing_file: str) -> str:
             f"side_tolerance = {SIDE_TOLERANCE!r}\nbox = [0.0, 0.0, {W!r}, {H!r}]\n")
 
 
-def solve_tables(rtol: float, out: str, geometry: str = "small") -> str:
+def solve_tables(rtol: float, out: str, geometry: str = "small", stabilize: float = 0.0) -> str:
     """The ``[solve]`` and ``[output]`` tables (every step's movements kept for the ParaView series)."""
     geo = f'geometry = "{geometry}"\n' if geometry != "small" else ""
+    geo += f"stabilize = {float(stabilize)!r}\n" if stabilize > 0 else ""
     return (f'[solve]\nmethods = ["dem"]\nrtol = {rtol!r}\nmax_iter = {MAX_ITER}\nmax_detached = {MAX_DETACHED!r}\n'
             f'{geo}\n[output]\ndir = "{out}"\nevery = 1\n')
+
+
+def checked_stabilize(stabilize) -> float:
+    """The examples' ``stabilize`` (``[solve] stabilize``): a finite number >= 0, else a ParameterError naming it."""
+    try:
+        value = float(stabilize)
+    except (TypeError, ValueError):
+        value = float("nan")
+    if not (math.isfinite(value) and value >= 0):
+        raise ParameterError(f"stabilize: expected a finite number >= 0 (the contacts' dashpots over their springs), "
+                             f"got {stabilize!r}")
+    return value
 
 
 def reach_for(geometry: str) -> float:
@@ -174,12 +190,17 @@ def law_tables(eta: float, geometry: str = "small") -> str:
             f"[contact]\nfriction = {FRICTION!r}\ntension = false\nrolling = {eta!r}\nreach = {reach_for(geometry)!r}\n")
 
 
-def geometry_text(geometry: str) -> str:
-    """How a report names the contact geometry of its runs."""
+def geometry_text(geometry: str, stabilize: float = 0.0) -> str:
+    """How a report names the contact geometry of its runs (and their stabilization, when they have one)."""
     if geometry == "updated":
-        return (f"contacts rebuilt at the moved packing after each step (large displacements), pairs within "
+        text = (f"contacts rebuilt at the moved packing after each step (large displacements), pairs within "
                 f"(1 + {REACH_UPDATED:g})(r_i + r_j) watched")
-    return f"contacts on the packing as given (small displacements), pairs within (1 + {REACH:g})(r_i + r_j) watched"
+    else:
+        text = f"contacts on the packing as given (small displacements), pairs within (1 + {REACH:g})(r_i + r_j) watched"
+    if stabilize > 0:
+        text += (f"; every step stabilized by a dashpot of {stabilize:g} x its springs on each contact (not static: "
+                 "each law's viscous_force column says by how much)")
+    return text
 
 
 def run_law_case(case_path, out_dir, progress=None, report: bool = True):

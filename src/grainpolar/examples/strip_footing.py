@@ -80,7 +80,7 @@ def n_gamma_classical(phi_deg: float) -> dict:
 
 def footing_case(packing, eta: float, half_width: float, settlement: float, steps: int,
                  packing_file: str = "packing.csv", out: str = "results", rtol: float = RTOL,
-                 geometry: str = "small") -> str:
+                 geometry: str = "small", stabilize: float = 0.0) -> str:
     """The case file (TOML) of the footing of one law; ``settlement`` is the total [length]."""
     return f"""# Rough rigid strip footing on a deposited packing (grainpolar example strip-footing), half model:
 # x = 0 is the symmetry plane.  Friction 0.5, no tension, rolling {eta!r}.
@@ -102,7 +102,7 @@ side = "bottom"
 ux = 0.0
 uy = 0.0
 
-{gr.solve_tables(rtol, out, geometry)}
+{gr.solve_tables(rtol, out, geometry, stabilize)}
 
 [[stage]]
 name = "gravity"
@@ -126,15 +126,16 @@ rough = true
 """
 
 
-def case_text(quick: bool = False, geometry: str = "small") -> str:
+def case_text(quick: bool = False, geometry: str = "small", stabilize: float = 0.0) -> str:
     """The case file of the first law, full or ``quick`` version, on a ``geometry`` (its packing and box come from ``run``)."""
     from ..packing import Packing
 
     one_of(geometry, "geometry", gr.GEOMETRIES)
+    stabilize = gr.checked_stabilize(stabilize)
     f = QUICK if quick else FULL
     box = Packing(np.array([[1.0, 1.0]]), np.array([0.5]), np.array([0.0, 0.0, f["width"], 50.0]))
     return footing_case(box, gr.LAWS["rolling-0.1"], f["half_width"], f["settlement"] * 2 * f["half_width"], f["steps"],
-                        geometry=geometry)
+                        geometry=geometry, stabilize=stabilize)
 
 
 def bearing(res, half_width: float, gamma: float) -> dict:
@@ -204,7 +205,7 @@ def _law_figures(tmp: Path, label: str) -> list:
 def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxial=None, n: int | None = None,
         width: float | None = None, half_width: float | None = None, steps: int | None = None,
         settlement: float | None = None, biaxial_options: dict | None = None, law_reports: bool = True, laws=None,
-        rtol: float | None = None, mfem=None, geometry: str = "small") -> dict:
+        rtol: float | None = None, mfem=None, geometry: str = "small", stabilize: float = 0.0) -> dict:
     """Run the footing of both laws (and the biaxial test for their friction angles) into ``out_dir``.
 
     Parameters
@@ -240,6 +241,10 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
         each step with pairs within :data:`~grainpolar.examples.granular.REACH_UPDATED` watched (the
         biaxial test too; a ``biaxial`` folder must be of the same geometry).  MFEM stays on the
         packing's geometry.
+    stabilize : float
+        ``[solve] stabilize`` of the DEM runs (the biaxial test's too): dashpots of ``stabilize`` x the springs
+        on each contact, so that a particle that loses its equilibrium moves slowly instead of stopping the
+        run (default 0: static steps).  MFEM's steps stay static.
 
     Returns
     -------
@@ -267,6 +272,7 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
     t_all = time.perf_counter()
     check_output_dir(out_dir, force)
     one_of(geometry, "geometry", gr.GEOMETRIES)
+    stabilize = gr.checked_stabilize(stabilize)
     phis = bx.read_result(biaxial, geometry) if biaxial is not None else None
     if phis is not None and not set(chosen) <= set(phis):
         from ..errors import InputFileError
@@ -285,7 +291,8 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
         report(STEPS[1], 1, total)
         t0 = time.perf_counter()
         if phis is None:
-            bres = bx.run(tmp / "biaxial", quick=quick, laws=list(chosen), geometry=geometry, **(biaxial_options or {}))
+            bres = bx.run(tmp / "biaxial", quick=quick, laws=list(chosen), geometry=geometry, stabilize=stabilize,
+                          **(biaxial_options or {}))
             phis = bres["laws"]
             source = "the biaxial test run here (`biaxial/`" + (", quick version)" if quick else ")")
         else:
@@ -303,7 +310,7 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
             t0 = time.perf_counter()
             path = tmp / "cases" / f"{label}.toml"
             path.write_text(footing_case(packing, eta, b, version["settlement"] * B, version["steps"],
-                                         "../packing.csv", label, RTOL if rtol is None else rtol, geometry))
+                                         "../packing.csv", label, RTOL if rtol is None else rtol, geometry, stabilize))
             runs[label] = gr.run_law_case(path, tmp / label, report=law_reports)
             curves[label] = bearing(runs[label].results["dem"], b, gamma)
             phi = float(phis[label]["phi_deg"])
@@ -362,7 +369,7 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
                                                                        if stops else []),
             sections=[Section("Set-up", text=(
                 "Symmetry plane x = 0: ux = 0 and rotation 0; right side ux = 0; bottom fixed.  Contacts found "
-                f"at a gap tolerance of {gr.CONTACT_TOLERANCE}, {gr.geometry_text(geometry)}; disks "
+                f"at a gap tolerance of {gr.CONTACT_TOLERANCE}, {gr.geometry_text(geometry, stabilize)}; disks "
                 "with fewer than 3 contacts off the supports are left out of the deposit (the top layer rests on "
                 f"two); every step in equilibrium to a relative out-of-balance {RTOL if rtol is None else rtol:g}."))],
         )
@@ -371,7 +378,8 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
         laws = {lb: {"rolling": chosen[lb], **classical[lb],
                      **{k: v for k, v in curves[lb].items() if k not in ("s_over_b", "q", "n_gamma")}}
                 for lb in chosen}
-        summary = {"example": "strip-footing", "quick": bool(quick), "geometry": geometry, "version": version, "seed": SEED,
+        summary = {"example": "strip-footing", "quick": bool(quick), "geometry": geometry, "stabilize": stabilize,
+                   "version": version, "seed": SEED,
                    "n": packing.n, "width": W, "height": H, "solid_fraction": fraction, "gamma": gamma,
                    "seconds": seconds, "laws": laws, "mfem": mfem_rows}
         (tmp / "summary.json").write_text(json.dumps(gr.json_ready(summary), indent=2) + "\n")
@@ -386,8 +394,8 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
                if r["seconds"] is not None else str(r["stopped"])) for r in mfem_rows]
     lines += [f"stopped early: {s}" for s in stops]
     lines.append(f"{len(files)} files written to {out_dir} in {seconds['total']:.1f} s")
-    if geometry != "small":
-        lines.insert(0, f"geometry: {gr.geometry_text(geometry)}")
+    if geometry != "small" or stabilize > 0:
+        lines.insert(0, f"geometry: {gr.geometry_text(geometry, stabilize)}")
     return {"laws": laws, "table": table, "lines": lines, "files": files, "seconds": seconds}
 
 
