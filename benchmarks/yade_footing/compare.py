@@ -1,6 +1,7 @@
 """Our side of the frictional footing comparison with YADE (issue 13, "External check"), and the comparison.
 
     python benchmarks/yade_footing/compare.py [--case mu0.5 roll0.1] [--steps N] [--max-iter K] [--geometry updated]
+        [--stabilize S]
 
 For each case it runs :func:`grainpolar.stepping.solve_steps` on the problem of
 ``problem.py`` (stage 1: ``Stage(law="linear")`` gravity, the law switched on
@@ -18,7 +19,10 @@ per-increment times, its gravity stage included).  It prints one JSON object and
 converge), the JSON says so with the solver's message and compares what was reached.
 With ``--geometry updated`` our side rebuilds the contacts at the moved packing after each step
 (``solve_steps(geometry="updated")``, large movements as YADE's), and the files are
-``ours_curve_CASE_updated.csv`` and ``compare_result_updated.json``.
+``ours_curve_CASE_updated.csv`` and ``compare_result_updated.json``.  With ``--stabilize S`` (> 0) our steps
+are stabilized by viscous forces (``solve_steps(stabilize=S)``, so that a local loss of equilibrium is crossed
+as a slow movement instead of stopping the run, as YADE's damped dynamics does) and ``_stabilized`` is added
+to those names.
 """
 
 from __future__ import annotations
@@ -74,7 +78,7 @@ def compare_curves(s_ours, f_ours, s_yade, f_yade) -> dict:
             "compared_points": int(sel.sum()), "compared_up_to": top}
 
 
-def run_ours(case: str, steps: int, max_iter: int, rtol: float, geometry: str = "small") -> dict:
+def run_ours(case: str, steps: int, max_iter: int, rtol: float, geometry: str = "small", stabilize: float = 0.0) -> dict:
     """solve_steps on the problem; returns the footing stage's curve, the time and how it ended."""
     from grainpolar.errors import GrainpolarError
     from grainpolar.stepping import solve_steps
@@ -89,7 +93,7 @@ def run_ours(case: str, steps: int, max_iter: int, rtol: float, geometry: str = 
         warnings.simplefilter("ignore")
         try:
             res = solve_steps(p, c, P.law(case), P.stages(steps), rtol=rtol, max_iter=max_iter, min_contacts=P.MIN_CONTACTS,
-                              progress=lambda r: rows.append(r), geometry=geometry)
+                              progress=lambda r: rows.append(r), geometry=geometry, stabilize=stabilize)
         except (GrainpolarError, ArithmeticError, RuntimeError) as exc:  # ours may fail today: report the message
             error = f"{type(exc).__name__}: {exc}"
     seconds = time.perf_counter() - t0
@@ -102,6 +106,9 @@ def run_ours(case: str, steps: int, max_iter: int, rtol: float, geometry: str = 
         "footing_steps_converged": len(foot),
         "stopped": res.stopped if res is not None else error,
         "iterations_per_footing_step": (float(np.mean([r["iterations"] for r in foot])) if foot else None),
+        "stabilize": stabilize,
+        "viscous_force_max": max((r["viscous_force"] for r in foot), default=0.0),
+        "viscous_dissipation_over_work": (foot[-1]["viscous_dissipation"] / foot[-1]["work"]) if foot and foot[-1]["work"] else 0.0,
         "removed_as_problem_py": (bool(np.array_equal(res.removed, P.removed(p, c))) if res is not None else None),
         "curve": (s, f),
         "rows": foot,
@@ -117,6 +124,8 @@ def main(argv=None) -> int:
     ap.add_argument("--rtol", type=float, default=1e-8)
     ap.add_argument("--geometry", choices=["small", "updated"], default="small",
                     help="our side's contact geometry (solve_steps(geometry=...)); 'updated' writes *_updated files")
+    ap.add_argument("--stabilize", type=float, default=0.0,
+                    help="our side's viscous stabilization (solve_steps(stabilize=...)); > 0 adds _stabilized to the files")
     ap.add_argument("--reuse", action="store_true",
                     help="compare the ours_curve_CASE.csv and the 'ours' entries of compare_result.json already here "
                          "instead of running solve_steps")
@@ -124,7 +133,7 @@ def main(argv=None) -> int:
                     help="suffixes of the YADE curves to compare with ('' : the base run; _stiff10: stiffness x 10, "
                          "settlement / 10, YADE's nearly small-displacement curve)")
     args = ap.parse_args(argv)
-    tag_ours = "" if args.geometry == "small" else "_updated"
+    tag_ours = ("" if args.geometry == "small" else "_updated") + ("_stabilized" if args.stabilize > 0 else "")
     p_csv, p_gen = P.packing(), P.generate()
     same = bool(p_csv.n == p_gen.n and np.array_equal(p_csv.centres, p_gen.centres) and np.array_equal(p_csv.radii, p_gen.radii))
     result = {"generator_gives_packing_csv": same, "problem": {"disks": P.N, "L": P.L, "settlement": P.SETTLEMENT, "kn": P.KN, "ks": P.KS, "gt": P.GT,
@@ -143,7 +152,7 @@ def main(argv=None) -> int:
             prev = read_curve(HERE / f"ours_curve_{case}{tag_ours}.csv")
             s, f = prev["settlement"], prev["load"]
         else:
-            ours = run_ours(case, steps, args.max_iter, args.rtol, args.geometry)
+            ours = run_ours(case, steps, args.max_iter, args.rtol, args.geometry, args.stabilize)
             s, f = ours.pop("curve")
             foot = ours.pop("rows")
         if not args.reuse:
@@ -177,6 +186,7 @@ def main(argv=None) -> int:
             entry["yade"] = f"no yade_curve_{case}*.csv: run footing_yade.py {case} first"
         result[case] = entry
     result["geometry"] = args.geometry
+    result["stabilize"] = args.stabilize
     text = json.dumps(result, indent=1)
     (HERE / f"compare_result{tag_ours}.json").write_text(text + "\n")
     print(text)
@@ -195,7 +205,13 @@ def plot_curves(case: str) -> Path | None:
     lines = [(f"yade_curve_{case}.csv", "YADE, x1 stiffness (its geometry moving)", "k", "-"),
              (f"yade_curve_{case}_stiff100.csv", "YADE, x100 stiffness (small movements; scaled back)", "0.5", "-"),
              (f"ours_curve_{case}.csv", "grainpolar, small geometry", "tab:blue", "--"),
-             (f"ours_curve_{case}_updated.csv", "grainpolar, updated geometry", "tab:red", "--")]
+             (f"ours_curve_{case}_updated.csv", "grainpolar, updated geometry", "tab:red", "--"),
+             (f"ours_curve_{case}_updated_stabilized.csv", "grainpolar, updated geometry, stabilized", "tab:green", "-.")]
+    stab = HERE / "compare_result_updated_stabilized.json"
+    if stab.exists():  # the dashpots' s of the stabilized run in its label
+        s_stab = json.loads(stab.read_text()).get("stabilize")
+        if s_stab:
+            lines[-1] = (lines[-1][0], f"{lines[-1][1]} (s = {s_stab:g})", *lines[-1][2:])
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     drawn = 0
     for name, label, colour, style in lines:
