@@ -433,35 +433,32 @@ def cmd_info(args) -> int:
     return 0
 
 
+def _example_options(args, function, keys) -> dict:
+    """The given options among ``keys`` for an example's ``function``; one it does not take is a ParameterError."""
+    options = {}
+    for key in keys:
+        value = getattr(args, key, None)
+        if value:
+            if key not in inspect.signature(function).parameters:
+                msg = f"example {args.name!r} has no --{key} option"
+                raise ParameterError(msg)
+            options[key] = value
+    return options
+
+
 def cmd_example(args) -> int:
     from .examples import case_text, example_module
 
     module = example_module(args.name)
-    if args.print_case:
-        # the options that change the case file (--quick, --geometry): printed as run would write it
-        options = {}
-        for key in ("quick", "geometry", "stabilize"):
-            value = getattr(args, key, None)
-            if value:
-                if key not in inspect.signature(module.case_text).parameters:
-                    msg = f"example {args.name!r} has no --{key} option"
-                    raise ParameterError(msg)
-                options[key] = value
-        print(case_text(args.name, **options), end="")
+    if args.print_case:  # the options that change the case file: printed as run would write it
+        print(case_text(args.name, **_example_options(args, module.case_text, ("quick", "geometry", "stabilize"))), end="")
         return 0
     out = args.out if args.out is not None else args.name
     bar = _progress(len(getattr(module, "STEPS", ())) or 6, args.quiet)
 
     progress = _step_progress(bar)
-
-    extra = {}
-    for key in ("quick", "biaxial", "geometry", "stabilize"):  # options of the nonlinear examples
-        value = getattr(args, key, None)
-        if value:
-            if key not in inspect.signature(module.run).parameters:
-                msg = f"example {args.name!r} has no --{key} option"
-                raise ParameterError(msg)
-            extra[key] = value
+    # options of the nonlinear examples
+    extra = _example_options(args, module.run, ("quick", "biaxial", "geometry", "stabilize"))
     try:
         summary = module.run(out, force=args.force, progress=progress, **extra)
     finally:

@@ -219,29 +219,20 @@ def test_linear_law_stepped_case_equals_the_linear_run(folder):
     assert last["load_factor"] == 1.0 and last["work"] == pytest.approx(a.energy, rel=1e-8)
 
 
-def test_solve_geometry_updated_reaches_the_dem(folder):
-    """``[solve] geometry = "updated"``: the footing's loads move by the geometry's change, a little, not at all on 'small'."""
+@pytest.mark.parametrize("key, viscous", [('geometry = "updated"', False), ("stabilize = 1e-3", True)])
+def test_solve_keys_reach_the_dem(folder, key, viscous):
+    """``[solve] geometry = "updated"`` and ``stabilize``: the footing's loads move by them, a little, and only
+    the stabilized steps carry a viscous force (their table says how much)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        small = run_case(load_case(write(folder, HEAD + WALLS + FOOTING, "small.toml"))).results["dem"]
-        text = HEAD + WALLS + FOOTING.replace("rtol = 1e-9\n", "rtol = 1e-9\ngeometry = \"updated\"\n")
-        updated = run_case(load_case(write(folder, text, "updated.toml"))).results["dem"]
-    a, b = small.steps.table["load"], updated.steps.table["load"]
-    assert updated.steps.stopped is None and len(a) == len(b)
-    assert not np.array_equal(a, b) and np.allclose(a, b, rtol=0.05)
-
-
-def test_solve_stabilize_reaches_the_dem(folder):
-    """``[solve] stabilize``: the steps carry a viscous force (their table says how much) and the loads move by it."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        static = run_case(load_case(write(folder, HEAD + WALLS + FOOTING, "static.toml"))).results["dem"]
-        text = HEAD + WALLS + FOOTING.replace("rtol = 1e-9\n", "rtol = 1e-9\nstabilize = 1e-3\n")
-        damped = run_case(load_case(write(folder, text, "stabilized.toml"))).results["dem"]
-    a, b = static.steps.table, damped.steps.table
-    assert damped.steps.stopped is None and len(a) == len(b)
-    assert not a["viscous_force"].any() and b["viscous_force"].max() > 0 and b["viscous_dissipation"][-1] > 0
+        plain = run_case(load_case(write(folder, HEAD + WALLS + FOOTING, "plain.toml"))).results["dem"]
+        text = HEAD + WALLS + FOOTING.replace("rtol = 1e-9\n", f"rtol = 1e-9\n{key}\n")
+        other = run_case(load_case(write(folder, text, "other.toml"))).results["dem"]
+    a, b = plain.steps.table, other.steps.table
+    assert other.steps.stopped is None and len(a) == len(b)
     assert not np.array_equal(a["load"], b["load"]) and np.allclose(a["load"], b["load"], rtol=0.05)
+    assert not a["viscous_force"].any()
+    assert (b["viscous_force"].max() > 0 and b["viscous_dissipation"][-1] > 0) == viscous
 
 
 def test_mfem_runs_a_nonlinear_case_on_the_dem_path(folder):
