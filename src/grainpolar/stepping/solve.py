@@ -300,6 +300,16 @@ def solve_steps(
         the step instead of to the equilibrium tolerance, since the frames turn between steps (a
         lattice footing pushed 0.3 in 15, 30, 60 steps: 9.7e-4, 5.0e-4, 2.5e-4 of the work).  A linear
         prestress stage is solved on the packing as given.
+    stabilize : float
+        0 (default): every step in static equilibrium.  ``s > 0``: each contact of a step of the contact law
+        gets a dashpot ``c = s k`` (its springs, per component; times the nominal step over a cut step's
+        size) on its relative movement in the step, so that a particle that loses its static equilibrium
+        moves a little each step instead of stopping the run (as in a damped dynamic DEM), while a rigid
+        movement carries no viscous force.  The dashpots are in the reactions; their work is the table's
+        ``viscous_dissipation`` (in ``dissipated_energy``) and their force left at the free DOFs, over the
+        load scale, its ``viscous_force``.  The path tends to the static one at first order in ``s``
+        (docs/theory.md); 1e-4 took a 289-disk footing through its peak to the collapse, 0.2 % off the static
+        curve before the peak (docs/verification.md).  Needs ``iteration="merit"``.
 
     Returns
     -------

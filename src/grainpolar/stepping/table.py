@@ -35,8 +35,8 @@ COLUMNS = (
     ("rolling_dissipation", "cumulative [force*length]"),
     ("twisting_dissipation", "cumulative [force*length]"),
     ("opening_loss", "energy released by contacts that opened, and the trapezoidal rule's error where a step crossed u_n = 0, cumulative [force*length]"),
-    ("viscous_dissipation", "work of the viscous forces of a stabilized path (``stabilize``; 0 without), cumulative [force*length]"),
-    ("viscous_force", "viscous force left at the step's end / load scale: how far a stabilized step is from static equilibrium (0 without)"),
+    ("viscous_dissipation", "work of the contacts' dashpots on a stabilized path (``stabilize``; 0 without), cumulative [force*length]"),
+    ("viscous_force", "the dashpots' force left at the free DOFs at the step's end / load scale: how far a stabilized step is from static equilibrium (0 without)"),
     ("seconds", "wall time of the step [s]"),
 )
 
