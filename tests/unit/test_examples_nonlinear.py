@@ -159,7 +159,14 @@ def test_examples_on_the_updated_geometry(biaxial_run, tmp_path, capsys):
     assert "stabilized by a dashpot of 0.0001 x its springs" in res_s["lines"][0]
     import csv
     with open(out_s / "rolling-0.1" / "dem_steps.csv") as fh:
-        assert max(float(r["viscous_force"]) for r in csv.DictReader(fh)) > 0
+        largest = max(float(r["viscous_force"]) for r in csv.DictReader(fh))
+    stepping = json.loads((out_s / "rolling-0.1" / "summary.json").read_text())["results"]["dem"]["stepping"]
+    assert largest > 0 and stepping["viscous"]["largest_force"] == pytest.approx(largest, rel=1e-6)
+    assert 0 < stepping["viscous"]["dissipated_over_work"] < 1
+    from grainpolar.report.steps import steps_section
+
+    assert "stabilized by dashpots on the contacts" in steps_section("dem", stepping).text
+    assert "viscous" not in json.loads((out / "rolling-0.1" / "summary.json").read_text())["results"]["dem"]["stepping"]
     with pytest.raises(ParameterError, match="stabilize: expected a finite number >= 0"):
         strip_footing.run(tmp_path / "bad_s", stabilize=float("nan"), **TINY)
     assert not (tmp_path / "bad_s").exists()

@@ -56,7 +56,9 @@ def stepping_summary(res) -> dict:
     (total), ``cuts``, ``sliding``/``open``/``rolling``/``twisting`` (final
     counts), ``work``, ``stored_energy``, ``dissipated_energy``, ``seconds`` and
     ``overlapping_pairs`` (``count``, ``largest_over_radius``: pairs outside the contact network
-    that the solution makes overlap, see :class:`~grainpolar.cases.steps.OverlapWarning`).
+    that the solution makes overlap, see :class:`~grainpolar.cases.steps.OverlapWarning`); on a
+    stabilized path (``[solve] stabilize``) ``viscous`` (``largest_force``: the largest ``viscous_force``
+    of a step, ``dissipated_over_work``: the dashpots' work over the loads').
     """
     sr = res.steps
     T = sr.table
@@ -76,6 +78,9 @@ def stepping_summary(res) -> dict:
                    sliding=int(last["sliding"]), open=int(last["open"]), rolling=int(last["rolling"]),
                    twisting=int(last["twisting"]), work=_num(last["work"]), stored_energy=_num(last["stored_energy"]),
                    dissipated_energy=_num(last["dissipated_energy"]))
+        if last["viscous_dissipation"] != 0 or T["viscous_force"].any():
+            out["viscous"] = {"largest_force": _num(T["viscous_force"].max()),
+                              "dissipated_over_work": _num(last["viscous_dissipation"] / last["work"]) if last["work"] else None}
     overlaps = (getattr(res, "extra", None) or {}).get("overlaps")
     if overlaps is not None:
         out["overlapping_pairs"] = {"count": int(overlaps["count"]), "largest_over_radius": _num(overlaps["largest"])}

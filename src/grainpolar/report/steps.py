@@ -170,6 +170,12 @@ def steps_section(name: str, info: dict) -> Section:
         text += f"The run stopped before the end of its last stage: {info['stopped']}."
     else:
         text += "Every stage ran to its end."
+    visc = info.get("viscous")
+    if visc is not None:  # a stabilized path: how far its steps are from static
+        share = visc.get("dissipated_over_work")
+        text += (f"  The steps were stabilized by dashpots on the contacts ([solve] stabilize): the largest viscous "
+                 f"force left at a step's end was {visc['largest_force']:.3g} of the load scale"
+                 + (f", and the dashpots did {share:.3g} of the work." if share is not None else "."))
     over = info.get("overlapping_pairs")
     if over is not None:  # particles passing through neighbours the contact network does not hold apart
         text += (f"  Pairs of particles outside the contact network that overlap at the end: {over['count']}"
