@@ -94,10 +94,7 @@ class Contacts:
         -------
         Contacts
         """
-        branch = centres[self.j] - centres[self.i]
-        dist = np.sqrt(np.einsum("ca,ca->c", branch, branch))
-        normal = branch / dist[:, None]
-        gap = dist - radii[self.i] - radii[self.j]
+        branch, dist, normal, gap = _branch_geometry(centres[self.j] - centres[self.i], radii[self.i], radii[self.j])
         if self.dim == 2:
             tangents = contact_frames(normal)
         else:  # Rodrigues' rotation about n0 x n: v -> v - ((n0 + n) . v) / (1 + n0 . n) (n0 + n) + 2 (n0 . v) n
@@ -112,9 +109,9 @@ class Contacts:
             s = tangents[:, 0] - np.einsum("ca,ca->c", tangents[:, 0], normal)[:, None] * normal  # round-off
             s /= np.linalg.norm(s, axis=1)[:, None]
             tangents = np.stack([s, np.cross(normal, s)], axis=1)
-        arm_i = (radii[self.i] + 0.5 * gap)[:, None] * normal
+        point, arm_i, arm_j = _contact_points(centres[self.i], radii[self.i], branch, normal, gap)
         return Contacts(i=self.i, j=self.j, branch=branch, distance=dist, normal=normal, tangents=tangents, gap=gap,
-                        point=centres[self.i] + arm_i, arm_i=arm_i, arm_j=arm_i - branch)
+                        point=point, arm_i=arm_i, arm_j=arm_j)
 
     def renumber(self, new_index: np.ndarray) -> "Contacts":
         """Contacts with particle rows mapped through ``new_index`` (old row -> new row)."""
@@ -167,8 +164,19 @@ def pair_geometry(packing: Packing, i: np.ndarray, j: np.ndarray):
     branch = x[j] - x[i]
     if packing.is_periodic:
         branch = packing.minimum_image(branch)
+    return _branch_geometry(branch, r[i], r[j])
+
+
+def _branch_geometry(branch, r_i, r_j):
+    """``branch`` (C, d), its length, its direction and the gap ``|l| - r_i - r_j`` of each pair."""
     dist = np.sqrt(np.einsum("ij,ij->i", branch, branch))
-    return branch, dist, branch / dist[:, None], dist - r[i] - r[j]
+    return branch, dist, branch / dist[:, None], dist - r_i - r_j
+
+
+def _contact_points(x_i, r_i, branch, normal, gap):
+    """Contact points in the middle of the gap and the arms from each centre to them, (C, d) each."""
+    arm_i = (r_i + 0.5 * gap)[:, None] * normal
+    return x_i + arm_i, arm_i, arm_i - branch
 
 
 def contacts_from_pairs(packing: Packing, i, j) -> Contacts:
@@ -218,8 +226,7 @@ def contacts_from_pairs(packing: Packing, i, j) -> Contacts:
         k = int(np.flatnonzero(dist == 0)[0])
         msg = f"particles {packing.ids[lo[k]]} and {packing.ids[hi[k]]} have coincident centres"
         raise ParameterError(msg)
-    arm_i = (packing.radii[lo] + 0.5 * gap)[:, None] * normal
-    point = packing.centres[lo] + arm_i
+    point, arm_i, arm_j = _contact_points(packing.centres[lo], packing.radii[lo], branch, normal, gap)
     return Contacts(
         i=lo,
         j=hi,
@@ -230,7 +237,7 @@ def contacts_from_pairs(packing: Packing, i, j) -> Contacts:
         gap=gap,
         point=point,
         arm_i=arm_i,
-        arm_j=arm_i - branch,
+        arm_j=arm_j,
     )
 
 

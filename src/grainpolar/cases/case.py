@@ -553,14 +553,12 @@ def _semantic_checks(path, spec: CaseSpec) -> None:
         table, key = stepping_keys[0]
         raise CaseError(path, f"{table}.{key}: only for a nonlinear case (one with [contact] or [[stage]] tables), "
                               "solved in steps; this case is linear")
-    if spec.solve.geometry == "updated" and any(m != "dem" for m in spec.solve.methods):
-        others = ", ".join(repr(m) for m in spec.solve.methods if m != "dem")
-        raise CaseError(path, f"solve.geometry: 'updated' is for the DEM only (method 'dem'); methods also lists {others}, "
-                              "whose nodal kinematics stay on the packing's geometry")
-    if spec.solve.stabilize > 0 and any(m != "dem" for m in spec.solve.methods):
-        others = ", ".join(repr(m) for m in spec.solve.methods if m != "dem")
-        raise CaseError(path, f"solve.stabilize: the viscous stabilization is for the DEM only (method 'dem'); methods "
-                              f"also lists {others}, whose steps are solved to static equilibrium")
+    others = ", ".join(repr(m) for m in spec.solve.methods if m != "dem")
+    for key, asked, what, why in (
+            ("geometry", spec.solve.geometry == "updated", "'updated'", "whose nodal kinematics stay on the packing's geometry"),
+            ("stabilize", spec.solve.stabilize > 0, "the viscous stabilization", "whose steps are solved to static equilibrium")):
+        if asked and others:  # the DEM's options alone
+            raise CaseError(path, f"solve.{key}: {what} is for the DEM only (method 'dem'); methods also lists {others}, {why}")
     if spec.solve.stabilize > 0 and spec.solve.iteration != "merit":
         raise CaseError(path, f"solve.stabilize: the viscous stabilization needs iteration = \"merit\", found "
                               f"{spec.solve.iteration!r}")

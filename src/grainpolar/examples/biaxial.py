@@ -31,7 +31,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .._validate import one_of
 from . import granular as gr
 
 __all__ = [
@@ -126,8 +125,7 @@ def case_text(quick: bool = False, geometry: str = "small", stabilize: float = 0
     """The case file of the first law, full or ``quick`` version, on a ``geometry`` (its packing and box come from ``run``)."""
     from ..packing import Packing
 
-    one_of(geometry, "geometry", gr.GEOMETRIES)
-    stabilize = gr.checked_stabilize(stabilize)
+    stabilize = gr.checked_solve_options(geometry, stabilize)
     cfg = QUICK if quick else FULL
     W = gr.width_for(cfg["n"], ASPECT)
     box = Packing(np.array([[W / 2, W]]), np.array([0.5]), np.array([0.0, 0.0, W, ASPECT * W]))
@@ -233,8 +231,7 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, n: int
 
     version = gr.version_of(QUICK if quick else FULL, n=n, steps=steps, strain=strain)
     chosen = gr.chosen_laws(laws)
-    one_of(geometry, "geometry", gr.GEOMETRIES)
-    stabilize = gr.checked_stabilize(stabilize)
+    stabilize = gr.checked_solve_options(geometry, stabilize)
     report = progress or (lambda *a: None)
     total = len(STEPS)
     seconds = {}

@@ -37,6 +37,7 @@ __all__ = [
     "G",
     "bulk_solid_fraction",
     "chosen_laws",
+    "checked_solve_options",
     "checked_stabilize",
     "version_of",
     "deposited_sample",
@@ -165,6 +166,14 @@ def solve_tables(rtol: float, out: str, geometry: str = "small", stabilize: floa
     geo += f"stabilize = {float(stabilize)!r}\n" if stabilize > 0 else ""
     return (f'[solve]\nmethods = ["dem"]\nrtol = {rtol!r}\nmax_iter = {MAX_ITER}\nmax_detached = {MAX_DETACHED!r}\n'
             f'{geo}\n[output]\ndir = "{out}"\nevery = 1\n')
+
+
+def checked_solve_options(geometry: str, stabilize) -> float:
+    """Check the examples' ``geometry`` (:data:`GEOMETRIES`) and ``stabilize``; returns ``stabilize`` as a float."""
+    from .._validate import one_of
+
+    one_of(geometry, "geometry", GEOMETRIES)
+    return checked_stabilize(stabilize)
 
 
 def checked_stabilize(stabilize) -> float:

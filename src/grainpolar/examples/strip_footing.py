@@ -38,7 +38,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .._validate import one_of
 from . import biaxial as bx
 from . import footing_mfem as fm
 from . import granular as gr
@@ -130,8 +129,7 @@ def case_text(quick: bool = False, geometry: str = "small", stabilize: float = 0
     """The case file of the first law, full or ``quick`` version, on a ``geometry`` (its packing and box come from ``run``)."""
     from ..packing import Packing
 
-    one_of(geometry, "geometry", gr.GEOMETRIES)
-    stabilize = gr.checked_stabilize(stabilize)
+    stabilize = gr.checked_solve_options(geometry, stabilize)
     f = QUICK if quick else FULL
     box = Packing(np.array([[1.0, 1.0]]), np.array([0.5]), np.array([0.0, 0.0, f["width"], 50.0]))
     return footing_case(box, gr.LAWS["rolling-0.1"], f["half_width"], f["settlement"] * 2 * f["half_width"], f["steps"],
@@ -271,8 +269,7 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
     seconds = {}
     t_all = time.perf_counter()
     check_output_dir(out_dir, force)
-    one_of(geometry, "geometry", gr.GEOMETRIES)
-    stabilize = gr.checked_stabilize(stabilize)
+    stabilize = gr.checked_solve_options(geometry, stabilize)
     phis = bx.read_result(biaxial, geometry) if biaxial is not None else None
     if phis is not None and not set(chosen) <= set(phis):
         from ..errors import InputFileError
