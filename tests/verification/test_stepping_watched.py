@@ -184,6 +184,28 @@ def test_rows_held_only_by_watched_pairs_settle_on_them_and_mfem_on_the_particle
     assert len(alone.table) == 0 and "singular" in alone.stopped  # the rows have nothing to rest on
 
 
+def test_overlaps_are_found_at_the_moved_packing_however_far_apart_the_pair_started():
+    """A disk that travels 2.5 radii into one it started 1.5 (r_i + r_j) from overlaps it by 0.5 radii.
+
+    The check used to look only at pairs within 1.3 (r_i + r_j) of each other in the packing as read, so on
+    the updated geometry (reach 0.5) it found none of the pairs that had passed through each other.
+    """
+    from grainpolar.laws.gaps import overlapping_pairs
+
+    p = Packing(np.array([[0.0, 0.0], [6.0, 0.0], [3.1, 5.0]]), np.ones(3))
+    network = gp.detect_contacts(p, 0.01)
+    assert network.n == 0
+    u = np.zeros((3, 3))
+    u[1, 0] = -4.5  # centres 1.5 apart: 2 - 1.5 = 0.5 of a radius deep
+    found = overlapping_pairs(p, network, u)
+    assert found["count"] == 1 and found["rows"] == [0, 1]
+    assert found["largest"] == pytest.approx(0.5, rel=1e-12)
+    assert overlapping_pairs(p, network, u, exclude=np.array([False, True, False]))["count"] == 0
+    u[2] = [-3.1, -4.0, 0.0]  # the third comes down on the first: 1.0 apart, and 1.5 - 1 = 0.5 from the second
+    found = overlapping_pairs(p, network, u)
+    assert found["count"] == 3 and found["largest"] == pytest.approx(1.0, rel=1e-12)
+
+
 @pytest.mark.parametrize("reach", [0.0, 0.2])
 def test_the_pairs_a_solution_makes_overlap_are_found_and_warned_about(reach):
     """Without a reach the pushed disk ends 0.15 into its neighbour (s - g = 0.25 - 0.1, radius 1): found and warned."""

@@ -193,7 +193,7 @@ def solve_case_steps(case, packing: Packing, contacts: Contacts, progress=None, 
                                keep_movements=keep, progress=on_step, watched=watched)
     removed = np.asarray(res.removed, dtype=bool)
     U, F = res.movements, res.forces
-    overlaps = _overlaps(packing, contacts, U, law, method)
+    overlaps = _overlaps(packing, contacts, U, law, method, removed)
     D = relative_movements(contacts, U)
     S = particle_stresses(packing, contacts, F)
     f_ext = _final_loads(packing, stages, res.table, removed)
@@ -234,18 +234,19 @@ class OverlapWarning(UserWarning):
     """Particles that are not in contact came to overlap: the contact network did not grow where they met."""
 
 
-def _overlaps(packing, contacts, U, law, method) -> dict:
+def _overlaps(packing, contacts, U, law, method, removed=None) -> dict:
     """Pairs the solution makes overlap outside the contact network (:func:`~grainpolar.laws.gaps.overlapping_pairs`).
 
     Warned about (:class:`OverlapWarning`): on the 1000-disk deposited footing the fixed network let the
     footing push disks through neighbours by up to 1.68 radii, and the load was 0.43 of the one with
-    contacts that form (``[contact] reach``).
+    contacts that form (``[contact] reach``).  The overlaps are those of the moved packing, among every pair
+    of solved particles (``removed`` left out).
     """
     import warnings
 
-    from ..laws.gaps import OVERLAP_SEARCH, overlapping_pairs
+    from ..laws.gaps import overlapping_pairs
 
-    found = overlapping_pairs(packing, contacts, U)
+    found = overlapping_pairs(packing, contacts, U, exclude=removed)
     if found["count"]:
         a, b = found["rows"]
         hint = ("give [contact] reach (e.g. 0.1: pairs within 1.1 (r_i + r_j) become contacts when their gap "
@@ -253,7 +254,7 @@ def _overlaps(packing, contacts, U, law, method) -> dict:
                 f"pairs beyond the reach {law.reach:g} are not watched: a larger reach watches them")
         msg = (f"{method}: {found['count']} pair(s) of particles that are not in contact overlap at the end, by up "
                f"to {found['largest']:.3g} of the smaller radius (particles {packing.ids[a]} and "
-               f"{packing.ids[b]}); {hint} (pairs within {1 + OVERLAP_SEARCH:g} (r_i + r_j) checked)")
+               f"{packing.ids[b]}); {hint} (every pair of the moved packing checked)")
         warnings.warn(msg, OverlapWarning, stacklevel=3)
     return found
 
