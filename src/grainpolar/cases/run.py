@@ -322,6 +322,8 @@ def _solve_methods(case, packing, contacts, methods, out, steps, report, progres
         res = METHODS[m](case, packing, contacts, **stages)
         out.seconds[m] = time.perf_counter() - t0
         out.results[m] = res
+        if getattr(res, "network", None) is not None:  # a grown network (the updated geometry, a DEM-only case)
+            out.contacts = res.network
         key = np.packbits(np.asarray(res.removed, dtype=bool)).tobytes()
         if first_pressure is not None and key not in loaded:
             loaded[key] = pressure_forces(packing, first_pressure, res.removed)

@@ -51,6 +51,10 @@ class SteppedResult(DemResult):
         Movements at the steps ``[output] steps`` / ``every`` ask for (the ``step`` column, from 1).
     watched : ndarray of bool, shape (C,), or None
         The case's contacts that are watched pairs (``[contact] reach``), None without a reach.
+    network : Contacts or None
+        The contacts the run ended with, when the updated geometry's network grew
+        (:mod:`grainpolar.stepping.network`): the case's and the pairs that came within reach, sorted by pair;
+        the per-contact arrays (``forces``, the flags, ``watched``) are over it.  None: the case's contacts.
     """
 
     steps: object = None
@@ -63,6 +67,7 @@ class SteppedResult(DemResult):
     footing_stages: list = field(default_factory=list)
     kept_steps: dict = field(default_factory=dict)
     watched: np.ndarray | None = None
+    network: Contacts | None = None
 
     @property
     def state_codes(self) -> np.ndarray:
@@ -191,6 +196,10 @@ def solve_case_steps(case, packing: Packing, contacts: Contacts, progress=None, 
                                kinematics=spec.kinematics if spec else "affine", rotation=method == "mfem",
                                rtol=case.stepping_rtol, max_iter=spec_solve.max_iter, iteration=spec_solve.iteration,
                                keep_movements=keep, progress=on_step, watched=watched)
+    network = None
+    if "grown" in res.extra:  # the updated geometry's network grew (stepping.network): the results are on it
+        network = contacts = res.extra["network"]
+        watched = res.extra["watched"]
     removed = np.asarray(res.removed, dtype=bool)
     U, F = res.movements, res.forces
     overlaps = _overlaps(packing, contacts, U, law, method, removed)
@@ -226,7 +235,7 @@ def solve_case_steps(case, packing: Packing, contacts: Contacts, progress=None, 
         | {"overlaps": overlaps},
         steps=res, local_forces=local, stage_names=names,
         footing_stages=[k for k, st in enumerate(stages) if st.footing is not None], kept_steps=kept_steps,
-        watched=watched, **flags,
+        watched=watched, network=network, **flags,
     )
 
 

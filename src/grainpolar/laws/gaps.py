@@ -9,8 +9,9 @@ watches every pair whose centres are within ``(1 + reach)(r_i + r_j)``: it
 carries nothing while its gap ``g`` is open and acts by the contact law once
 its normal movement reaches ``-g`` (:attr:`grainpolar.laws.BoundLaw.gap`),
 so the contact network grows where particles come together, within the
-reach, as in a dynamic DEM.  Small movements still: the pairs and their
-frames are those of the packing as read.
+reach, as in a dynamic DEM.  On the small geometry the pairs and their
+frames are those of the packing as read; on the updated one the network
+grows as the packing moves (:mod:`grainpolar.stepping.network`).
 """
 
 from __future__ import annotations

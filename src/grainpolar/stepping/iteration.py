@@ -226,6 +226,7 @@ class StepSystem:
         self.packing = packing.subset(keep_rows) if keep_rows.size < packing.n else packing
         self.contacts = self.contacts_full.renumber(self.new_index) if keep_rows.size < packing.n else contacts
         self.watched = None if watched is None else np.asarray(watched, bool)[~drop_c]
+        self.contact_law = law  # unbound: the pairs a grown network adds are bound by it (stepping.network)
         self.law = law.bind(self.packing, self.contacts, watched=self.watched)
         differs = self.law.isotropic_cones() if iteration == "merit" else None
         if differs:

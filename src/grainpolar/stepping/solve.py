@@ -50,6 +50,7 @@ from ..laws import (
 )
 from ..packing import Packing
 from .iteration import Converged, Runaway, StepFailed, StepSystem
+from .network import grow, merged_network
 from .space import ParticleSpace
 from .stages import checked_stages
 from .table import StepTable
@@ -295,8 +296,10 @@ def solve_steps(
         movements).  ``updated``: after each converged step the contacts' normals, tangents, points and
         arms are rebuilt at the moved particles, their forces kept in their turned frames (a
         co-rotational update), so that large movements and rotations of groups (a packing sheared
-        far, the column under a footing pushed aside) are followed; the network stays the same
-        (pairs within ``law.reach`` can still close).  The energy balance then holds to first order in
+        far, the column under a footing pushed aside) are followed.  With ``law.reach > 0`` the network
+        grows with them: the pairs within the reach at the moved packing join it as watched pairs
+        (:mod:`grainpolar.stepping.network`; ``extra["grown"]`` lists them, ``extra["network"]`` is the
+        network the results are on), so a particle that travels meets the ones in its way.  The energy balance then holds to first order in
         the step instead of to the equilibrium tolerance, since the frames turn between steps (a
         lattice footing pushed 0.3 in 15, 30, 60 steps: 9.7e-4, 5.0e-4, 2.5e-4 of the work).  A linear
         prestress stage is solved on the packing as given.
@@ -349,6 +352,8 @@ def solve_steps(
     space = ParticleSpace(packing, contacts, drop, sysm, side_tolerance, max_detached)
     res = run_stages(space, sysm, law, stages, mechanisms, keep_movements, progress, stabilize)
     res.removed = drop
+    if "grown" in res.extra:  # the network the run ended with: every contact of res.forces
+        contacts, watched = merged_network(packing, contacts, watched, *res.extra["grown"])
     if watched is not None:
         res.extra.update(network=contacts, watched=watched)
     res.seconds = time.perf_counter() - t_start
@@ -381,7 +386,6 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
     n = space.n
     C = sysm.contacts.n
     state = initial_state(C, packing.dim)
-    watched = sysm.watched
     if sysm.law.gap is not None:  # a watched pair is open until its gap closes (the rule of reference_state)
         state.open[:] = sysm.law.gap > 0.0
     cur = Converged(np.zeros(n), state, np.zeros((C, ndof)), np.zeros(n), 0, 0.0)
@@ -395,6 +399,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
     limit = None
     stopped = None
     detached = []
+    grown = []  # the pairs each step of an updated geometry added to the network, solved rows (2, K)
     unbalanced = False
     extrapolate = sysm.iteration == "merit"
     step_no = 0
@@ -502,6 +507,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
             step_no += 1
             is_open = new.state.open
             # watched pairs in contact by their gap, not the flag: a linear stage's springs close every contact
+            watched = sysm.watched  # a grown network's (stepping.network)
             closed_w = 0 if watched is None else int((watched & (sysm.law.normal_opening(new.state.total) <= 0)).sum())
             row = dict(
                 step=step_no, stage=s_idx, load_factor=lf, settlement=settlement, load=load,
@@ -532,6 +538,9 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                 sysm.update_geometry(cur.U, cur.state.total)
                 F, P = sysm.internal_forces(cur.state.forces)
                 cur = Converged(cur.U, cur.state, F, P, cur.iterations, cur.residual)
+                if law.reach > 0:  # the pairs that came within reach join the network, as a collider's
+                    cur, pairs = grow(sysm, cur)
+                    grown.append(pairs)
             tried = tried[:0]
             last_chance = False
             if keep_movements:
@@ -636,6 +645,12 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
             if not _release(s_idx, stage, f_base, cm, uc_at(1.0), record):
                 break
 
+    extra_grown = {}
+    if grown:
+        rows = sysm.keep_rows[np.concatenate(grown, axis=1)]  # the pairs added, the packing's rows (2, K)
+        if rows.size:
+            space.contacts = merged_network(packing, space.contacts, None, rows[0], rows[1])[0]
+            extra_grown = {"grown": rows}
     return SteppingResult(
         table=table, movements=space.movements(cur.U), forces=space.contact_forces(cur.F), state=cur.state,
         law=sysm.law, contacts=sysm.contacts_full, removed=np.zeros(packing.n, dtype=bool),
@@ -643,5 +658,5 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
         seconds=time.perf_counter() - t_start,
         extra={"unknowns": cur.U, "factorizations": sysm.solver.factorizations,
                "lu": getattr(sysm.solver, "direct", "superlu"),  # MFEM's nodal systems: SuperLU
-               "superlu_fallbacks": getattr(sysm.solver.lu, "fallbacks", 0)},
+               "superlu_fallbacks": getattr(sysm.solver, "fallbacks", 0)} | extra_grown,
     )

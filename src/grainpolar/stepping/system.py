@@ -337,6 +337,19 @@ class TangentSolver:
         self.lu = None  # the LU of the tangents, its ordering kept (PardisoLU or OrderedLU)
         self.direct = direct_factor(method, n_dofs, self.dim)
         self.last_iterations = 0
+        self.fallbacks_before = 0  # of the LUs of the networks before a new_graph
+
+    def new_graph(self, contacts: Contacts) -> None:
+        """Solve on other pairs from now on (a grown network): the pattern, the LU's ordering and the V-cycle go."""
+        self.fallbacks_before += getattr(self.lu, "fallbacks", 0)
+        self.contacts = contacts
+        self.pattern = block_pattern(contacts.i, contacts.j, self.pattern.n)
+        self.prepared = self.cycle = self.cycle_K = self.K = self.lu = None
+
+    @property
+    def fallbacks(self) -> int:
+        """SuperLU fallbacks of the LUs of this run (PARDISO's factorizations redone by SuperLU)."""
+        return self.fallbacks_before + getattr(self.lu, "fallbacks", 0)
 
     def _assemble(self, tangent, symmetric, constrained, r, du_c):
         K = assemble_tangent(self.pattern, self.contacts, tangent, symmetric)
