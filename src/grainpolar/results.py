@@ -109,6 +109,9 @@ def summary(case_result) -> dict:
     cr = case_result
     p, c, case = cr.packing, cr.contacts, cr.case
     watched = case.watched(p)
+    for res in cr.results.values():  # a grown network (the updated geometry): its watched pairs
+        if getattr(res, "network", None) is not None:
+            watched = res.watched
     n_watched = 0 if watched is None else int(watched.sum())
     s = case.spec.springs
     springs = {k: getattr(s, k) for k in ("kn", "ks", "gt", "kt", "gn", "gs") if getattr(s, k) is not None}

@@ -306,9 +306,12 @@ def test_cli_writes_the_final_contacts_with_their_states(footing_run):
     with open(footing_run / "dem_contacts.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert list(rows[0]) == ["id_i", "id_j", "fx", "fy", "m", "fn", "fs", "open", "sliding", "rolling", "twisting",
-                             "watched", "state"]
+                             "watched", "state", "state_at_peak"]
     assert {r["watched"] for r in rows} == {"0"}  # no [contact] reach: every row is a contact of the packing
     steps = list(csv.DictReader(open(footing_run / "dem_steps.csv")))
+    foot = [r for r in steps if r["stage"] == "1"]
+    at_peak = max(foot, key=lambda r: float(r["load"]))  # the table counts the sliding contacts of every step
+    assert sum(r["state_at_peak"] == "slip" for r in rows) == int(at_peak["sliding"])
     assert sum(r["state"] == "slip" for r in rows) == int(steps[-1]["sliding"]) > 0
     assert {r["state"] for r in rows} <= {"stick", "slip", "open", "rolling"}
     for r in rows:  # Coulomb: |f_s| <= mu max(-f_n, 0), on the cone when sliding

@@ -9,6 +9,8 @@ packing (:mod:`grainpolar.stepping.network`).
 
 from __future__ import annotations
 
+import csv
+import json
 import warnings
 
 import numpy as np
@@ -141,6 +143,7 @@ def test_a_case_on_the_updated_geometry_writes_the_grown_network(tmp_path):
     from grainpolar.case import load_case, run_case
     from grainpolar.cases.outputs import write_stepped_results
     from grainpolar.generate import deposited_disks
+    from grainpolar.report.steps import fig_contact_states
 
     write_packing(tmp_path / "deposit.csv", deposited_disks(120, 10.0, seed=3))
     (tmp_path / "case.toml").write_text(CASE)
@@ -156,5 +159,20 @@ def test_a_case_on_the_updated_geometry_writes_the_grown_network(tmp_path):
     assert grown.shape[1] > 0 and dem.network.n == case_contacts.n + grown.shape[1]
     assert dem.forces.shape[0] == dem.open.size == dem.watched.size == dem.network.n
     assert dem.extra["overlaps"]["count"] == 0
-    rows = (tmp_path / "out" / "dem_contacts.csv").read_text().splitlines()
-    assert len(rows) == 1 + dem.network.n
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["n_contacts"] == case_contacts.n - int(out.case.watched(out.packing).sum())  # the packing's
+    assert summary["n_watched"] == int(dem.watched.sum())
+    with open(tmp_path / "out" / "dem_contacts.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == dem.network.n
+    # the states at the curve's peak: the table's count of sliding contacts at that step, and the pairs the
+    # network found after it apart
+    T = dem.steps.table
+    on = T["stage"] == 1
+    k = int(np.argmax(T["load"][on]))
+    peak_step = int(T["step"][on][k])
+    assert dem.peak_step == peak_step < int(T["step"][-1])  # the load falls after its peak here
+    assert sum(r["state_at_peak"] == "slip" for r in rows) == int(T["sliding"][on][k])
+    assert sum(r["state_at_peak"] == "slip" for r in rows) != sum(r["state"] == "slip" for r in rows)
+    figures = {f.name for f in fig_contact_states(out.contacts, {"dem": dem}, out.packing)}
+    assert figures == {"contact_states_dem", "contact_states_peak_dem"}

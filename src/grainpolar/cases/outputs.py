@@ -95,11 +95,14 @@ def contact_columns(dim: int) -> list[str]:
     force, tension positive), ``fs`` (size of the tangential force), the
     flags ``open sliding rolling twisting`` (0/1), ``watched`` (1: a pair
     that was not a contact of the packing, watched with ``[contact] reach``)
-    and ``state`` (stick, slip, open or rolling; apart: a watched pair whose
-    gap has not closed).
+    ``state`` (stick, slip, open or rolling; apart: a watched pair whose
+    gap has not closed) and ``state_at_peak`` (the same at the step of the
+    load-settlement curve's peak; apart for a pair the network did not hold
+    yet).
     """
     comps = ["fx", "fy", "m"] if dim == 2 else ["fx", "fy", "fz", "mx", "my", "mz"]
-    return ["id_i", "id_j"] + comps + ["fn", "fs", "open", "sliding", "rolling", "twisting", "watched", "state"]
+    return ["id_i", "id_j"] + comps + ["fn", "fs", "open", "sliding", "rolling", "twisting", "watched", "state",
+                                       "state_at_peak"]
 
 
 def contact_table(packing, contacts, res) -> dict:
@@ -115,6 +118,8 @@ def contact_table(packing, contacts, res) -> dict:
     watched = np.zeros(contacts.n, bool) if getattr(res, "watched", None) is None else res.watched
     arrays += [np.asarray(f).astype(np.int64) for f in (res.open, res.sliding, res.rolling, res.twisting, watched)]
     arrays.append(np.asarray(contact_state_names(res.state_codes)).astype(str))
+    at_peak = getattr(res, "peak_codes", None)
+    arrays.append(np.asarray(contact_state_names(res.state_codes if at_peak is None else at_peak)).astype(str))
     return dict(zip(contact_columns(d), arrays, strict=True))
 
 

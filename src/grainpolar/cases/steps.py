@@ -55,6 +55,10 @@ class SteppedResult(DemResult):
         The contacts the run ended with, when the updated geometry's network grew
         (:mod:`grainpolar.stepping.network`): the case's and the pairs that came within reach, sorted by pair;
         the per-contact arrays (``forces``, the flags, ``watched``) are over it.  None: the case's contacts.
+    peak_step : int or None
+        The step (``step`` column) at the peak of the load-settlement curve.
+    peak_codes : ndarray of int8, shape (C,), or None
+        The contacts' states at that step, codes of :data:`CONTACT_STATES` (as :attr:`state_codes`).
     """
 
     steps: object = None
@@ -68,17 +72,13 @@ class SteppedResult(DemResult):
     kept_steps: dict = field(default_factory=dict)
     watched: np.ndarray | None = None
     network: Contacts | None = None
+    peak_step: int | None = None
+    peak_codes: np.ndarray | None = None
 
     @property
     def state_codes(self) -> np.ndarray:
         """Per contact, shape (C,): 0 stick, 1 slip, 2 open, 3 rolling (open wins, then slip, then rolling), 4 apart."""
-        code = np.zeros(self.open.size, dtype=np.int8)
-        code[self.rolling | self.twisting] = 3
-        code[self.sliding] = 1
-        code[self.open] = 2
-        if self.watched is not None:
-            code[self.watched & self.open] = 4
-        return code
+        return state_codes(self.open, self.sliding, self.rolling | self.twisting, self.watched)
 
     def peak_increment(self):
         """``(step, dU)``: the movement increment ``(N, ndof)`` of the step at the peak of the load-settlement
@@ -101,6 +101,48 @@ class SteppedResult(DemResult):
         if not self.footing_stages:
             return np.ones(stage.size, dtype=bool)
         return np.isin(stage, self.footing_stages)
+
+
+def state_codes(open_, sliding, rolling, watched=None) -> np.ndarray:
+    """Codes of :data:`CONTACT_STATES` from the flags, shape (C,) int8: open wins, then slip, then rolling (or
+    twisting); a watched pair that is open is apart."""
+    code = np.zeros(open_.size, dtype=np.int8)
+    code[rolling] = 3
+    code[sliding] = 1
+    code[open_] = 2
+    if watched is not None:
+        code[watched & open_] = 4
+    return code
+
+
+def _flags(contacts: Contacts, kept_c: np.ndarray, state) -> dict:
+    """The flags of a stepped state over ``contacts`` (False for the contacts not solved, ``~kept_c``).
+
+    MFEM's affine kinematics has two incidences a contact: it slides (opens, ...) where a half does.
+    """
+    halves = np.asarray(state.open).size == 2 * int(kept_c.sum())
+    out = {}
+    for name in ("open", "sliding", "rolling", "twisting"):
+        a = np.zeros(contacts.n, dtype=bool)
+        flag = np.asarray(getattr(state, name), dtype=bool)
+        a[kept_c] = flag[: kept_c.sum()] | flag[kept_c.sum():] if halves else flag
+        out[name] = a
+    return out
+
+
+def _peak_codes(packing: Packing, contacts: Contacts, watched, peak) -> np.ndarray:
+    """Codes of :func:`state_codes` at the curve's peak (``extra["peak"]``) over the final ``contacts``.
+
+    A pair the network did not hold yet at the peak (a grown one) is apart.
+    """
+    n = packing.n
+    at = np.searchsorted(contacts.i * n + contacts.j, np.asarray(peak["i"]) * n + np.asarray(peak["j"]))
+    held = np.zeros(contacts.n, dtype=bool)
+    held[at] = True
+    flags = _flags(contacts, held, peak["state"])
+    w = np.zeros(contacts.n, dtype=bool) if watched is None else np.asarray(watched, dtype=bool)
+    flags["open"] |= ~held  # not in the network at the peak: apart
+    return state_codes(flags["open"], flags["sliding"], flags["rolling"] | flags["twisting"], w | ~held)
 
 
 def contact_state_names(codes: np.ndarray) -> np.ndarray:
@@ -207,14 +249,10 @@ def solve_case_steps(case, packing: Packing, contacts: Contacts, progress=None, 
     S = particle_stresses(packing, contacts, F)
     f_ext = _final_loads(packing, stages, res.table, removed)
     net = out_of_balance(packing, contacts, F, f_ext)
-    flags = {}
     kept_c = ~(removed[contacts.i] | removed[contacts.j])
+    flags = _flags(contacts, kept_c, res.state)
     halves = np.asarray(res.state.open).size == 2 * int(kept_c.sum())  # MFEM's affine kinematics: two incidences
-    for name in ("open", "sliding", "rolling", "twisting"):
-        a = np.zeros(contacts.n, dtype=bool)
-        flag = np.asarray(getattr(res.state, name), dtype=bool)
-        a[kept_c] = flag[: contacts.n] | flag[contacts.n:] if halves else flag  # a contact slides where a half does
-        flags[name] = a
+    peak = res.extra.get("peak")
     local = np.zeros((contacts.n, np.asarray(res.state.forces).shape[1]))
     # the two halves' sum in the contact's own frame (the first C incidences are the contacts from i)
     local[kept_c] = np.einsum("cab,cb->ca", res.law.frame[: contacts.n], F[kept_c]) if halves else res.state.forces
@@ -235,7 +273,8 @@ def solve_case_steps(case, packing: Packing, contacts: Contacts, progress=None, 
         | {"overlaps": overlaps},
         steps=res, local_forces=local, stage_names=names,
         footing_stages=[k for k, st in enumerate(stages) if st.footing is not None], kept_steps=kept_steps,
-        watched=watched, network=network, **flags,
+        watched=watched, network=network, peak_step=None if peak is None else int(peak["step"]),
+        peak_codes=None if peak is None else _peak_codes(packing, contacts, watched, peak), **flags,
     )
 
 

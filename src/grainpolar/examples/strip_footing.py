@@ -191,7 +191,8 @@ def _law_figures(tmp: Path, label: str) -> list:
     """The mechanism, rotation field and contact states of a law's folder, for the example's page."""
     captions = {"mechanism_dem": "failure mechanism (movement increment of the peak step)",
                 "field_rot": "rotation field at the end (shear bands)",
-                "contact_states_dem": "contact states at the end (stick, slip, open, rolling)"}
+                "contact_states_peak_dem": "contact states at the peak (stick, slip, open, rolling)",
+                "contact_states_dem": "contact states at the end"}
     out = []
     for name, what in captions.items():
         png = tmp / label / "figures" / f"{name}.png"
@@ -359,8 +360,8 @@ def run(out_dir, force: bool = False, progress=None, quick: bool = False, biaxia
             notes=[f"Friction angles from {source}.",
                    ("N_q = exp(pi tan phi) tan^2(45 deg + phi/2); Vesic (1973): N_gamma = 2 (N_q + 1) tan phi; "
                    "Meyerhof (1963): N_gamma = (N_q - 1) tan(1.4 phi)."),
-                   ("The contact-state map and rotation field are those of the last converged step; they are the "
-                   "peak's where the peak is the last step (final / peak load = 1)."),
+                   ("The contact states are drawn at the peak and at the last converged step (one map where the "
+                   "peak is the last step, final / peak load = 1); the rotation field is the last step's."),
                    "Each law's folder (" + ", ".join(f"`{lb}/`" for lb in chosen) + ") is the output of "
                    "`grainpolar run` on its case file (`cases/`)."] + (["Stopped early: " + "; ".join(stops)]
                                                                        if stops else []),

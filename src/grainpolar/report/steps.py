@@ -69,48 +69,61 @@ def fig_load_settlement(stepped: dict, force: str = "force", length: str = "leng
 
 
 def fig_contact_states(contacts, stepped: dict, packing) -> list[Figure]:
-    """Contacts as centre-to-centre lines coloured by their final state (stick, slip, open, rolling).
+    """Contacts as centre-to-centre lines coloured by their state (stick, slip, open, rolling): at the last step,
+    and at the peak of the load-settlement curve where that is another step.
 
     3D: the contacts whose midpoint lies within one mean diameter of the
     middle ``z`` plane, projected on ``x``-``y``.
     """
+    out = []
+    for name, res in stepped.items():
+        last = int(res.steps.table["step"][-1]) if len(res.steps.table) else None
+        out.append(_state_map(contacts, res, packing, res.state_codes, f"contact_states_{name}",
+                              f"Contact states at the last step, {method_label(name)}",
+                              "Contact states at the last converged step"))
+        peak = getattr(res, "peak_step", None)
+        if peak is not None and peak != last and res.peak_codes is not None:
+            out.append(_state_map(contacts, res, packing, res.peak_codes, f"contact_states_peak_{name}",
+                                  f"Contact states at the peak (step {peak}), {method_label(name)}",
+                                  f"Contact states at the peak of the load-settlement curve (step {peak})"))
+    return out
+
+
+def _state_map(contacts, res, packing, code, fig_name: str, title: str, what: str) -> Figure:
+    """One map of contact states ``code`` (C,) of a stepped result."""
     from matplotlib.collections import LineCollection
 
     from ..cases.steps import CONTACT_STATES
 
-    out = []
     x = np.asarray(packing.centres, dtype=float)
     i, j = np.asarray(contacts.i), np.asarray(contacts.j)
-    for name, res in stepped.items():
-        code = res.state_codes
-        keep = ~(res.removed[i] | res.removed[j])
-        where = ""
-        if packing.dim == 3:
-            mid = 0.5 * (x[i, 2] + x[j, 2])
-            zc = 0.5 * (packing.extent[2] + packing.extent[5])
-            keep &= np.abs(mid - zc) <= 2.0 * float(np.mean(packing.radii))
-            where = f" Contacts within one mean diameter of z = {zc:.3g}, projected on x-y."
-        plt = _plt()
-        fig, ax = plt.subplots(figsize=(6.4, 5.0), layout="constrained")
-        counts = {}
-        # zip stops at the drawn states: "apart" (a watched pair not in contact, CONTACT_STATES[4]) has no colour
-        for k, (state, colour) in enumerate(zip(CONTACT_STATES, STATE_COLOURS)):
-            sel = keep & (code == k)
-            counts[state] = int((code[~(res.removed[i] | res.removed[j])] == k).sum())
-            if sel.any():
-                seg = np.stack([x[i[sel], :2], x[j[sel], :2]], axis=1)
-                ax.add_collection(LineCollection(seg, colors=colour, linewidths=0.6 if state == "stick" else 1.4,
-                                                 label=f"{state} ({counts[state]})"))
-        ax.set_xlim(packing.extent[0], packing.extent[packing.dim])
-        ax.set_ylim(packing.extent[1], packing.extent[packing.dim + 1])
-        ax.set_aspect("equal")
-        ax.legend(fontsize="small", loc="upper right")
-        ax.set_title(f"Contact states at the last step, {method_label(name)}", fontsize="medium")
-        out.append(Figure(f"contact_states_{name}", fig,
-                          "Contact states at the last converged step: stick (grey), sliding on the Coulomb cone "
-                          "(red), open (blue), rolling or twisting on its limit (green); a contact both sliding and "
-                          f"rolling is drawn as sliding.{where}", counts))
-    return out
+    solved = ~(res.removed[i] | res.removed[j])
+    keep = solved.copy()
+    where = ""
+    if packing.dim == 3:
+        mid = 0.5 * (x[i, 2] + x[j, 2])
+        zc = 0.5 * (packing.extent[2] + packing.extent[5])
+        keep &= np.abs(mid - zc) <= 2.0 * float(np.mean(packing.radii))
+        where = f" Contacts within one mean diameter of z = {zc:.3g}, projected on x-y."
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 5.0), layout="constrained")
+    counts = {}
+    # zip stops at the drawn states: "apart" (a watched pair not in contact, CONTACT_STATES[4]) has no colour
+    for k, (state, colour) in enumerate(zip(CONTACT_STATES, STATE_COLOURS)):
+        sel = keep & (code == k)
+        counts[state] = int((code[solved] == k).sum())
+        if sel.any():
+            seg = np.stack([x[i[sel], :2], x[j[sel], :2]], axis=1)
+            ax.add_collection(LineCollection(seg, colors=colour, linewidths=0.6 if state == "stick" else 1.4,
+                                             label=f"{state} ({counts[state]})"))
+    ax.set_xlim(packing.extent[0], packing.extent[packing.dim])
+    ax.set_ylim(packing.extent[1], packing.extent[packing.dim + 1])
+    ax.set_aspect("equal")
+    ax.legend(fontsize="small", loc="upper right")
+    ax.set_title(title, fontsize="medium")
+    return Figure(fig_name, fig, f"{what}: stick (grey), sliding on the Coulomb cone (red), open (blue), rolling or "
+                  f"twisting on its limit (green); a contact both sliding and rolling is drawn as sliding.{where}",
+                  counts)
 
 
 def fig_mechanism(data, stepped: dict) -> list[Figure]:
@@ -204,6 +217,8 @@ class StepRecord:
     removed: np.ndarray
     stage_names: list
     footing_stages: list
+    peak_step: int | None = None
+    peak_codes: np.ndarray | None = None
 
     def curve_rows(self) -> np.ndarray:
         stage = self.steps.table["stage"]
@@ -246,10 +261,13 @@ def folder_step_report(out_dir, data) -> tuple[list, list]:
         if info is None or not steps_csv.is_file() or not contacts_csv.is_file():
             continue
         with open(contacts_csv, newline="") as fh:
-            states = [row["state"] for row in csv.DictReader(fh)]
-        codes = np.array([CONTACT_STATES.index(st) for st in states], dtype=np.int8)
+            rows = list(csv.DictReader(fh))
+        codes = np.array([CONTACT_STATES.index(r["state"]) for r in rows], dtype=np.int8)
+        # folders written before the column: no map at the peak
+        at_peak = (np.array([CONTACT_STATES.index(r["state_at_peak"]) for r in rows], dtype=np.int8)
+                   if rows and "state_at_peak" in rows[0] else None)
         stepped[name] = StepRecord(_Steps(_read_table(steps_csv), info.get("stopped")), codes,
                                    np.asarray(m.removed, dtype=bool), list(info.get("stages", [])),
-                                   list(info.get("footing_stages", [])))
+                                   list(info.get("footing_stages", [])), info.get("peak_step"), at_peak)
         sections.append(steps_section(name, info))
     return step_figure_builders(data.contacts, stepped), sections

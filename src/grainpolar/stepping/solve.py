@@ -288,7 +288,8 @@ def solve_steps(
         carry nothing until their gap closes); the others decide which particles are rattlers.
         Default, with ``law.reach > 0``: the pairs within the reach are joined to ``contacts`` here,
         and ``extra["network"]`` (the contacts ``forces`` refers to) and ``extra["watched"]`` say which.
-        ``extra`` also holds ``factorizations`` (of tangents), ``lu`` (``"pardiso"`` or ``"superlu"``,
+        ``extra`` also holds ``peak`` (the step at the peak of the load-settlement curve: ``step``, ``load``,
+        the contacts' ``state`` and their pairs ``i``, ``j``, packing rows), ``factorizations`` (of tangents), ``lu`` (``"pardiso"`` or ``"superlu"``,
         :func:`grainpolar.stepping.system.direct_factor`) and ``superlu_fallbacks`` (tangents PARDISO
         handed to SuperLU).
     geometry : {"small", "updated"}
@@ -400,13 +401,16 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
     stopped = None
     detached = []
     grown = []  # the pairs each step of an updated geometry added to the network, solved rows (2, K)
+    # the load-settlement curve's stages (the footing's, else all) and the state at its peak so far
+    curve_stages = {k for k, st in enumerate(stages) if st.footing is not None} or set(range(len(stages)))
+    peak = None
     unbalanced = False
     extrapolate = sysm.iteration == "merit"
     step_no = 0
 
     def ramp(s_idx, n_steps, max_cuts, f_at, uc_at, cm, stage, record):
         """Steps t = 1/n_steps .. 1 (halved on failure); False when the run stopped."""
-        nonlocal cur, f_prev, step_no, limit, stopped, unbalanced, f_visc
+        nonlocal cur, f_prev, step_no, limit, stopped, unbalanced, f_visc, peak
         last_increment = None  # within a stage's ramp only
         t, dt_nom = 0.0, 1.0 / n_steps
         dt = dt_nom
@@ -525,6 +529,9 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                 seconds=time.perf_counter() - t0,
             )
             table.append(**row)
+            if s_idx in curve_stages and (peak is None or load > peak["load"]):  # the first of equal loads, as argmax
+                peak = {"step": step_no, "load": load, "state": new.state, "i": sysm.contacts_full.i,
+                        "j": sysm.contacts_full.j}
             space.after_step(step_no, s_idx, lf, new.state)
             if progress is not None:
                 progress(row)
@@ -658,5 +665,6 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
         seconds=time.perf_counter() - t_start,
         extra={"unknowns": cur.U, "factorizations": sysm.solver.factorizations,
                "lu": getattr(sysm.solver, "direct", "superlu"),  # MFEM's nodal systems: SuperLU
-               "superlu_fallbacks": getattr(sysm.solver, "fallbacks", 0)} | extra_grown,
+               "superlu_fallbacks": getattr(sysm.solver, "fallbacks", 0)} | extra_grown
+        | ({} if peak is None else {"peak": peak}),
     )
