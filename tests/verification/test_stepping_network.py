@@ -70,6 +70,16 @@ def test_a_pair_that_comes_within_reach_closes_at_its_gap(dim):
     np.testing.assert_allclose(T["work"], T["stored_energy"] + T["dissipated_energy"], rtol=1e-9, atol=1e-9)
 
 
+def test_a_step_that_closes_a_pair_from_beyond_the_reach_is_cut():
+    """In 2 steps of 0.65 B meets A within the second, from 2.35 apart (beyond 1.1 (r_A + r_B) = 2.2): the step is
+    cut, its first half brings the pair within reach, and the load at the end is k_n (1.3 - 1) again."""
+    res = _push_far(2, "updated", steps=2)
+    T = res.table
+    assert res.stopped is None and T["cuts"].sum() >= 1 and len(T) > 2
+    assert T["load"][-1] == pytest.approx(KN * (1.3 - GAP), rel=1e-9)
+    assert res.extra["grown"].tolist() == [[1], [2]]
+
+
 def test_on_the_small_geometry_the_network_does_not_grow():
     """The packing as read keeps its pairs: B passes through A (what the check of overlaps then reports)."""
     from grainpolar.laws.gaps import overlapping_pairs

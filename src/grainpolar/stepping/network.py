@@ -24,7 +24,7 @@ from ..laws.gaps import _not_among, moved_pairs
 from ..laws.state import ContactState
 from ..packing import Packing
 
-__all__ = ["grow", "merged_network"]
+__all__ = ["grow", "merged_network", "missed_pairs"]
 
 
 def _joined(old, new, order):
@@ -104,6 +104,17 @@ def grow(sysm, cur):
     state = _joined(cur.state, _new_state(K, m), order)
     F = np.concatenate([cur.F, np.zeros((K, cur.F.shape[1]))])[order]
     return Converged(cur.U, state, F, cur.P, cur.iterations, cur.residual), np.stack([extra.i, extra.j])
+
+
+def missed_pairs(sysm, U: np.ndarray) -> int:
+    """How many pairs outside the network the movements ``U`` (the solved DOFs) make touch or overlap.
+
+    A step whose particles travel farther than the reach closes pairs the network did not hold: the stepping
+    cuts it (its smaller steps find them within reach first).
+    """
+    n = sysm.packing.n
+    i, j, _ = moved_pairs(sysm.packing, U.reshape(n, sysm.ndof), 1.0, exclude=sysm.detached)
+    return int(_not_among(sysm.contacts, i, j, n).sum())
 
 
 def merged_network(packing: Packing, contacts: Contacts, watched, rows_i, rows_j):

@@ -50,7 +50,7 @@ from ..laws import (
 )
 from ..packing import Packing
 from .iteration import Converged, Runaway, StepFailed, StepSystem
-from .network import grow, merged_network
+from .network import grow, merged_network, missed_pairs
 from .space import ParticleSpace
 from .stages import checked_stages
 from .table import StepTable
@@ -406,6 +406,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
     peak = None
     unbalanced = False
     extrapolate = sysm.iteration == "merit"
+    grows = sysm.geometry == "updated" and law.reach > 0  # the network grows (stepping.network)
     step_no = 0
 
     def ramp(s_idx, n_steps, max_cuts, f_at, uc_at, cm, stage, record):
@@ -457,6 +458,12 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                 failed = None
             finally:
                 sysm.max_iter = budget
+            if failed is None and grows and sysm.active is not sysm.linear_law and not smallest:
+                # a pair that closed from beyond the reach within the step was not in its network: the step is cut
+                # (at the smallest step it is kept, and the pair joins the network where it stands)
+                missed = missed_pairs(sysm, new.U)
+                if missed:
+                    failed = StepFailed(f"{missed} pair(s) of particles beyond the reach came to overlap within the step")
             if failed is not None:
                 exc = failed
                 if smallest:
@@ -545,7 +552,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                 sysm.update_geometry(cur.U, cur.state.total)
                 F, P = sysm.internal_forces(cur.state.forces)
                 cur = Converged(cur.U, cur.state, F, P, cur.iterations, cur.residual)
-                if law.reach > 0:  # the pairs that came within reach join the network, as a collider's
+                if grows:  # the pairs that came within reach join the network, as a collider's
                     cur, pairs = grow(sysm, cur)
                     grown.append(pairs)
             tried = tried[:0]
