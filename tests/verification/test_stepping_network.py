@@ -91,72 +91,22 @@ def test_on_the_small_geometry_the_network_does_not_grow():
     assert found["count"] == 1 and found["largest"] == pytest.approx(0.3, rel=1e-9)
 
 
-CASE = """\
-[packing]
-file = "deposit.csv"
-
-[springs]
-kn = 1e5
-ks = 4e4
-gt = 1e3
-
-[contact]
-friction = 0.5
-tension = false
-rolling = 0.1
-reach = 0.1
-
-[[support]]
-side = "bottom"
-ux = 0.0
-uy = 0.0
-
-[[support]]
-side = "left"
-ux = 0.0
-
-[[support]]
-side = "right"
-ux = 0.0
-
-[solve]
-rtol = 1e-8
-geometry = "updated"
-stabilize = 1e-3
-max_detached = 0.05
-
-[[stage]]
-name = "gravity"
-steps = 2
-law = "linear"
-release = 2
-[[stage.load]]
-kind = "gravity"
-density = 1.0
-g = 10.0
-
-[[stage]]
-name = "footing"
-steps = 12
-[stage.footing]
-settlement = 1.2
-side = "top"
-from = 0.0
-to = 3.0
-rough = true
-"""
-
-
 def test_a_case_on_the_updated_geometry_writes_the_grown_network(tmp_path):
-    """A footing pushed 1.2 (about a diameter) into a deposit: pairs meet that were beyond the reach; the results,
+    """A footing pushed 1.5 (1.5 diameters) into a deposit: pairs meet that were beyond the reach; the results,
     the contacts file and the check of overlaps are on the network the run ended with, and nothing overlaps."""
     from grainpolar.case import load_case, run_case
     from grainpolar.cases.outputs import write_stepped_results
     from grainpolar.generate import deposited_disks
     from grainpolar.report.steps import fig_contact_states
 
-    write_packing(tmp_path / "deposit.csv", deposited_disks(120, 10.0, seed=3))
-    (tmp_path / "case.toml").write_text(CASE)
+    from grainpolar.examples.strip_footing import footing_case
+
+    packing = deposited_disks(120, 10.0, seed=3)
+    write_packing(tmp_path / "deposit.csv", packing)
+    # the strip footing example's case (rolling 0.1, half-width 2, 1.5 in 12 steps, dashpots 1e-3), with a reach of
+    # 0.1 (the example's 0.5 on the updated geometry holds most pairs this footing brings together from the start)
+    text = footing_case(packing, 0.1, 2.0, 1.5, 12, "deposit.csv", "out", 1e-8, "updated", 1e-3)
+    (tmp_path / "case.toml").write_text(text.replace("reach = 0.5\n", "reach = 0.1\n"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         out = run_case(load_case(tmp_path / "case.toml"))
