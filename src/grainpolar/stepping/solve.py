@@ -288,8 +288,9 @@ def solve_steps(
         carry nothing until their gap closes); the others decide which particles are rattlers.
         Default, with ``law.reach > 0``: the pairs within the reach are joined to ``contacts`` here,
         and ``extra["network"]`` (the contacts ``forces`` refers to) and ``extra["watched"]`` say which.
-        ``extra`` also holds ``peak`` (the step at the peak of the load-settlement curve: ``step``, ``load``,
-        the contacts' ``state`` and their pairs ``i``, ``j``, packing rows), ``factorizations`` (of tangents), ``lu`` (``"pardiso"`` or ``"superlu"``,
+        ``extra`` also holds ``peak`` (the step at the peak of the load-settlement curve: ``step``,
+        ``load``, the contacts' ``state`` and their pairs ``i``, ``j``, packing rows), ``factorizations``
+        (of tangents), ``lu`` (``"pardiso"`` or ``"superlu"``,
         :func:`grainpolar.stepping.system.direct_factor`) and ``superlu_fallbacks`` (tangents PARDISO
         handed to SuperLU).
     geometry : {"small", "updated"}
@@ -300,8 +301,9 @@ def solve_steps(
         far, the column under a footing pushed aside) are followed.  With ``law.reach > 0`` the network
         grows with them: the pairs within the reach at the moved packing join it as watched pairs
         (:mod:`grainpolar.stepping.network`; ``extra["grown"]`` lists them, ``extra["network"]`` is the
-        network the results are on), so a particle that travels meets the ones in its way.  The energy balance then holds to first order in
-        the step instead of to the equilibrium tolerance, since the frames turn between steps (a
+        network the results are on; a step that closes a pair from beyond the reach is cut), so a
+        particle that travels meets the ones in its way.  The energy balance then holds to first order
+        in the step instead of to the equilibrium tolerance, since the frames turn between steps (a
         lattice footing pushed 0.3 in 15, 30, 60 steps: 9.7e-4, 5.0e-4, 2.5e-4 of the work).  A linear
         prestress stage is solved on the packing as given.
     stabilize : float
