@@ -1,7 +1,7 @@
 """Our side of the frictional footing comparison with YADE (issue 13, "External check"), and the comparison.
 
     python benchmarks/yade_footing/compare.py [--case mu0.5 roll0.1] [--steps N] [--max-iter K] [--geometry updated]
-        [--stabilize S]
+        [--stabilize S] [--reach R]
 
 For each case it runs :func:`grainpolar.stepping.solve_steps` on the problem of
 ``problem.py`` (stage 1: ``Stage(law="linear")`` gravity, the law switched on
@@ -22,7 +22,10 @@ With ``--geometry updated`` our side rebuilds the contacts at the moved packing 
 ``ours_curve_CASE_updated.csv`` and ``compare_result_updated.json``.  With ``--stabilize S`` (> 0) our steps
 are stabilized by viscous forces (``solve_steps(stabilize=S)``, so that a local loss of equilibrium is crossed
 as a slow movement instead of stopping the run, as YADE's damped dynamics does) and ``_stabilized`` is added
-to those names.
+to those names.  With ``--reach R`` (> 0, with ``--geometry updated``) the pairs within ``(1 + R)(r_i + r_j)``
+are watched and the network grows as the packing moves (``ContactLaw(reach=R)``, ``grainpolar.stepping.network``),
+``_reachR`` is added to the names, and the YADE run to compare with is ``footing_yade.py CASE ... COLLIDE = 1``
+(``yade_curve_CASE_collide.csv``: its collider alive, making the contacts the packing closes).
 """
 
 from __future__ import annotations
@@ -78,9 +81,13 @@ def compare_curves(s_ours, f_ours, s_yade, f_yade) -> dict:
             "compared_points": int(sel.sum()), "compared_up_to": top}
 
 
-def run_ours(case: str, steps: int, max_iter: int, rtol: float, geometry: str = "small", stabilize: float = 0.0) -> dict:
+def run_ours(case: str, steps: int, max_iter: int, rtol: float, geometry: str = "small", stabilize: float = 0.0,
+             reach: float = 0.0) -> dict:
     """solve_steps on the problem; returns the footing stage's curve, the time and how it ended."""
+    from dataclasses import replace
+
     from grainpolar.errors import GrainpolarError
+    from grainpolar.laws.gaps import overlapping_pairs
     from grainpolar.stepping import solve_steps
 
     p = P.packing()
@@ -92,7 +99,8 @@ def run_ours(case: str, steps: int, max_iter: int, rtol: float, geometry: str = 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
-            res = solve_steps(p, c, P.law(case), P.stages(steps), rtol=rtol, max_iter=max_iter, min_contacts=P.MIN_CONTACTS,
+            law = P.law(case) if reach == 0 else replace(P.law(case), reach=reach)
+            res = solve_steps(p, c, law, P.stages(steps), rtol=rtol, max_iter=max_iter, min_contacts=P.MIN_CONTACTS,
                               progress=lambda r: rows.append(r), geometry=geometry, stabilize=stabilize)
         except (GrainpolarError, ArithmeticError, RuntimeError) as exc:  # ours may fail today: report the message
             error = f"{type(exc).__name__}: {exc}"
@@ -110,6 +118,9 @@ def run_ours(case: str, steps: int, max_iter: int, rtol: float, geometry: str = 
         "viscous_force_max": max((r["viscous_force"] for r in foot), default=0.0),
         "viscous_dissipation_over_work": (foot[-1]["viscous_dissipation"] / foot[-1]["work"]) if foot and foot[-1]["work"] else 0.0,
         "removed_as_problem_py": (bool(np.array_equal(res.removed, P.removed(p, c))) if res is not None else None),
+        "reach": reach, "grown_pairs": int(res.extra["grown"].shape[1]) if res is not None and "grown" in res.extra else 0,
+        "overlapping_pairs_at_end": (overlapping_pairs(p, res.extra.get("network", c), res.movements, exclude=res.removed)["count"]
+                                     if res is not None else None),
         "curve": (s, f),
         "rows": foot,
     }
@@ -126,6 +137,9 @@ def main(argv=None) -> int:
                     help="our side's contact geometry (solve_steps(geometry=...)); 'updated' writes *_updated files")
     ap.add_argument("--stabilize", type=float, default=0.0,
                     help="our side's viscous stabilization (solve_steps(stabilize=...)); > 0 adds _stabilized to the files")
+    ap.add_argument("--reach", type=float, default=0.0,
+                    help="our side's watched pairs, the network growing on the updated geometry (ContactLaw(reach=...)); "
+                         "> 0 adds _reachR to the files and compares with YADE's _collide run")
     ap.add_argument("--reuse", action="store_true",
                     help="compare the ours_curve_CASE.csv and the 'ours' entries of compare_result.json already here "
                          "instead of running solve_steps")
@@ -133,7 +147,10 @@ def main(argv=None) -> int:
                     help="suffixes of the YADE curves to compare with ('' : the base run; _stiff10: stiffness x 10, "
                          "settlement / 10, YADE's nearly small-displacement curve)")
     args = ap.parse_args(argv)
-    tag_ours = ("" if args.geometry == "small" else "_updated") + ("_stabilized" if args.stabilize > 0 else "")
+    tag_ours = (("" if args.geometry == "small" else "_updated") + ("_stabilized" if args.stabilize > 0 else "")
+                + (f"_reach{args.reach:g}" if args.reach > 0 else ""))
+    if args.reach > 0 and args.yade == ap.get_default("yade"):
+        args.yade = ["_collide"]  # YADE making the contacts the packing closes, as the grown network does
     p_csv, p_gen = P.packing(), P.generate()
     same = bool(p_csv.n == p_gen.n and np.array_equal(p_csv.centres, p_gen.centres) and np.array_equal(p_csv.radii, p_gen.radii))
     result = {"generator_gives_packing_csv": same, "problem": {"disks": P.N, "L": P.L, "settlement": P.SETTLEMENT, "kn": P.KN, "ks": P.KS, "gt": P.GT,
@@ -152,7 +169,7 @@ def main(argv=None) -> int:
             prev = read_curve(HERE / f"ours_curve_{case}{tag_ours}.csv")
             s, f = prev["settlement"], prev["load"]
         else:
-            ours = run_ours(case, steps, args.max_iter, args.rtol, args.geometry, args.stabilize)
+            ours = run_ours(case, steps, args.max_iter, args.rtol, args.geometry, args.stabilize, args.reach)
             s, f = ours.pop("curve")
             foot = ours.pop("rows")
         if not args.reuse:
@@ -187,6 +204,7 @@ def main(argv=None) -> int:
         result[case] = entry
     result["geometry"] = args.geometry
     result["stabilize"] = args.stabilize
+    result["reach"] = args.reach
     text = json.dumps(result, indent=1)
     (HERE / f"compare_result{tag_ours}.json").write_text(text + "\n")
     print(text)
@@ -206,12 +224,15 @@ def plot_curves(case: str) -> Path | None:
              (f"yade_curve_{case}_stiff100.csv", "YADE, x100 stiffness (small movements; scaled back)", "0.5", "-"),
              (f"ours_curve_{case}.csv", "grainpolar, small geometry", "tab:blue", "--"),
              (f"ours_curve_{case}_updated.csv", "grainpolar, updated geometry", "tab:red", "--"),
-             (f"ours_curve_{case}_updated_stabilized.csv", "grainpolar, updated geometry, stabilized", "tab:green", "-.")]
+             (f"ours_curve_{case}_updated_stabilized.csv", "grainpolar, updated geometry, stabilized", "tab:green", "-."),
+             (f"yade_curve_{case}_collide.csv", "YADE, x1 stiffness, making new contacts", "tab:purple", "-"),
+             (f"ours_curve_{case}_updated_stabilized_reach0.5.csv",
+              "grainpolar, updated, stabilized, network growing", "tab:orange", "-.")]
     stab = HERE / "compare_result_updated_stabilized.json"
     if stab.exists():  # the dashpots' s of the stabilized run in its label
         s_stab = json.loads(stab.read_text()).get("stabilize")
         if s_stab:
-            lines[-1] = (lines[-1][0], f"{lines[-1][1]} (s = {s_stab:g})", *lines[-1][2:])
+            lines[4] = (lines[4][0], f"{lines[4][1]} (s = {s_stab:g})", *lines[4][2:])
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     drawn = 0
     for name, label, colour, style in lines:

@@ -1,14 +1,17 @@
 """YADE's side of the frictional footing comparison (issue 13, "External check"); run by hand.
 
     cd benchmarks/yade_footing && python problem.py          # packing.csv, problem.json (grainpolar)
-    yade -nx -j1 footing_yade.py CASE [INCREMENTS] [DAMPING] [MOVE_STEPS] [RTOL] [RESET] [TAG] [STIFF]
+    yade -nx -j1 footing_yade.py CASE [INCREMENTS] [DAMPING] [MOVE_STEPS] [RTOL] [RESET] [TAG] [STIFF] [COLLIDE]
 
 CASE is ``mu0.5`` (tension off, friction 0.5) or ``roll0.1`` (the same and rolling
 resistance 0.1); the defaults are 50 increments, damping 0.5, 1000 steps a move,
 an out-of-balance tolerance of 1e-4 and the rest lengths put back every step
 (RESET); TAG is a suffix of the output files; STIFF (default 1) multiplies every
 stiffness and divides the settlement, the CSV's settlements multiplied back (a
-small-displacement model gives the same curve: what changes is YADE's geometry).  INCREMENTS = 0 runs stage 1 only and
+small-displacement model gives the same curve: what changes is YADE's geometry); COLLIDE = 1 keeps the
+collider alive from the law's switch-on, so that YADE makes the contacts the moving packing
+closes (grainpolar's growing network, ``compare.py --reach``), each with the law's springs set
+within ``NEW_CONTACTS`` steps of its detection (its gap still open) and closing at gap 0.  INCREMENTS = 0 runs stage 1 only and
 writes ``yade_gravity_CASE.json`` with the particles that have no equilibrium
 under the law (see ``problem.UNSTABLE``).  It writes ``yade_curve_CASE.csv``
 (settlement, load and per record the out-of-balance, the sliding, open, rolling
@@ -25,7 +28,9 @@ How the model is made to be grainpolar's (see README.md):
   (masses only set the dynamics, not the static states); the particles
   ``solve_steps`` leaves out (fewer than 3 contacts) are fixed and get no contact;
 * contacts: exactly the pairs of ``problem.json``, made once by
-  ``utils.createInteraction``; the collider is dead, so YADE makes no new contact;
+  ``utils.createInteraction``; the collider is dead, so YADE makes no new contact
+  (with COLLIDE = 1 it is alive from the law's switch-on, the left-out particles
+  masked out of it);
   the material and every interaction are non-fragile (Ip2 with ``setCohesionNow``
   would set ``fragile`` again at the first step, and a fragile contact in tension
   is erased), so none is ever erased (checked after every rest);
@@ -91,6 +96,8 @@ TAG = args[6] if len(args) > 6 else ""  # suffix of the output files (sensitivit
 # STIFF: every stiffness times STIFF and the settlement over STIFF.  Under small displacements (grainpolar)
 # the load at settlement s / STIFF is then the load at s: the change is YADE's geometric nonlinearity.
 STIFF = float(args[7]) if len(args) > 7 else 1.0
+COLLIDE = bool(int(args[8])) if len(args) > 8 else False
+NEW_CONTACTS = 50  # steps between looks for the collider's new interactions (a 1 % gap takes ~1000 steps to close)
 KN, KS, GT = P.KN * STIFF, P.KS * STIFF, P.GT * STIFF
 if CASE not in P.CASES:
     sys.exit(f"footing_yade.py: CASE must be one of {sorted(P.CASES)}, got {CASE!r}")
@@ -131,12 +138,16 @@ def block(k, extra=""):
 
 for k in range(n):
     block(k, "xyZ" if removed[k] else "")
+    if removed[k]:
+        O.bodies[k].mask = 0  # out of the model: no collider's contact either (grainpolar's removed particles)
 
 law = Law2_ScGeom6D_CohFrictPhys_CohesionMoment(useIncrementalForm=True, always_use_moment_law=True)
 O.engines = [
     ForceResetter(),
-    InsertionSortCollider([Bo1_Sphere_Aabb()], dead=True),  # dead: no contact is ever added
+    # dead: no contact is ever added (COLLIDE: alive from the switch-on, boxes as wide as the detection's reach)
+    InsertionSortCollider([Bo1_Sphere_Aabb(aabbEnlargeFactor=1.0 + P.TOL)], dead=True),
     PyRunner(command="reset_unp()", iterPeriod=RESET, label="unp_reset", dead=True),
+    PyRunner(command="take_new_contacts()", iterPeriod=NEW_CONTACTS, label="new_contacts", dead=True),
     InteractionLoop(
         [Ig2_Sphere_Sphere_ScGeom6D(interactionDetectionFactor=1.0 + P.TOL, avoidGranularRatcheting=False)],
         # no cohesion from Ip2 (with setCohesionNow it would set fragile and the adhesions again at the
@@ -148,6 +159,7 @@ O.engines = [
 ]
 O.dt = 1e-12
 inters = [utils.createInteraction(int(a), int(b)) for a, b in pairs]
+n_given = len(inters)  # the problem's contacts (COLLIDE adds to inters)
 phys = [i.phys for i in inters]
 geoms = [i.geom for i in inters]
 unp0 = [g.penetrationDepth for g in geoms]  # rest length at the initial gap
@@ -183,6 +195,42 @@ def set_law():
 def reset_unp():
     for p, u in zip(phys, unp0):
         p.unp = u
+
+
+known = {(min(int(a), int(b)), max(int(a), int(b))) for a, b in pairs}
+
+
+def take_new_contacts():
+    """The collider's new interactions (COLLIDE): the law's springs and limits, rest length at gap 0, as
+    grainpolar's grown watched pairs; added to the lists every other function reads."""
+    global pairs, rstar
+    new = []
+    for i in O.interactions:
+        if not i.isReal:
+            continue
+        key = (min(i.id1, i.id2), max(i.id1, i.id2))
+        if key in known:
+            continue
+        known.add(key)
+        p = i.phys
+        p.kn, p.ks, p.kr, p.ktw = KN, KS, GT, 0.0
+        p.unp, p.unpMax = 0.0, -1e30
+        p.fragile = False
+        p.momentRotationLaw = True
+        rs = 2 * radius[key[0]] * radius[key[1]] / (radius[key[0]] + radius[key[1]])
+        p.normalAdhesion = p.shearAdhesion = 0.0
+        p.tangensOfFrictionAngle = P.MU
+        p.cohesionBroken = True
+        p.maxRollPl = ROLL * rs if ROLL is not None else NO_YIELD
+        p.maxTwistPl = -1.0
+        inters.append(i)
+        phys.append(p)
+        geoms.append(i.geom)
+        unp0.append(0.0)
+        new.append((key, rs))
+    if new:
+        pairs = np.vstack([pairs, np.array([k for k, _ in new], dtype=int)])
+        rstar = np.concatenate([rstar, [r for _, r in new]])
 
 
 # masses only set the dynamics (the static states do not depend on them): the disks' masses, and
@@ -259,6 +307,8 @@ def rest(tol, max_steps=MAX_REST):
 
 
 def check_contacts():
+    if COLLIDE:  # the collider's interactions made since its last look are contacts too
+        take_new_contacts()
     real = O.interactions.countReal()
     if real != len(inters):
         sys.exit(f"footing_yade.py: {len(inters) - real} contact(s) were erased (expected {len(inters)})")
@@ -295,6 +345,9 @@ print(f"stage 1, linear: {s1} steps, out-of-balance {r1:.1e}, {time.time() - t0:
 x_linear = positions()
 set_law()
 O.engines[2].dead = False  # unp reset
+if COLLIDE:  # from the switch-on, as grainpolar's network grows on the updated geometry
+    O.engines[1].dead = False
+    O.engines[3].dead = False
 t1 = time.time()
 s2, r2 = rest(RTOL)
 moved = np.linalg.norm(positions() - x_linear, axis=1)
@@ -356,9 +409,10 @@ with open(out, "w") as fh:
         fh.write(f"{r[0]:.10e},{r[1]:.10e},{r[2]:.3e},{r[3]},{r[4]},{r[5]},{r[6]},{r[7]},{r[8]:.3f},{r[9]},{r[10]}\n")
 info = {
     "case": CASE, "yade": "2023.02a", "increments": INCREMENTS, "damping": DAMPING, "move_steps": MOVE_STEPS,
-    "rtol": RTOL, "unp_reset_period": RESET, "stiffness_scale": STIFF, "dt": O.dt, "time_steps": int(O.iter), "contacts": len(inters),
+    "rtol": RTOL, "unp_reset_period": RESET, "stiffness_scale": STIFF, "dt": O.dt, "time_steps": int(O.iter), "contacts": n_given,
     "seconds_gravity": round(t_gravity, 2), "seconds_footing": round(t_footing, 2),
     "seconds_total": round(time.time() - t_wall, 2), "peak_load": max(r[1] for r in rows),
+    "collide": COLLIDE, "contacts_at_end": len(inters),
     "unstable_after_gravity_ids": [prob["ids"][k] for k in unstable],
 }
 with open(os.path.join(HERE, f"yade_run_{CASE}{TAG}.json"), "w") as fh:
