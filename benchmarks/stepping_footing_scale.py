@@ -88,6 +88,7 @@ print(json.dumps({
     "lu": res.extra["lu"],
     "factorizations": res.extra["factorizations"], "superlu_fallbacks": res.extra["superlu_fallbacks"],
     "watched": int(res.extra["watched"].sum()) if "watched" in res.extra else 0,
+    "grown_pairs": int(res.extra["grown"].shape[1]) if "grown" in res.extra else 0,
     "new_contacts": int(T["new_contacts"][-1]) if len(T) else 0,
     "peak_load": float(T["load"][on].max()) if on.any() else None,
     "settlement_at_peak": float(T["settlement"][on][np.argmax(T["load"][on])]) if on.any() else None,
