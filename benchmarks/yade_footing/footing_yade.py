@@ -1,7 +1,7 @@
 """YADE's side of the frictional footing comparison (issue 13, "External check"); run by hand.
 
     cd benchmarks/yade_footing && python problem.py          # packing.csv, problem.json (grainpolar)
-    yade -nx -j1 footing_yade.py CASE [INCREMENTS] [DAMPING] [MOVE_STEPS] [RTOL] [RESET] [TAG] [STIFF] [COLLIDE]
+    yade -nx -j1 footing_yade.py CASE [INCREMENTS] [DAMPING] [MOVE_STEPS] [RTOL] [RESET] [TAG] [STIFF] [COLLIDE] [FOLDER]
 
 CASE is ``mu0.5`` (tension off, friction 0.5) or ``roll0.1`` (the same and rolling
 resistance 0.1); the defaults are 50 increments, damping 0.5, 1000 steps a move,
@@ -11,7 +11,11 @@ stiffness and divides the settlement, the CSV's settlements multiplied back (a
 small-displacement model gives the same curve: what changes is YADE's geometry); COLLIDE = 1 keeps the
 collider alive from the law's switch-on, so that YADE makes the contacts the moving packing
 closes (grainpolar's growing network, ``compare.py --reach``), each with the law's springs set
-within ``NEW_CONTACTS`` steps of its detection (its gap still open) and closing at gap 0.  INCREMENTS = 0 runs stage 1 only and
+within ``NEW_CONTACTS`` steps of its detection (its gap still open) and closing at gap 0; FOLDER
+(default this one) holds the ``packing.csv`` and ``problem.json`` to solve and gets the output
+files (``deposit.py`` writes the deposited footings of ``stepping_footing_scale.py`` so; their
+``problem.json`` also gives the ``settlement`` and the rows whose rotation is held,
+``rotation_held``).  INCREMENTS = 0 runs stage 1 only and
 writes ``yade_gravity_CASE.json`` with the particles that have no equilibrium
 under the law (see ``problem.UNSTABLE``).  It writes ``yade_curve_CASE.csv``
 (settlement, load and per record the out-of-balance, the sliding, open, rolling
@@ -98,6 +102,7 @@ TAG = args[6] if len(args) > 6 else ""  # suffix of the output files (sensitivit
 STIFF = float(args[7]) if len(args) > 7 else 1.0
 COLLIDE = bool(int(args[8])) if len(args) > 8 else False
 NEW_CONTACTS = 50  # steps between looks for the collider's new interactions (a 1 % gap takes ~1000 steps to close)
+FOLDER = os.path.abspath(args[9]) if len(args) > 9 else None
 KN, KS, GT = P.KN * STIFF, P.KS * STIFF, P.GT * STIFF
 if CASE not in P.CASES:
     sys.exit(f"footing_yade.py: CASE must be one of {sorted(P.CASES)}, got {CASE!r}")
@@ -107,9 +112,11 @@ CHECK = 200  # steps between out-of-balance checks
 MAX_REST = 100_000  # steps a rest may take
 
 t_wall = time.time()
-data = np.loadtxt(os.path.join(HERE, "packing.csv"), delimiter=",", skiprows=1)
-with open(os.path.join(HERE, "problem.json")) as fh:
+OUT = FOLDER or HERE
+data = np.loadtxt(os.path.join(OUT, "packing.csv"), delimiter=",", skiprows=1)
+with open(os.path.join(OUT, "problem.json")) as fh:
     prob = json.load(fh)
+SETTLEMENT = float(prob.get("settlement", P.SETTLEMENT))
 n = data.shape[0]
 radius = data[:, 2]
 pairs = np.array(prob["contacts"], dtype=int)
@@ -129,10 +136,12 @@ bx = np.zeros(n, dtype=bool)
 by = np.zeros(n, dtype=bool)
 bx[prob["bottom"]] = by[prob["bottom"]] = True
 bx[prob["left"]] = bx[prob["right"]] = True
+rz = np.zeros(n, dtype=bool)
+rz[prob.get("rotation_held", [])] = True
 
 
 def block(k, extra=""):
-    s = "zXY" + ("x" if bx[k] else "") + ("y" if by[k] else "") + extra
+    s = "zXY" + ("x" if bx[k] else "") + ("y" if by[k] else "") + ("Z" if rz[k] else "") + extra
     O.bodies[k].state.blockedDOFs = "".join(sorted(set(s)))
 
 
@@ -251,7 +260,7 @@ for k in live:
 def free_masks():
     fx = ~bx & ~removed
     fy = ~by & ~removed
-    fr = ~removed.copy()
+    fr = ~removed & ~rz
     for mask in (fx, fy, fr):
         mask[footing_fixed] = False
     return fx, fy, fr
@@ -359,7 +368,7 @@ t_gravity = time.time() - t0
 if INCREMENTS == 0:
     info = {"case": CASE, "unstable_ids": [prob["ids"][k] for k in unstable], "steps": int(O.iter),
             "seconds_gravity": round(t_gravity, 2), "out_of_balance": r2}
-    with open(os.path.join(HERE, f"yade_gravity_{CASE}.json"), "w") as fh:
+    with open(os.path.join(OUT, f"yade_gravity_{CASE}.json"), "w") as fh:
         json.dump(info, fh, indent=1)
     print(json.dumps(info))
     sys.exit(0)
@@ -384,7 +393,7 @@ def footing_settlement():
 
 
 rows = [(0.0, footing_load(), r2, *counts(), int(detached().sum()), 0, 0.0, *near_cone())]
-ds = P.SETTLEMENT / STIFF / INCREMENTS
+ds = SETTLEMENT / STIFF / INCREMENTS
 v = ds / (MOVE_STEPS * O.dt)
 t2 = time.time()
 for inc in range(INCREMENTS):
@@ -402,7 +411,7 @@ for inc in range(INCREMENTS):
           f"sliding/open/rolling/detached {row[3:7]}, {row[7]} steps, {row[8]:.1f} s", flush=True)
 t_footing = time.time() - t2
 
-out = os.path.join(HERE, f"yade_curve_{CASE}{TAG}.csv")
+out = os.path.join(OUT, f"yade_curve_{CASE}{TAG}.csv")
 with open(out, "w") as fh:
     fh.write("settlement,load,out_of_balance,sliding,open,rolling,detached,time_steps,seconds,sliding_1pc,rolling_1pc\n")
     for r in rows:
@@ -415,6 +424,6 @@ info = {
     "collide": COLLIDE, "contacts_at_end": len(inters),
     "unstable_after_gravity_ids": [prob["ids"][k] for k in unstable],
 }
-with open(os.path.join(HERE, f"yade_run_{CASE}{TAG}.json"), "w") as fh:
+with open(os.path.join(OUT, f"yade_run_{CASE}{TAG}.json"), "w") as fh:
     json.dump(info, fh, indent=1)
 print(json.dumps(info))

@@ -30,16 +30,18 @@ __all__ = ["grow", "merged_network", "missed_pairs"]
 def _joined(old, new, order):
     """A dataclass of per-contact arrays (leading dimension C): ``old``'s and ``new``'s rows, taken in ``order``.
 
-    Fields that are not arrays (the law's friction, dimension, ...) are ``old``'s; array fields that are
-    None in both stay None.
+    The fields that are not per-contact arrays (the law's friction, dimension, ...) are ``old``'s; a
+    per-contact field that is None in ``old`` only is 0 there (the gaps of a network that had no watched
+    pair).
     """
     out = {}
     for f in fields(old):
         a, b = getattr(old, f.name), getattr(new, f.name)
-        if a is None and isinstance(b, np.ndarray):  # e.g. the gaps of a network that had no watched pair: 0
+        if not isinstance(b, np.ndarray) or b.ndim == 0:
+            continue
+        if a is None:
             a = np.zeros((order.size - b.shape[0],) + b.shape[1:], dtype=b.dtype)
-        if isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.ndim >= 1 and a.shape[1:] == b.shape[1:]:
-            out[f.name] = np.concatenate([a, b])[order]
+        out[f.name] = np.concatenate([a, b])[order]
     return replace(old, **out)
 
 
