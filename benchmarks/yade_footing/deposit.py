@@ -19,11 +19,11 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-import packings  # noqa: E402
+import packings
 
-import grainpolar as gp  # noqa: E402
-from grainpolar.generate import deposited_disks  # noqa: E402
-from grainpolar.stepping.solve import _removed  # noqa: E402
+import grainpolar as gp
+from grainpolar.generate import deposited_disks
+from grainpolar.stepping.solve import _removed
 
 
 def write(n: int, folder: Path) -> dict:

@@ -96,10 +96,9 @@ def test_a_case_on_the_updated_geometry_writes_the_grown_network(tmp_path):
     the contacts file and the check of overlaps are on the network the run ended with, and nothing overlaps."""
     from grainpolar.case import load_case, run_case
     from grainpolar.cases.outputs import write_stepped_results
+    from grainpolar.examples.strip_footing import footing_case
     from grainpolar.generate import deposited_disks
     from grainpolar.report.steps import fig_contact_states
-
-    from grainpolar.examples.strip_footing import footing_case
 
     packing = deposited_disks(120, 10.0, seed=3)
     write_packing(tmp_path / "deposit.csv", packing)
