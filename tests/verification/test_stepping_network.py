@@ -98,7 +98,8 @@ def test_a_case_on_the_updated_geometry_writes_the_grown_network(tmp_path):
     from grainpolar.cases.outputs import write_stepped_results
     from grainpolar.examples.strip_footing import footing_case
     from grainpolar.generate import deposited_disks
-    from grainpolar.report.steps import fig_contact_states
+    from grainpolar.report.data import ReportData
+    from grainpolar.report.steps import fig_contact_states, folder_step_report
 
     packing = deposited_disks(120, 10.0, seed=3)
     write_packing(tmp_path / "deposit.csv", packing)
@@ -133,5 +134,10 @@ def test_a_case_on_the_updated_geometry_writes_the_grown_network(tmp_path):
     assert dem.peak_step == peak_step < int(T["step"][-1])  # the load falls after its peak here
     assert sum(r["state_at_peak"] == "slip" for r in rows) == int(T["sliding"][on][k])
     assert sum(r["state_at_peak"] == "slip" for r in rows) != sum(r["state"] == "slip" for r in rows)
-    figures = {f.name for f in fig_contact_states(out.contacts, {"dem": dem}, out.packing)}
-    assert figures == {"contact_states_dem", "contact_states_peak_dem"}
+    direct = {f.name: f.data for f in fig_contact_states(out.contacts, {"dem": dem}, out.packing)}
+    assert set(direct) == {"contact_states_dem", "contact_states_peak_dem"}
+    # grainpolar report of the folder draws both maps again, from the contacts file's state and state_at_peak
+    data = ReportData.from_case_result(out, tensor=np.zeros((6, 6)))
+    builders, _ = folder_step_report(tmp_path / "out", data)
+    again = {f.name: f.data for f in builders[1](data)}
+    assert again == direct
