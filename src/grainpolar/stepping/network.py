@@ -24,7 +24,7 @@ from ..laws.gaps import _not_among, moved_pairs
 from ..laws.state import ContactState
 from ..packing import Packing
 
-__all__ = ["grow", "merged_network", "missed_pairs"]
+__all__ = ["grow", "merged_network", "missed", "new_pairs"]
 
 
 def _joined(old, new, order):
@@ -53,11 +53,40 @@ def _new_state(C: int, m: int) -> ContactState:
                         rolling=f.copy(), twisting=f.copy())
 
 
-def grow(sysm, cur):
+def new_pairs(sysm, U: np.ndarray):
+    """The pairs within reach at the packing moved by ``U`` (the solved DOFs) that are not in the network.
+
+    One search of the moved packing a step: the stepping cuts a step that makes some of them touch or
+    overlap (:func:`missed`), and :func:`grow` adds them after a step it keeps.  Detached particles are not
+    looked at.
+
+    Returns
+    -------
+    i, j : ndarray of int, shape (K,)
+        Solved particle rows, sorted by pair.
+    distance : ndarray, shape (K,)
+        Their distances at the moved packing [length].
+    """
+    n = sysm.packing.n
+    i, j, dist = moved_pairs(sysm.packing, U.reshape(n, sysm.ndof), 1.0 + sysm.contact_law.reach,
+                             exclude=sysm.detached)
+    new = _not_among(sysm.contacts, i, j, n)
+    return i[new], j[new], dist[new]
+
+
+def missed(sysm, found) -> int:
+    """How many of the pairs ``found`` (:func:`new_pairs`) touch or overlap: a step whose particles travel farther
+    than the reach closes pairs the network did not hold, and is cut (its smaller steps find them within reach
+    first)."""
+    i, j, dist = found
+    return int((dist <= sysm.radii[i] + sysm.radii[j]).sum())
+
+
+def grow(sysm, cur, found):
     """Add the pairs within reach at the moved packing to the step system; return the converged state on them.
 
     Called after :meth:`~grainpolar.stepping.iteration.StepSystem.update_geometry` (so its contacts are those
-    of the moved packing at ``cur.U``).  Detached particles are not looked at.
+    of the moved packing at ``cur.U``; they are the same pairs as before it).
 
     Parameters
     ----------
@@ -66,6 +95,8 @@ def grow(sysm, cur):
         and sorted by pair again (the assembly's order).
     cur : grainpolar.stepping.iteration.Converged
         The converged step, on the network before.
+    found : tuple
+        :func:`new_pairs` at ``cur.U``.
 
     Returns
     -------
@@ -78,13 +109,11 @@ def grow(sysm, cur):
 
     law = sysm.contact_law
     n, ndof, d = sysm.packing.n, sysm.ndof, sysm.packing.dim
-    U = cur.U.reshape(n, ndof)
-    i, j, _ = moved_pairs(sysm.packing, U, 1.0 + law.reach, exclude=sysm.detached)
-    new = _not_among(sysm.contacts, i, j, n)
-    if not new.any():
+    i, j, _ = found
+    if not i.size:
         return cur, np.zeros((2, 0), dtype=np.int64)
-    moved = Packing(sysm.packing.centres + U[:, :d], sysm.radii)
-    extra = contacts_from_pairs(moved, i[new], j[new])
+    moved = Packing(sysm.packing.centres + cur.U.reshape(n, ndof)[:, :d], sysm.radii)
+    extra = contacts_from_pairs(moved, i, j)
     C0, K = sysm.contacts.n, extra.n
     order = np.argsort(np.concatenate([sysm.contacts.i, extra.i]) * n + np.concatenate([sysm.contacts.j, extra.j]),
                        kind="stable")
@@ -106,17 +135,6 @@ def grow(sysm, cur):
     state = _joined(cur.state, _new_state(K, m), order)
     F = np.concatenate([cur.F, np.zeros((K, cur.F.shape[1]))])[order]
     return Converged(cur.U, state, F, cur.P, cur.iterations, cur.residual), np.stack([extra.i, extra.j])
-
-
-def missed_pairs(sysm, U: np.ndarray) -> int:
-    """How many pairs outside the network the movements ``U`` (the solved DOFs) make touch or overlap.
-
-    A step whose particles travel farther than the reach closes pairs the network did not hold: the stepping
-    cuts it (its smaller steps find them within reach first).
-    """
-    n = sysm.packing.n
-    i, j, _ = moved_pairs(sysm.packing, U.reshape(n, sysm.ndof), 1.0, exclude=sysm.detached)
-    return int(_not_among(sysm.contacts, i, j, n).sum())
 
 
 def merged_network(packing: Packing, contacts: Contacts, watched, rows_i, rows_j):

@@ -50,7 +50,7 @@ from ..laws import (
 )
 from ..packing import Packing
 from .iteration import Converged, Runaway, StepFailed, StepSystem
-from .network import grow, merged_network, missed_pairs
+from .network import grow, merged_network, missed, new_pairs
 from .space import ParticleSpace
 from .stages import checked_stages
 from .table import StepTable
@@ -402,7 +402,7 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
     limit = None
     stopped = None
     detached = []
-    grown = []  # the pairs each step of an updated geometry added to the network, solved rows (2, K)
+    grown = []  # the pairs the steps of an updated geometry added to the network, solved rows (2, K) each
     # the load-settlement curve's stages (the footing's, else all) and the state at its peak so far
     curve_stages = {k for k, st in enumerate(stages) if st.footing is not None} or set(range(len(stages)))
     peak = None
@@ -460,12 +460,14 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                 failed = None
             finally:
                 sysm.max_iter = budget
-            if failed is None and grows and sysm.active is not sysm.linear_law and not smallest:
+            found = None
+            if failed is None and grows and sysm.active is not sysm.linear_law:
+                found = new_pairs(sysm, new.U)
                 # a pair that closed from beyond the reach within the step was not in its network: the step is cut
                 # (at the smallest step it is kept, and the pair joins the network where it stands)
-                missed = missed_pairs(sysm, new.U)
-                if missed:
-                    failed = StepFailed(f"{missed} pair(s) of particles beyond the reach came to overlap within the step")
+                closed = 0 if smallest else missed(sysm, found)
+                if closed:
+                    failed = StepFailed(f"{closed} pair(s) of particles beyond the reach came to overlap within the step")
             if failed is not None:
                 exc = failed
                 if smallest:
@@ -554,9 +556,10 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
                 sysm.update_geometry(cur.U, cur.state.total)
                 F, P = sysm.internal_forces(cur.state.forces)
                 cur = Converged(cur.U, cur.state, F, P, cur.iterations, cur.residual)
-                if grows:  # the pairs that came within reach join the network, as a collider's
-                    cur, pairs = grow(sysm, cur)
-                    grown.append(pairs)
+                if found is not None:  # the pairs that came within reach join the network, as a collider's
+                    cur, pairs = grow(sysm, cur, found)
+                    if pairs.size:
+                        grown.append(pairs)
             tried = tried[:0]
             last_chance = False
             if keep_movements:
@@ -664,9 +667,8 @@ def run_stages(space, sysm, law: ContactLaw, stages, mechanisms: str = "detach",
     extra_grown = {}
     if grown:
         rows = sysm.keep_rows[np.concatenate(grown, axis=1)]  # the pairs added, the packing's rows (2, K)
-        if rows.size:
-            space.contacts = merged_network(packing, space.contacts, None, rows[0], rows[1])[0]
-            extra_grown = {"grown": rows}
+        space.contacts = merged_network(packing, space.contacts, None, rows[0], rows[1])[0]
+        extra_grown = {"grown": rows}
     return SteppingResult(
         table=table, movements=space.movements(cur.U), forces=space.contact_forces(cur.F), state=cur.state,
         law=sysm.law, contacts=sysm.contacts_full, removed=np.zeros(packing.n, dtype=bool),
