@@ -133,3 +133,14 @@ def test_the_lu_is_pardiso_for_large_systems_where_pypardiso_works(monkeypatch, 
     assert direct_factor("auto", big, dim) == "superlu"
     with pytest.raises(ParameterError, match="pypardiso"):
         direct_factor("pardiso", big, dim)
+
+
+@pytest.mark.parametrize(("dofs", "dim", "lu"), [
+    (6_000, 2, "pardiso"),  # the 2000-disk deposited footing: refactorization and solve 0.010 s against 0.019 s
+    (30_000, 2, "pardiso"),  # the 1e4-disk one on the updated geometry: 0.08-0.10 s against 0.21-0.24 s
+    (900, 2, "superlu"),  # the quick strip footing's size: 0.002 s both, SuperLU's answer free of the thread count
+    (3_000, 3, "pardiso"),  # random spheres: 0.010 s against 0.039 s
+])
+def test_auto_takes_pardiso_where_it_was_measured_faster(monkeypatch, dofs, dim, lu):
+    monkeypatch.setattr(system, "_pardiso_usable", lambda: True)
+    assert direct_factor("auto", dofs, dim) == lu

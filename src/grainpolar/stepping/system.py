@@ -250,13 +250,15 @@ def _pardiso_usable() -> bool:
 
 
 #: Unknowns from which ``auto`` factors the tangents by PARDISO rather than SuperLU, by dimension.
-#: 2D: below it PARDISO gains nothing on a whole run (the 1e4-disk footing, 3e4 DOFs: 0.2 of its stage in
-#: 171 s against SuperLU's 164 s; a factorization and solve 0.08 s against 0.13 s, and the rest of a solve
-#: costs as much), and SuperLU's answer does not depend on the machine's thread count (PARDISO's
-#: reproducible mode repeats a run only on as many threads); at 3e5 DOFs (1e5 disks) 0.8 s against 20 s.
-#: 3D fills in faster: refactorization and solve of random sphere packings' tangents, SuperLU / PARDISO,
-#: 4200 DOFs 0.09 / 0.03 s, 9000 DOFs 0.40 / 0.14 s, 18000 DOFs 2.5 / 0.29 s, 48000 DOFs 38 / 1.9 s.
-PARDISO_FROM = {2: 50_000, 3: 10_000}
+#: Refactorization and solve of the same tangents, SuperLU (``OrderedLU``) / PARDISO (``PardisoLU``), two cores:
+#: the 1e4-disk footing on the updated geometry with its watched pairs (3e4 DOFs, L + U 4.55e6): 0.21-0.24 /
+#: 0.08-0.10 s, where SuperLU's factorizations were 72 % of the run; the 2000-disk one (6000 DOFs) 0.016-0.022 /
+#: 0.009-0.011 s; a 1000-disk deposit's made non-symmetric (3000 DOFs) 0.007 / 0.004 s, a 300-disk one's (900
+#: DOFs) 0.002 / 0.002 s (``benchmarks/tangent_lu.py``).  Below the 2D value SuperLU is kept: no gain that pays for
+#: PARDISO's start (0.5 s the first time in a process), and its answer does not depend on the machine's thread count
+#: (PARDISO's reproducible mode repeats a run only on as many threads).  3D fills in faster: random sphere packings,
+#: 1200 DOFs 0.007 / 0.003 s, 3000 DOFs 0.039 / 0.010 s, 9000 DOFs 0.40 / 0.14 s, 48000 DOFs 38 / 1.9 s.
+PARDISO_FROM = {2: 5_000, 3: 2_000}
 
 
 def direct_factor(method: str, n_dofs: int, dim: int = 2) -> str:
@@ -292,8 +294,8 @@ class TangentSolver:
     """Solves ``K_t dU = r`` with prescribed increments on a fixed contact graph.
 
     Small systems are factored: non-symmetric tangents (sliding, rolling on
-    its limit) by an LU (:func:`direct_factor`: from 5e4 unknowns in 2D and
-    1e4 in 3D PARDISO where pypardiso works, else SuperLU), symmetric ones by
+    its limit) by an LU (:func:`direct_factor`: from 5000 unknowns in 2D and
+    2000 in 3D PARDISO where pypardiso works, else SuperLU), symmetric ones by
     the chosen back end.  Large ones
     (``krylov``) are solved iteratively: symmetric tangents by the back end
     (AMG + CG above the direct crossover), non-symmetric ones by GMRES
