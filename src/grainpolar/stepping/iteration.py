@@ -530,29 +530,33 @@ class StepSystem:
         return pi, P, H, flags
 
     def _search(self, state_n, U, du, r, g, f_ext, free, pi, min_alpha, rel=None, start_U=None):
-        """Backtracking (Armijo) on the frozen potential along du: (trial, alpha), or (None, 0) below min_alpha.
+        """Backtracking (Armijo) on the frozen potential along du: (trial, alpha, evaluation), or (None, 0, None).
 
         With ``rel`` (the iterate's relative out-of-balance), the full step is
         taken at once when it halves the true out-of-balance force: near the
         solution the frozen potential is not the true problem's, and Armijo on
-        it would cut the quadratic steps of Newton's method.
+        it would cut the quadratic steps of Newton's method.  That trial's
+        :meth:`evaluate` is returned with it, for the next iteration to start
+        from (None for a trial of the backtracking); below ``min_alpha``:
+        ``(None, 0.0, None)``.
         """
         slope = float(r @ du)
         if not slope > 0:
-            return None, 0.0
+            return None, 0.0, None
         if rel is not None:
             trial = U + du
-            _, _, _, P = self.evaluate(state_n, trial)
+            evaluation = self.evaluate(state_n, trial)
+            P = evaluation[3]
             if self.relative(self.out_of_balance(f_ext, P, trial, start_U, free), P, f_ext, free) <= 0.5 * rel:
-                return trial, 1.0
+                return trial, 1.0, evaluation
         alpha = 1.0
         while alpha >= min_alpha:
             trial = U + alpha * du
             pi_t = self._frozen(state_n, trial, g, f_ext, free, start_U=start_U)[0]
             if pi_t <= pi - 1e-4 * alpha * slope + 1e-12 * abs(pi):
-                return trial, alpha
+                return trial, alpha, None
             alpha *= 0.5
-        return None, 0.0
+        return None, 0.0, None
 
     def _step_merit(self, start, f_ext, cm, uc, guess=None):
         """Newton on the consistent tangent, with the frozen potential at each iterate as merit function.
@@ -581,8 +585,9 @@ class StepSystem:
         reg = self.floor
         refresh = True
         best, best_at = np.inf, 0
+        evaluation = None  # the search's evaluation of the full step it took (the same U: not done twice)
         while True:
-            new, F, Kl, P = self.evaluate(start.state, U)
+            new, F, Kl, P = self.evaluate(start.state, U) if evaluation is None else evaluation
             r = self.out_of_balance(f_ext, P, U, start.U, free)
             rel = self.relative(r, P, f_ext, free)
             if not np.isfinite(rel):
@@ -610,7 +615,7 @@ class StepSystem:
             du = self._limit(raw)
             capped = du is not raw
             solves += 1
-            trial, alpha = self._search(start.state, U, du, r, g, f_ext, free, pi, 1.0 / 16, rel, start.U)
+            trial, alpha, evaluation = self._search(start.state, U, du, r, g, f_ext, free, pi, 1.0 / 16, rel, start.U)
             if trial is None:
                 if krylov:
                     if refresh:
@@ -623,7 +628,7 @@ class StepSystem:
                 du = self._limit(raw)
                 capped = capped or du is not raw
                 solves += 1
-                trial, alpha = self._search(start.state, U, du, r, g, f_ext, free, pi, 1e-8, start_U=start.U)
+                trial, alpha, evaluation = self._search(start.state, U, du, r, g, f_ext, free, pi, 1e-8, start_U=start.U)
                 if trial is None:
                     trial = U + du * 1e-8
             # measured on lattice footings (benchmarks/stepping_iterations.py): x1000 up to 1e-2 beats x10 and x100
