@@ -532,7 +532,7 @@ def test_a_stall_held_by_a_few_particles_is_a_local_mechanism(monkeypatch):
     law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1)
     stages = [Stage(1, loads=[PointLoad([top], {"fy": -1.0})], supports=_supports(2))]
     c = gp.detect_contacts(base, 0.01)
-    monkeypatch.setattr(it.StepSystem, "_search", lambda self, *a, **k: (None, 0.0))  # the iterate never moves
+    monkeypatch.setattr(it.StepSystem, "_search", lambda self, *a, **k: (None, 0.0, None))  # the iterate never moves
     with pytest.warns(gp.stepping.MechanismWarning, match=rf"1 particle\(s\) hold the whole out-of-balance .*rows {top}\)"):
         res = solve_steps(base, c, law, stages, rtol=1e-8, max_detached=0.05)
     assert res.stopped is None and res.detached.tolist() == [top]
@@ -540,6 +540,42 @@ def test_a_stall_held_by_a_few_particles_is_a_local_mechanism(monkeypatch):
     stopped = solve_steps(base, c, law, stages, rtol=1e-8, max_detached=0.05)
     assert stopped.stopped is not None and stopped.detached.size == 0
 
+
+
+def test_the_merit_iteration_evaluates_each_iterate_once(monkeypatch):
+    """The full step the line search took is not evaluated again by the next iteration, and the path is unchanged.
+
+    The search evaluates the full Newton step (it is taken when it halves the out-of-balance force); the next
+    iteration evaluated the same movements again: 457 of 3766 evaluations of a 500-disk footing.
+    """
+    from grainpolar.stepping import iteration as it
+
+    base = _hex_lattice(6, 6)
+    y = base.centres[:, 1]
+    top = int(np.flatnonzero(y > y.max() - 1e-9)[2])
+    law = ContactLaw(gp.Springs(1e5, 4e4, 1e3), tension=False, friction=0.5, rolling=0.1)
+    stages = [Stage(4, loads=[PointLoad([top], {"fx": 300.0, "fy": -1000.0})], supports=_supports(2))]
+    c = gp.detect_contacts(base, 0.01)
+    calls = []
+    evaluate = it.StepSystem.evaluate
+
+    def recorded(self, state_n, U):
+        calls.append((state_n, U.copy()))  # the state itself: an id may be reused once a state is freed
+        return evaluate(self, state_n, U)
+
+    monkeypatch.setattr(it.StepSystem, "evaluate", recorded)
+    res = solve_steps(base, c, law, stages, rtol=1e-10)
+    assert res.stopped is None and res.table["sliding"].max() > 0  # iterations with the flags changing
+    twice = sum(a[0] is b[0] and np.array_equal(a[1], b[1]) for a, b in zip(calls, calls[1:]))
+    assert twice == 0
+    # the hand-over changes nothing: the iterations without it (the search's evaluation dropped) take the same path
+    search = it.StepSystem._search
+    monkeypatch.setattr(it.StepSystem, "_search", lambda self, *a, **k: search(self, *a, **k)[:2] + (None,))
+    calls.clear()
+    again = solve_steps(base, c, law, stages, rtol=1e-10)
+    assert sum(a[0] is b[0] and np.array_equal(a[1], b[1]) for a, b in zip(calls, calls[1:])) > 0
+    assert np.array_equal(again.table["iterations"], res.table["iterations"])
+    assert np.array_equal(again.movements, res.movements)
 
 def _disk_at_45_degrees():
     """The lattice of the test above with its disk at 45 degrees on row[4] of the top row (no equilibrium)."""

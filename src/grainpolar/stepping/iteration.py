@@ -535,14 +535,15 @@ class StepSystem:
         With ``rel`` (the iterate's relative out-of-balance), the full step is
         taken at once when it halves the true out-of-balance force: near the
         solution the frozen potential is not the true problem's, and Armijo on
-        it would cut the quadratic steps of Newton's method.  That trial's
+        it would cut the quadratic steps of Newton's method.  The full step's
         :meth:`evaluate` is returned with it, for the next iteration to start
-        from (None for a trial of the backtracking); below ``min_alpha``:
+        from (None for a shorter step); below ``min_alpha``:
         ``(None, 0.0, None)``.
         """
         slope = float(r @ du)
         if not slope > 0:
             return None, 0.0, None
+        evaluation = None
         if rel is not None:
             trial = U + du
             evaluation = self.evaluate(state_n, trial)
@@ -554,7 +555,7 @@ class StepSystem:
             trial = U + alpha * du
             pi_t = self._frozen(state_n, trial, g, f_ext, free, start_U=start_U)[0]
             if pi_t <= pi - 1e-4 * alpha * slope + 1e-12 * abs(pi):
-                return trial, alpha, None
+                return trial, alpha, evaluation if alpha == 1.0 else None  # U + 1.0 du is U + du, bit for bit
             alpha *= 0.5
         return None, 0.0, None
 
@@ -573,19 +574,20 @@ class StepSystem:
         free = ~cm
         U = start.U.copy()
         U[cm] = uc[cm]
+        evaluation = None  # that of U where it was already evaluated (the start chosen, a search's full step)
         if guess is not None:
             G = np.where(cm, uc, guess)
-            rel_of = []
+            rel_of, evaluated = [], []
             for V in (U, G):
-                _, _, _, P = self.evaluate(start.state, V)
+                evaluated.append(self.evaluate(start.state, V))
+                P = evaluated[-1][3]
                 rel_of.append(self.relative(self.out_of_balance(f_ext, P, V, start.U, free), P, f_ext, free))
-            if rel_of[1] < rel_of[0]:
-                U = G
+            pick = int(rel_of[1] < rel_of[0])
+            U, evaluation = (U, G)[pick], evaluated[pick]
         solves = 0
         reg = self.floor
         refresh = True
         best, best_at = np.inf, 0
-        evaluation = None  # the search's evaluation of the full step it took (the same U: not done twice)
         while True:
             new, F, Kl, P = self.evaluate(start.state, U) if evaluation is None else evaluation
             r = self.out_of_balance(f_ext, P, U, start.U, free)
