@@ -136,8 +136,8 @@ def test_the_lu_is_pardiso_for_large_systems_where_pypardiso_works(monkeypatch, 
 
 
 @pytest.mark.parametrize(("dofs", "dim", "lu"), [
-    (6_000, 2, "pardiso"),  # the 2000-disk deposited footing: refactorization and solve 0.010 s against 0.019 s
-    (30_000, 2, "pardiso"),  # the 1e4-disk one on the updated geometry: 0.08-0.10 s against 0.21-0.24 s
+    (30_000, 2, "pardiso"),  # the 1e4-disk footing on the updated geometry: 0.08-0.10 s against 0.21-0.24 s
+    (13_986, 2, "superlu"),  # the full strip footing: its switch-on stalls on PARDISO's path, not on SuperLU's
     (900, 2, "superlu"),  # the quick strip footing's size: 0.002 s both, SuperLU's answer free of the thread count
     (3_000, 3, "pardiso"),  # random spheres: 0.010 s against 0.039 s
 ])

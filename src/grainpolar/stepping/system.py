@@ -254,11 +254,13 @@ def _pardiso_usable() -> bool:
 #: the 1e4-disk footing on the updated geometry with its watched pairs (3e4 DOFs, L + U 4.55e6): 0.21-0.24 /
 #: 0.08-0.10 s, where SuperLU's factorizations were 72 % of the run; the 2000-disk one (6000 DOFs) 0.016-0.022 /
 #: 0.009-0.011 s; a 1000-disk deposit's made non-symmetric (3000 DOFs) 0.007 / 0.004 s, a 300-disk one's (900
-#: DOFs) 0.002 / 0.002 s (``benchmarks/tangent_lu.py``).  Below the 2D value SuperLU is kept: no gain that pays for
-#: PARDISO's start (0.5 s the first time in a process), and its answer does not depend on the machine's thread count
-#: (PARDISO's reproducible mode repeats a run only on as many threads).  3D fills in faster: random sphere packings,
+#: DOFs) 0.002 / 0.002 s (``benchmarks/tangent_lu.py``).  Below the 2D value SuperLU is kept: on a whole run the gain
+#: is small (the 2000-disk footing 1.2 times), PARDISO's first use in a process costs 0.5 s, its answer depends on the
+#: machine's thread count (its reproducible mode repeats a run only on as many threads), and its rounding took the
+#: full strip footing (``grainpolar example strip-footing``, 13 986 DOFs) to a stall at its law's switch-on
+#: (2.0e-4 after 320 solves) that SuperLU's path runs through.  3D fills in faster: random sphere packings,
 #: 1200 DOFs 0.007 / 0.003 s, 3000 DOFs 0.039 / 0.010 s, 9000 DOFs 0.40 / 0.14 s, 48000 DOFs 38 / 1.9 s.
-PARDISO_FROM = {2: 5_000, 3: 2_000}
+PARDISO_FROM = {2: 20_000, 3: 2_000}
 
 
 def direct_factor(method: str, n_dofs: int, dim: int = 2) -> str:
@@ -294,7 +296,7 @@ class TangentSolver:
     """Solves ``K_t dU = r`` with prescribed increments on a fixed contact graph.
 
     Small systems are factored: non-symmetric tangents (sliding, rolling on
-    its limit) by an LU (:func:`direct_factor`: from 5000 unknowns in 2D and
+    its limit) by an LU (:func:`direct_factor`: from 20 000 unknowns in 2D and
     2000 in 3D PARDISO where pypardiso works, else SuperLU), symmetric ones by
     the chosen back end.  Large ones
     (``krylov``) are solved iteratively: symmetric tangents by the back end
