@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import warnings
 
 import numpy as np
@@ -566,14 +567,14 @@ def test_the_merit_iteration_evaluates_each_iterate_once(monkeypatch):
     monkeypatch.setattr(it.StepSystem, "evaluate", recorded)
     res = solve_steps(base, c, law, stages, rtol=1e-10)
     assert res.stopped is None and res.table["sliding"].max() > 0  # iterations with the flags changing
-    twice = sum(a[0] is b[0] and np.array_equal(a[1], b[1]) for a, b in zip(calls, calls[1:]))
+    twice = sum(a[0] is b[0] and np.array_equal(a[1], b[1]) for a, b in itertools.pairwise(calls))
     assert twice == 0
     # the hand-over changes nothing: the iterations without it (the search's evaluation dropped) take the same path
     search = it.StepSystem._search
     monkeypatch.setattr(it.StepSystem, "_search", lambda self, *a, **k: search(self, *a, **k)[:2] + (None,))
     calls.clear()
     again = solve_steps(base, c, law, stages, rtol=1e-10)
-    assert sum(a[0] is b[0] and np.array_equal(a[1], b[1]) for a, b in zip(calls, calls[1:])) > 0
+    assert sum(a[0] is b[0] and np.array_equal(a[1], b[1]) for a, b in itertools.pairwise(calls)) > 0
     assert np.array_equal(again.table["iterations"], res.table["iterations"])
     assert np.array_equal(again.movements, res.movements)
 
