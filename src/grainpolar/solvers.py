@@ -15,6 +15,7 @@ dimension and says why (logged at INFO level).
 from __future__ import annotations
 
 import logging
+import os
 import time
 import weakref
 from concurrent.futures import ThreadPoolExecutor
@@ -25,6 +26,12 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import ParameterError, SingularSystemError
+
+# MKL's OpenMP threads (PARDISO, through pypardiso) spin for 200 ms after each call by default, taking the second
+# core from numpy's own threaded work between the calls: the 1e4-disk footing on the updated geometry reached 0.125
+# of its stage in 215.7 s, and in 167.9 s with the threads put to sleep at once.  A default only: set before MKL
+# loads (pypardiso is imported lazily), and a value the user exported wins.
+os.environ.setdefault("KMP_BLOCKTIME", "0")
 
 __all__ = ["SolveInfo", "PreparedSolver", "solve", "register_solver", "available_solvers", "choose_solver", "SAPreconditioner", "pcg", "tentative_prolongator", "cholmod_binding", "superlu_factor"]
 

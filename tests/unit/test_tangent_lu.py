@@ -144,3 +144,22 @@ def test_the_lu_is_pardiso_for_large_systems_where_pypardiso_works(monkeypatch, 
 def test_auto_takes_pardiso_where_it_was_measured_faster(monkeypatch, dofs, dim, lu):
     monkeypatch.setattr(system, "_pardiso_usable", lambda: True)
     assert direct_factor("auto", dofs, dim) == lu
+
+
+@pytest.mark.parametrize(("exported", "seen"), [(None, "0"), ("200", "200")])
+def test_mkl_threads_sleep_between_pardiso_calls_unless_the_user_says_otherwise(exported, seen):
+    """``KMP_BLOCKTIME`` defaults to 0 once grainpolar's solvers are imported (before MKL loads); an exported value wins.
+
+    MKL's threads spinning 200 ms after each PARDISO call took the second core from numpy between the calls: the
+    1e4-disk footing on the updated geometry reached 0.125 of its stage in 215.7 s, and in 165.2 s with the default.
+    """
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "KMP_BLOCKTIME"}
+    if exported is not None:
+        env["KMP_BLOCKTIME"] = exported
+    code = "import os, grainpolar.solvers; print(os.environ.get('KMP_BLOCKTIME'))"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == seen
