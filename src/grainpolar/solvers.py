@@ -29,8 +29,8 @@ from .errors import ParameterError, SingularSystemError
 
 # MKL's OpenMP threads (PARDISO, through pypardiso) spin for 200 ms after each call by default, taking the second
 # core from numpy's own threaded work between the calls: the 1e4-disk footing on the updated geometry reached 0.125
-# of its stage in 215.7 s, and in 165.2 s with the threads put to sleep at once (this default).  A default only: set before MKL
-# loads (pypardiso is imported lazily), and a value the user exported wins.
+# of its stage in 215.7 s, and in 165.2 s with the threads put to sleep at once (this default).  A default only:
+# set before MKL loads (pypardiso is imported lazily), and a value the user exported wins.
 os.environ.setdefault("KMP_BLOCKTIME", "0")
 
 __all__ = ["SolveInfo", "PreparedSolver", "solve", "register_solver", "available_solvers", "choose_solver", "SAPreconditioner", "pcg", "tentative_prolongator", "cholmod_binding", "superlu_factor"]
